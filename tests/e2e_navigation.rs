@@ -16,10 +16,11 @@ use e2e_support::*;
 use nalgebra::Point3;
 use navtwin_core::{Pose, SlicerLink};
 use navtwin_devices::openigtlink::{IgtlSlicerLink, names};
-use navtwin_scenarios::lab::{CalibrationState, Lab};
-use navtwin_scenarios::live::config::LiveConfig;
-use navtwin_scenarios::live::service::{Calibration, NavigationService};
-use navtwin_scenarios::live::sim_lab::SimLab;
+use navtwin_lab::calibrated_tracker::{CalibrationState, CalibratedTracker};
+use navtwin_nav::config::LiveConfig;
+use navtwin_core::CalibrationSet;
+use navtwin_nav::service::{NavigationService};
+use navtwin_lab::world::SimLab;
 use navtwin_scenarios::schema::Scenario;
 use navtwin_scenarios::studies::{Context, Size, Study};
 use std::time::{Duration, Instant};
@@ -42,7 +43,7 @@ fn scenario(name: &str) -> Scenario {
 struct Calibrated {
     cfg: LiveConfig,
     lab: SimLab,
-    calibration: Calibration,
+    calibration: CalibrationSet,
 }
 
 /// Every calibration step of the lab, with the scenarios' procedures, on one seed: the
@@ -62,7 +63,7 @@ fn calibrate_lab(dir: &std::path::Path) -> Calibrated {
         wand.reprojection_rms_px < 1.0,
         "wand calibration did not converge"
     );
-    let same = Lab::new(&first.params, CalibrationState::Wand, seed).unwrap();
+    let same = CalibratedTracker::new(&first.params, CalibrationState::Wand, seed).unwrap();
     assert_eq!(
         same.k_t_w, first.lab.k_t_w,
         "the studies' lab must be the navigation's lab"
@@ -256,7 +257,7 @@ fn reference_jitter_mm(lab: &SimLab, target: &Pose) -> f64 {
         .filter_map(|_| {
             let f = tracker.next_frame().ok()?;
             let mi = f.body(
-                &navtwin_scenarios::live::config::NavigationConfig::default().reference_body,
+                &navtwin_nav::config::NavigationConfig::default().reference_body,
             )?;
             mi.tracking_valid.then(|| mi.pose.transform_point(&p))
         })

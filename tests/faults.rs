@@ -12,10 +12,11 @@ mod e2e_support;
 
 use e2e_support::*;
 use navtwin_devices::openigtlink::{Content, IgtlClient, IgtlSlicerLink, status_code};
-use navtwin_scenarios::lab::mockup_fiducials_m;
-use navtwin_scenarios::live::service::{Calibration, Hold, NavigationService, STATUS_NOT_READY};
-use navtwin_scenarios::live::sim_lab::SimLab;
-use navtwin_scenarios::live::{Verification, VerificationThresholds};
+use navtwin_lab::calibrated_tracker::mockup_fiducials_m;
+use navtwin_core::CalibrationSet;
+use navtwin_nav::service::{Hold, NavigationService, STATUS_NOT_READY};
+use navtwin_lab::world::SimLab;
+use navtwin_core::{Verification, VerificationThresholds};
 use navtwin_scenarios::schema::Scenario;
 use navtwin_scenarios::studies::{Context, Size};
 use navtwin_sim::controller::{ControllerConfig, SimRobot, TrajectoryHandle};
@@ -33,8 +34,8 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 /// The lab of `config/live-sim.toml` and its start-up calibration, made once.
-fn calibrated() -> &'static (SimLab, Calibration, navtwin_scenarios::live::LiveConfig) {
-    static LAB: OnceLock<(SimLab, Calibration, navtwin_scenarios::live::LiveConfig)> =
+fn calibrated() -> &'static (SimLab, CalibrationSet, navtwin_nav::LiveConfig) {
+    static LAB: OnceLock<(SimLab, CalibrationSet, navtwin_nav::LiveConfig)> =
         OnceLock::new();
     LAB.get_or_init(|| {
         let dir = std::env::temp_dir();
@@ -151,7 +152,7 @@ fn navigate_with(verification: Verification) -> (Vec<String>, Vec<(u16, String)>
         probe: probe.clone(),
     };
     let (server, mut peer) = SlicerPeer::start();
-    let calibration = Calibration {
+    let calibration = CalibrationSet {
         verification: Some(verification),
         ..*cal
     };
@@ -722,10 +723,10 @@ fn a_target_inside_the_mock_up_is_a_contact_a_breakaway_and_a_stop() {
     let world = World::new(
         WorldConfig {
             w_t_r: lab.cell.w_t_r,
-            w_t_m: lab.w_t_m,
+            w_t_m: lab.w_t_m(),
             tool: FlangeTool::Navigation(NavigationTip::default()),
         },
-        lab.mockup.clone(),
+        lab.station.mockup.clone(),
         lab.cell.home,
     )
     .unwrap();
@@ -769,7 +770,7 @@ fn a_target_inside_the_mock_up_is_a_contact_a_breakaway_and_a_stop() {
     assert!(!probe.moving(), "the motion must stop at the breakaway");
     // It stopped short of the commanded point, near the tower top.
     let tip = tip_w(lab, &probe, cfg.navigation.tool_length_mm);
-    let top = lab.w_t_m.transform_point(&mockup_fiducials_m()[14]);
+    let top = lab.w_t_m().transform_point(&mockup_fiducials_m()[14]);
     let inside_w = lab.target_w(&inside);
     eprintln!(
         "breakaway: tip {:.3} mm from the tower top, {:.3} mm from the commanded point",

@@ -14,8 +14,9 @@ use navtwin_core::formats::{
     parse_points, parse_poses, parse_transform, write_points_3xn, write_points_csv,
     write_poses_csv, write_transform,
 };
-use navtwin_scenarios::live::config::LiveConfig;
-use navtwin_scenarios::params::ErrorParams;
+use navtwin_nav::config::LiveConfig;
+use navtwin_lab::device_set::DeviceSet;
+use navtwin_lab::params::ErrorParams;
 use navtwin_scenarios::schema::ScenarioFile;
 use proptest::prelude::*;
 use std::path::{Path, PathBuf};
@@ -239,7 +240,13 @@ fn mutate(text: &str, line: prop::sample::Index, value: &str) -> String {
 /// Reads a scenario text the way `Scenario::load` does (parse, then the study's own
 /// checks), without the file system: never panics.
 fn read_scenario(text: &str) {
-    if let Ok(file) = toml::from_str::<ScenarioFile>(text) {
+    let Ok(mut table) = text.parse::<toml::Table>() else {
+        return;
+    };
+    if DeviceSet::take_from(&mut table, Path::new("fuzz.toml")).is_err() {
+        return;
+    }
+    if let Ok(file) = toml::Value::Table(table).try_into::<ScenarioFile>() {
         let _ = file.study.validate();
     }
 }

@@ -1,7 +1,8 @@
 //! navtwin-core: the pure navigation core shared by the simulated and the live lab.
 //!
 //! No I/O, no clocks, no randomness of its own: poses and frames, registration,
-//! calibration, error prediction, navigation, and the device traits. Units: mm, radians.
+//! calibration, error prediction, navigation, the tracker-calibration verification that gates
+//! motion, and the device traits. Units: mm, radians.
 
 #![warn(missing_docs)]
 
@@ -19,6 +20,7 @@ pub mod pose;
 pub mod registration;
 pub mod sampling;
 pub mod spin;
+pub mod verification;
 
 pub use device::{
     CartesianTarget, DeviceError, Joints, MotionCommand, RigidBodyState, Robot, RobotState,
@@ -37,3 +39,7 @@ pub use pivot::{PivotCalibration, PivotSettings, calibrate_pivot};
 pub use registration::{HalfStudy, fit_rigid_svd, random_half_study, tre};
 pub use sampling::{PointSample, summarize};
 pub use spin::{SpinCalibration, SpinSettings, calibrate_spin, tip_frame};
+pub use verification::{
+    CalibrationSet, THESIS_HALVES, Unverified, Verification, VerificationFailed,
+    VerificationThresholds,
+};

@@ -1,6 +1,7 @@
 //! Typed errors of scenario loading, running, merging and reporting.
 
 use navtwin_core::CoreError;
+use navtwin_lab::LabError;
 use std::path::PathBuf;
 use thiserror::Error;
 
@@ -23,17 +24,6 @@ pub enum ScenarioError {
         /// What is wrong.
         message: String,
     },
-    /// The scenario selects a live device where only the simulated lab can serve (a study
-    /// or a device combination that cannot run live, see `docs/scenarios.md`).
-    #[error(
-        "{device} `{kind}` is a live device, which this study or device set cannot use; use `sim`"
-    )]
-    LiveDeviceUnavailable {
-        /// Which device slot (tracker, robot, slicer).
-        device: &'static str,
-        /// The selected kind.
-        kind: &'static str,
-    },
     /// A parameter or option out of its valid range.
     #[error("invalid {what}: {message}")]
     Invalid {
@@ -45,12 +35,9 @@ pub enum ScenarioError {
     /// The navigation core refused a computation.
     #[error("core: {0}")]
     Core(#[from] CoreError),
-    /// The simulated lab failed (tracker lost the marker, robot refused a target…).
-    #[error("simulation: {0}")]
-    Sim(String),
-    /// A live device or the operator failed (no frames, a refused motion, a closed prompt).
-    #[error("live: {0}")]
-    Live(String),
+    /// The lab failed: its parameters, a device (sim or live), a procedure, the operator.
+    #[error(transparent)]
+    Lab(#[from] LabError),
     /// Shard outputs that do not fit together.
     #[error("merge: {0}")]
     Merge(String),

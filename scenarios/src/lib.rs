@@ -1,30 +1,22 @@
 //! navtwin-scenarios: every thesis experiment as a scenario file, one runner, Monte Carlo
 //! trials with sharding and merge, and the reports (Markdown, CSV, SVG plots).
 //!
-//! A scenario (TOML) names its devices, its seed, the shared parameter file
-//! (`scenarios/params.toml`) with overrides, and its study. [`run_scenario`] runs it;
-//! [`merge`] joins shard outputs; [`cli`] holds the `navtwin run` / `navtwin merge` verbs.
+//! Main type: [`Scenario`] — a TOML file naming its device set (navtwin-lab's `[tracker]`,
+//! `[robot]`, `[slicer]`, `[operator]`), its seed, the shared parameter file
+//! (`scenarios/params.toml`) with overrides, and its study. [`run_scenario`] runs it on the
+//! lab navtwin-lab builds (simulated or live); [`merge`] joins shard outputs; [`cli`] holds
+//! the `navtwin run` / `navtwin merge` verbs.
 
 #![warn(missing_docs)]
 
 pub mod cli;
-pub mod devices;
 pub mod error;
-pub mod grid;
-pub mod lab;
-pub mod live;
 pub mod outcome;
 pub mod output;
-pub mod params;
 pub mod plots;
 pub mod polyfit;
-pub mod procedures;
-pub mod recording;
-pub mod robot_cell;
 pub mod runner;
-pub mod scenes;
 pub mod schema;
-pub mod seeds;
 pub mod stats;
 pub mod studies;
 pub mod thesis;

@@ -5,16 +5,17 @@
 //! order, so the output does not depend on the number of threads (`RAYON_NUM_THREADS`)
 //! nor on how the trials are sharded.
 
-use crate::devices::{LiveDevices, Optics, operator_of};
+use navtwin_lab::bench::{LiveDevices, Optics, operator_of};
 use crate::error::{Result, ScenarioError};
+use navtwin_lab::LabError;
 use crate::outcome::Outcome;
 use crate::output::{
     DETAIL_DIR, RunMeta, Shard, TrialRecord, Trials, finalize, read_meta, read_trials, write_meta,
     write_notes, write_table, write_trials,
 };
-use crate::recording::Recording;
+use navtwin_lab::rerun_log::Recording;
 use crate::schema::Scenario;
-use crate::seeds::trial_seed;
+use navtwin_lab::seeds::trial_seed;
 use crate::studies::{Context, Size, Study};
 use crate::thesis::Figure;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -114,7 +115,7 @@ pub fn run_trial(scenario: &Scenario, seed: u64, size: Size) -> Result<Outcome> 
 
 /// Runs one trial of a study that can run live (pointer calibration, mock-up
 /// verification, robot registration) on live devices; other studies are refused with
-/// [`ScenarioError::LiveDeviceUnavailable`].
+/// [`LabError::LiveDeviceUnavailable`].
 pub fn run_trial_live(
     scenario: &Scenario,
     seed: u64,
@@ -130,10 +131,11 @@ pub fn run_trial_live(
         Study::RobotRegistration(s) => s.run_on(&ctx, Optics::Live(live)),
         Study::PointerCalibration(s) => s.run_on(&ctx, Optics::Live(live)),
         Study::MockupVerification(s) => s.run_live(&ctx, live),
-        _ => Err(ScenarioError::LiveDeviceUnavailable {
+        _ => Err(LabError::LiveDeviceUnavailable {
             device: "tracker",
             kind: "natnet",
-        }),
+        }
+        .into()),
     }
 }
 
@@ -148,18 +150,19 @@ fn runs_live(study: &Study) -> bool {
 /// The scenario's live devices with the operator it names, or `None` when its tracker is
 /// simulated; a study that cannot run live is refused before anything is opened.
 fn open_live(scenario: &Scenario) -> Result<Option<LiveDevices>> {
-    let devices = &scenario.file.devices;
-    if !devices.is_live() {
-        devices.check_combination()?;
+    let devices = &scenario.devices;
+    if !devices.tracker_is_live() {
+        devices.refuse_live_robot_with_sim_tracker()?;
         return Ok(None);
     }
     if !runs_live(&scenario.file.study) {
-        return Err(ScenarioError::LiveDeviceUnavailable {
+        return Err(LabError::LiveDeviceUnavailable {
             device: "tracker",
             kind: "natnet",
-        });
+        }
+        .into());
     }
-    LiveDevices::open(devices, operator_of(&devices.operator))
+    Ok(LiveDevices::open(devices, operator_of(&devices.operator))?)
 }
 
 /// Runs a scenario file: its trials (or its shard's), then writes the run directory.
@@ -168,7 +171,7 @@ pub fn run_scenario(path: &Path, opts: &RunOptions) -> Result<RunReport> {
 }
 
 /// [`run_scenario`], recording trial 0 (if it is in this shard) as `viz` asks
-/// ([`crate::recording`]); the outputs are the same with or without a recording. With a
+/// ([`navtwin_lab::rerun_log`]); the outputs are the same with or without a recording. With a
 /// live tracker the devices are opened once and the trials run one after another.
 pub fn run_scenario_recorded(
     path: &Path,
@@ -228,7 +231,7 @@ pub fn run_scenario_recorded(
         match &names {
             None => names = Some(these),
             Some(n) if *n != these => {
-                return Err(ScenarioError::Sim(format!(
+                return Err(ScenarioError::Merge(format!(
                     "trial {index} produced metrics {these:?}, trial {} produced {n:?}",
                     range.start
                 )));

@@ -4,7 +4,7 @@
 //! NatNet, the KukaVarProxy emulator serves the simulated KR6 on wall-clock time, and a
 //! stand-in operator acts each prompted step in front of the emulated cameras (it puts the
 //! simulated hand's scene, or what is mounted on the flange, into the emulator's world).
-//! The scenario's `[devices]` table alone selects the live path; the robot registration
+//! The scenario's device sections alone select the live path; the robot registration
 //! runs through `run_scenario` as `navtwin run FILE` does, with a timed operator. Each
 //! live figure is
 //! compared with the same trial run in process; the two differ only by their noise draws
@@ -15,18 +15,17 @@ use nalgebra::Point3;
 use navtwin_core::Pose;
 use navtwin_devices::kukavarproxy::{EmulatorConfig as KvpConfig, KukaVarProxyEmulator};
 use navtwin_devices::natnet::{EmulatorConfig, MotiveEmulator, RigidBodyDescription};
-use navtwin_scenarios::devices::{Act, LiveDevices, Operator, Step};
-use navtwin_scenarios::lab::Lab;
-use navtwin_scenarios::live::sim_lab::{WallClockRobot, home_robot};
+use navtwin_lab::bench::{Act, LiveDevices, Operator, Optics, Step};
+use navtwin_lab::calibrated_tracker::CalibratedTracker;
+use navtwin_lab::world::{WallClockRobot, home_robot};
 use navtwin_scenarios::outcome::Outcome;
-use navtwin_scenarios::robot_cell::{APPARATUS_SPHERE_RADIUS_MM, RobotCell};
+use navtwin_lab::robot_cell::{APPARATUS_SPHERE_RADIUS_MM, RobotCell};
 use navtwin_scenarios::runner::run_trial_live;
-use navtwin_scenarios::scenes::ToolScene;
-use navtwin_scenarios::seeds::trial_seed;
-use navtwin_scenarios::studies::pointer_calibration::define_pointer;
+use navtwin_lab::scenes::ToolScene;
+use navtwin_lab::seeds::trial_seed;
+use navtwin_lab::procedures::pointer::define_pointer;
 use navtwin_scenarios::{RunOptions, Scenario, Size, run_scenario, run_trial};
 use navtwin_sim::controller::TrajectoryHandle;
-use navtwin_sim::kr6::Kr6;
 use navtwin_sim::scene::{Sphere, SphereScene};
 use navtwin_sim::tools::Pointer;
 use std::net::{Ipv4Addr, SocketAddrV4};
@@ -99,7 +98,7 @@ impl SphereScene for World {
 struct StandIn(World);
 
 impl Operator for StandIn {
-    fn perform(&mut self, step: &Step) -> navtwin_scenarios::Result<()> {
+    fn perform(&mut self, step: &Step) -> navtwin_lab::Result<()> {
         let mut w = (self.0).0.lock().unwrap();
         match &step.act {
             Act::Hand(scene) => {
@@ -130,11 +129,17 @@ struct EmulatedLab {
 impl EmulatedLab {
     fn start(scenario: &Scenario, seed: u64, with_robot: bool) -> Self {
         let params = &scenario.params;
-        let lab = Lab::new(params, params.calibration, seed).unwrap();
+        let lab = CalibratedTracker::new(params, params.calibration, seed).unwrap();
         let world = World::default();
         let kvp = with_robot.then(|| {
-            let robot = home_robot(params.robot.repeatability_mm, seed).unwrap();
-            let (kr6, w_t_r) = (Kr6::load().unwrap(), RobotCell::lab().unwrap().w_t_r);
+            // The robot as the in-process study has it: the as-built KR6 of the parameters.
+            let cell =
+                RobotCell::lab_as_built(&params.robot.geometric, params.robot.as_built_seed)
+                    .unwrap();
+            let (kr6, w_t_r) = (cell.as_built().clone(), cell.w_t_r);
+            let robot = home_robot(params.robot.repeatability_mm, seed)
+                .unwrap()
+                .with_physical(Arc::new(kr6.clone()));
             let trajectory = robot.trajectory();
             // The two clocks start together: the robot's follows the wall clock from here.
             let start = Instant::now();
@@ -155,7 +160,7 @@ impl EmulatedLab {
                 .unwrap()
         });
         // Motive's user defines the pointer once, as the in-process procedure does.
-        let body = define_pointer(&lab, &Pointer::default(), seed).unwrap();
+        let body = define_pointer(Optics::Sim(&lab), &Pointer::default(), seed).unwrap();
         let mut tracker = lab.tracker(world.clone(), seed ^ 0x5eed).unwrap();
         tracker.define_rigid_body(body.clone()).unwrap();
         let data_port = free_udp_port();
@@ -183,16 +188,17 @@ impl EmulatedLab {
         }
     }
 
-    /// The `[devices]` table pointing at the emulators.
+    /// The device sections pointing at the emulators.
     fn devices_toml(&self) -> String {
-        let robot = self.kvp.as_ref().map_or("\"sim\"".to_string(), |k| {
+        let robot = self.kvp.as_ref().map_or("kind = \"sim\"".to_string(), |k| {
             format!(
-                "{{ kukavarproxy = {{ address = \"{}\" }} }}",
-                k.local_addr()
+                "kind = \"kukavarproxy\"\nhost = \"127.0.0.1\"\nport = {}",
+                k.local_addr().port()
             )
         });
         format!(
-            "[devices]\ntracker = {{ natnet = {{ server = \"127.0.0.1:{}\", local = \"127.0.0.1:{}\", timeout_ms = 2000 }} }}\nrobot = {robot}\n",
+            "[tracker]\nkind = \"natnet\"\nserver = \"127.0.0.1\"\nlocal_address = \"127.0.0.1\"\n\
+             command_port = {}\ndata_port = {}\ntimeout_ms = 2000\n[robot]\n{robot}\n",
             self.motive.command_address().port(),
             self.data_port
         )
@@ -209,7 +215,7 @@ fn scenario(dir: &Path, study: &str, devices: &str) -> Scenario {
 }
 
 /// Runs `study` in process and live against the emulators (the live devices opened from
-/// the `[devices]` table, the stand-in operator given); returns both outcomes and the live
+/// the device sections, the stand-in operator given); returns both outcomes and the live
 /// run's wall time.
 fn both(study: &str, seed: u64, with_robot: bool) -> (Outcome, Outcome, f64) {
     let dir = tempfile::tempdir().unwrap();
@@ -217,9 +223,9 @@ fn both(study: &str, seed: u64, with_robot: bool) -> (Outcome, Outcome, f64) {
     let in_process = run_trial(&sim, seed, Size::Ci).unwrap();
     let lab = EmulatedLab::start(&sim, seed, with_robot);
     let live_scenario = scenario(dir.path(), study, &lab.devices_toml());
-    assert!(live_scenario.file.devices.is_live());
+    assert!(live_scenario.devices.tracker_is_live());
     let live = LiveDevices::open(
-        &live_scenario.file.devices,
+        &live_scenario.devices,
         Box::new(StandIn(lab.world.clone())),
     )
     .unwrap()
@@ -283,7 +289,7 @@ subvolumes = [1, 1, 1]
 subvolumes_ci = [1, 1, 1]
 angle_offset_rad = 0.0
 "#;
-    // This one goes through the runner as `navtwin run FILE` does: the file's [devices]
+    // This one goes through the runner as `navtwin run FILE` does: the file's device sections
     // opens the NatNet client and the KukaVarProxy adapter, a timed operator (no dwell)
     // takes the prompt, and the apparatus is on the emulated flange from the start.
     let run_seed = 2021;
@@ -298,7 +304,7 @@ angle_offset_rad = 0.0
         w.radius_mm = APPARATUS_SPHERE_RADIUS_MM;
     }
     let live_file = dir.path().join("live_robot.toml");
-    let devices = lab.devices_toml() + "operator = { timed = { dwell_s = 0.0 } }\n";
+    let devices = lab.devices_toml() + "[operator]\nkind = \"timed\"\ndwell_s = 0.0\n";
     std::fs::write(
         &live_file,
         format!("name = \"live_robot\"\nseed = {run_seed}\n{devices}\n{study}"),
@@ -343,7 +349,7 @@ angle_offset_rad = 0.0
     // two independent means differ by √2 of it. 5σ of that difference bounds each of the
     // 24 coordinates, while a frame taken as the robot still moved (mm between
     // set-points), a wrong rod length or a unit slip would be far beyond it.
-    let lab = Lab::new(&sim.params, sim.params.calibration, seed).unwrap();
+    let lab = CalibratedTracker::new(&sim.params, sim.params.calibration, seed).unwrap();
     let noise = lab
         .measure_single_marker(
             Point3::origin(),

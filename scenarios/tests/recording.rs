@@ -3,8 +3,8 @@
 //! frames, pivot calibration and the 36 fiducials where the model has them; the run's
 //! outputs are byte-identical with and without the recording.
 
-use navtwin_scenarios::lab::mockup_fiducials_m;
-use navtwin_scenarios::studies::mockup_verification::{Mount, w_t_m};
+use navtwin_lab::calibrated_tracker::mockup_fiducials_m;
+use navtwin_lab::placement::{Mount, w_t_m};
 use navtwin_scenarios::{RunOptions, Size, run_scenario_recorded};
 use navtwin_viz::VizOptions;
 use navtwin_viz::readback::{self, batches, has_data};

@@ -1,6 +1,7 @@
 //! Every scenario file runs at CI size and yields what it promises (physical sanity, not
 //! the thesis' ranges: the full-size figures are compared with the thesis by `navtwin run`).
 
+use navtwin_lab::LabError;
 use navtwin_scenarios::{RunOptions, RunReport, ScenarioError, Size, run_scenario};
 use std::path::{Path, PathBuf};
 
@@ -172,31 +173,32 @@ fn live_devices_are_refused_with_a_typed_error() {
     let refused = [
         (
             "apparatus_length.toml",
-            "tracker = { natnet = { server = \"10.0.0.2\", local = \"10.0.0.1\" } }",
+            "[tracker]\nkind = \"natnet\"\nserver = \"10.0.0.2\"\nlocal_address = \"10.0.0.1\"",
             ("tracker", "natnet"),
         ),
         (
             "robot_registration.toml",
-            "robot = { kukavarproxy = { address = \"10.0.0.3:7000\" } }",
+            "[robot]\nkind = \"kukavarproxy\"\nhost = \"10.0.0.3\"",
             ("robot", "kukavarproxy"),
         ),
         (
             "fixed_mockup.toml",
-            "slicer = { openigtlink = { address = \"10.0.0.4:18944\" } }",
+            "[slicer]\nkind = \"openigtlink\"\nbind = \"10.0.0.4\"\nport = 18944",
             ("slicer", "openigtlink"),
         ),
     ];
     for (file, devices, (slot, kind)) in refused {
         let text = std::fs::read_to_string(scenario(file))
             .unwrap()
-            .replace("[study]", &format!("[devices]\n{devices}\n\n[study]"));
+            .replace("[study]", &format!("{devices}\n\n[study]"));
         let path = tmp.path().join("live.toml");
         std::fs::write(&path, text).unwrap();
         let err = run_scenario(&path, &RunOptions::default()).unwrap_err();
         assert!(
             matches!(
                 err,
-                ScenarioError::LiveDeviceUnavailable { device, kind: k } if device == slot && k == kind
+                ScenarioError::Lab(LabError::LiveDeviceUnavailable { device, kind: k })
+                    if device == slot && k == kind
             ),
             "{file}: {err}"
         );
@@ -206,14 +208,22 @@ fn live_devices_are_refused_with_a_typed_error() {
         .unwrap()
         .replace(
             "[study]",
-            "[devices]\noperator = { timed = { dwell_s = -1.0 } }\n\n[study]",
+            "[operator]\nkind = \"timed\"\ndwell_s = -1.0\n\n[study]",
         );
     let path = tmp.path().join("dwell.toml");
     std::fs::write(&path, text).unwrap();
     assert!(matches!(
         run_scenario(&path, &RunOptions::default()),
-        Err(ScenarioError::Invalid { .. })
+        Err(ScenarioError::Lab(LabError::Invalid { .. }))
     ));
+    // An unknown device key is refused with its name.
+    let text = std::fs::read_to_string(scenario("fixed_mockup.toml"))
+        .unwrap()
+        .replace("[study]", "[tracker]\nkind = \"sim\"\nserver = \"x\"\n\n[study]");
+    let path = tmp.path().join("unknown_key.toml");
+    std::fs::write(&path, text).unwrap();
+    let err = run_scenario(&path, &RunOptions::default()).unwrap_err();
+    assert!(err.to_string().contains("server"), "{err}");
     // An unknown parameter key is refused, not ignored.
     let bad = std::fs::read_to_string(scenario("fixed_mockup.toml")).unwrap()
         + "\n[params.hand]\ntremmor_mm = 1.0\n";
@@ -226,6 +236,6 @@ fn live_devices_are_refused_with_a_typed_error() {
     std::fs::write(&path, bad).unwrap();
     assert!(matches!(
         run_scenario(&path, &RunOptions::default()),
-        Err(ScenarioError::Parse { .. })
+        Err(ScenarioError::Lab(LabError::Parse { .. }))
     ));
 }

@@ -23,7 +23,8 @@ use crate::kr6::Kr6;
 use nalgebra::{Point3, UnitQuaternion, Vector3};
 use navtwin_core::{CartesianTarget, DeviceError, Joints, MotionCommand, Pose, Robot, RobotState};
 use rand::rngs::StdRng;
-use rand::{RngExt, SeedableRng};
+use rand::SeedableRng;
+use rand_distr::{Distribution, StandardNormal};
 use std::collections::VecDeque;
 use std::sync::{Arc, Mutex, MutexGuard};
 
@@ -45,8 +46,10 @@ pub struct ControllerConfig {
     pub lin_speed_mm_s: f64,
     /// LIN orientation speed (rad/s).
     pub lin_ori_speed_rad_s: f64,
-    /// Repeatability (mm): each motion ends within a ball of this radius of its target
-    /// (uniform draw; ISO 9283 pose repeatability of the KR6 R900 sixx: ±0.03 mm).
+    /// Repeatability (mm, 1σ per axis): each motion ends off its target by a Gaussian draw
+    /// of this spread per axis (the KR6 R900 sixx's ISO 9283 ±0.03 mm taken as 1σ, as
+    /// `scenarios/params.toml` documents: an upper estimate, ISO 9283's figure being
+    /// mean + 3σ of the distance).
     pub repeatability_mm: f64,
     /// Seed of the repeatability draws.
     pub seed: u64,
@@ -199,6 +202,7 @@ pub trait MotionGuard: Send {
 /// The simulated robot controller (implements [`navtwin_core::Robot`]).
 pub struct SimRobot {
     kr6: Arc<Kr6>,
+    physical: Arc<Kr6>,
     ik: Arc<Kr6Ik>,
     cfg: ControllerConfig,
     rng: StdRng,
@@ -247,6 +251,7 @@ impl SimRobot {
         }
         *trajectory.lock() = Trajectory::at_rest(q0);
         Ok(Self {
+            physical: Arc::clone(&kr6),
             kr6,
             ik,
             rng: StdRng::seed_from_u64(cfg.seed),
@@ -272,6 +277,26 @@ impl SimRobot {
     /// The robot model.
     pub fn model(&self) -> &Kr6 {
         &self.kr6
+    }
+
+    /// The same controller driving a robot built as `physical` (its geometric errors: the
+    /// flange goes where `physical`'s kinematics take it, the controller still plans and
+    /// reports with its nominal model, as a KRC4 does).
+    pub fn with_physical(mut self, physical: Arc<Kr6>) -> Self {
+        self.physical = physical;
+        self
+    }
+
+    /// The robot as built (the nominal model unless [`SimRobot::with_physical`] set one).
+    pub fn physical(&self) -> &Kr6 {
+        &self.physical
+    }
+
+    /// `R_T_F` of the physical flange now: the as-built kinematics of the set-point's
+    /// joints plus the repeatability error.
+    pub fn physical_r_t_f(&self) -> Pose {
+        let s = self.trajectory.at(self.now_s);
+        Pose::from_translation(s.offset_mm) * self.physical.fk(&s.joints)
     }
 
     /// The IK solver.
@@ -473,16 +498,10 @@ impl SimRobot {
         if r == 0.0 {
             return Vector3::zeros();
         }
-        loop {
-            let v = Vector3::new(
-                2.0 * self.rng.random::<f64>() - 1.0,
-                2.0 * self.rng.random::<f64>() - 1.0,
-                2.0 * self.rng.random::<f64>() - 1.0,
-            );
-            if v.norm_squared() <= 1.0 {
-                return v * r;
-            }
-        }
+        Vector3::from_fn(|_, _| {
+            let z: f64 = StandardNormal.sample(&mut self.rng);
+            z * r
+        })
     }
 }
 

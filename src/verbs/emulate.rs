@@ -1,11 +1,11 @@
-//! `navtwin emulate motive|kukavarproxy`: the lab's device servers over the simulated lab —
-//! Motive (NatNet 2.7, wall-clock paced at the tracker's frame rate) and KukaVarProxy (the
-//! simulated KR6 advancing with wall-clock time). Both run until killed or `--duration`.
+//! `navtwin emulate motive|kukavarproxy`: the lab's device servers over the simulated world
+//! of a live configuration's `[sim]` — Motive (NatNet 2.7, wall-clock paced at the tracker's
+//! frame rate) and KukaVarProxy (the world's KR6 advancing with wall-clock time). Both run
+//! until killed or `--duration`.
 
 use super::VerbResult;
 use navtwin_devices::natnet::EmulatorConfig;
-use navtwin_scenarios::live::LiveError;
-use navtwin_scenarios::live::emulate::{lab_of, run_motive, start_kukavarproxy};
+use navtwin_nav::emulate::{lab_of, run_motive, start_kukavarproxy};
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -50,9 +50,12 @@ enum Device {
         /// Port.
         #[arg(long, default_value_t = 7000)]
         port: u16,
-        /// Seed of the repeatability draws.
-        #[arg(long, default_value_t = 1)]
-        seed: u64,
+        /// A live configuration whose `[sim]` section describes the world.
+        #[arg(long, default_value = "config/live-sim.toml")]
+        config: PathBuf,
+        /// Seed of the world (default: the `[sim]` section's).
+        #[arg(long)]
+        seed: Option<u64>,
         /// Stop after this many seconds.
         #[arg(long)]
         duration: Option<f64>,
@@ -88,9 +91,9 @@ pub fn run(a: Args) -> VerbResult {
                 multicast.as_deref(),
                 unicast.as_deref(),
             )
-            .map_err(|e| LiveError::Emulator(e.to_string()))?;
+            .map_err(navtwin_nav::LiveError::from)?;
             cfg.command_port = command_port;
-            let lab = lab_of(&scenario)?;
+            let lab = lab_of(&scenario, None)?;
             eprintln!("navtwin emulate motive: frames to {}", cfg.destination);
             let sent = run_motive(&lab, cfg, &stop_after(duration))?;
             eprintln!("navtwin emulate motive: {sent} frames sent");
@@ -98,10 +101,12 @@ pub fn run(a: Args) -> VerbResult {
         Device::Kukavarproxy {
             bind,
             port,
+            config,
             seed,
             duration,
         } => {
-            let handle = start_kukavarproxy(&bind, port, seed)?;
+            let lab = lab_of(&config, seed)?;
+            let handle = start_kukavarproxy(&lab, &bind, port)?;
             eprintln!(
                 "navtwin emulate kukavarproxy: serving on {}",
                 handle.local_addr()

@@ -3,8 +3,8 @@
 //! JSON line on stdout; start-up figures and the STATUS messages sent to Slicer go to stderr.
 
 use super::VerbResult;
-use navtwin_scenarios::live::LiveConfig;
-use navtwin_scenarios::live::session::Session;
+use navtwin_nav::LiveConfig;
+use navtwin_nav::session::Session;
 use std::path::PathBuf;
 
 /// Arguments of `navtwin live`.

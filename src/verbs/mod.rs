@@ -48,7 +48,7 @@ pub enum CliError {
     Core(#[from] CoreError),
     /// A live session, replay or emulator failed.
     #[error("{0}")]
-    Live(#[from] navtwin_scenarios::live::LiveError),
+    Live(#[from] navtwin_nav::LiveError),
     /// A scenario run or merge failed.
     #[error("{0}")]
     Scenario(#[from] navtwin_scenarios::ScenarioError),

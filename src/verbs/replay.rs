@@ -5,9 +5,9 @@
 //! checks them against a saved list (the live session's stdout).
 
 use super::{CliError, VerbResult};
-use navtwin_scenarios::live::LiveConfig;
-use navtwin_scenarios::live::replay::{Feed, replay};
-use navtwin_scenarios::live::session::{load_calibration, settings};
+use navtwin_nav::LiveConfig;
+use navtwin_nav::replay::{Feed, replay};
+use navtwin_nav::session::{load_calibration, settings};
 use std::path::PathBuf;
 
 /// Arguments of `navtwin replay`.
@@ -27,9 +27,9 @@ pub struct Args {
 pub fn run(a: Args) -> VerbResult {
     let cfg = LiveConfig::load(&a.config)?;
     let calibration = load_calibration(&cfg)?;
-    let rate = match &cfg.tracker {
-        navtwin_scenarios::live::config::TrackerConfig::Natnet(n) => n.frame_rate_hz,
-        navtwin_scenarios::live::config::TrackerConfig::Sim => 100.0,
+    let rate = match &cfg.devices.tracker {
+        navtwin_lab::device_set::TrackerConfig::Natnet(n) => n.frame_rate_hz,
+        navtwin_lab::device_set::TrackerConfig::Sim => 100.0,
     };
     let feed = Feed::open(&a.file)?;
     if let Some(offset) = feed.cut_at() {

@@ -11,10 +11,12 @@ use navtwin_devices::kukavarproxy::{
     KukaVarProxyEmulator,
 };
 use navtwin_devices::natnet::{EmulatorConfig, MotiveEmulator, NatNetConfig, NatNetTracker};
-use navtwin_scenarios::live::config::{LiveConfig, SlicerConfig};
-use navtwin_scenarios::live::service::{Calibration, Kr6Reach, NavigationService, ServiceSettings};
-use navtwin_scenarios::live::session::settings;
-use navtwin_scenarios::live::sim_lab::SimLab;
+use navtwin_lab::device_set::SlicerConfig;
+use navtwin_nav::config::LiveConfig;
+use navtwin_core::CalibrationSet;
+use navtwin_nav::service::{Kr6Reach, NavigationService, ServiceSettings};
+use navtwin_nav::session::settings;
+use navtwin_lab::world::SimLab;
 use navtwin_sim::controller::SimRobot;
 use std::net::{Ipv4Addr, SocketAddrV4, UdpSocket};
 use std::path::{Path, PathBuf};
@@ -29,7 +31,7 @@ pub fn workspace() -> PathBuf {
 /// The shipped live-sim configuration, unpaced, no Slicer, calibration files in `dir`.
 pub fn sim_config(dir: &Path) -> LiveConfig {
     let mut cfg = LiveConfig::load(&workspace().join("config/live-sim.toml")).unwrap();
-    cfg.slicer = SlicerConfig::None;
+    cfg.devices.slicer = SlicerConfig::None;
     cfg.calibration.environment = dir.join("environment_calib_trans.csv");
     cfg.calibration.reference = dir.join("reference_calib_trans.csv");
     cfg.calibration.stylus = dir.join("stylus_calib_trans.csv");
@@ -40,13 +42,13 @@ pub fn sim_config(dir: &Path) -> LiveConfig {
 
 /// The simulated lab of a configuration.
 pub fn lab(cfg: &LiveConfig) -> SimLab {
-    SimLab::new(cfg.sim.as_ref().unwrap(), &cfg.navigation).unwrap()
+    SimLab::new(cfg.sim.as_ref().unwrap()).unwrap()
 }
 
 /// The tool over fiducial `i` of the design, `above_mm` higher along M's z, pointing down
 /// (flange z along −z of M): a target in the model frame as Slicer sends it.
 pub fn over_fiducial(i: usize, above_mm: f64) -> Pose {
-    let f = navtwin_scenarios::lab::mockup_fiducials_m()[i];
+    let f = navtwin_lab::calibrated_tracker::mockup_fiducials_m()[i];
     Pose::from_parts(
         Rotation3::from_axis_angle(&Vector3::y_axis(), std::f64::consts::PI),
         f.coords + Vector3::new(0.0, 0.0, above_mm),
@@ -128,9 +130,7 @@ impl Probe {
 
     /// `R_T_F` of the physical flange now.
     pub fn physical_r_t_f(&self) -> Pose {
-        let g = self.lock();
-        let s = g.robot.trajectory().at(g.robot.now_s());
-        Pose::from_translation(s.offset_mm) * g.robot.model().fk(&s.joints)
+        self.lock().robot.physical_r_t_f()
     }
 
     /// True while the robot moves.
@@ -210,7 +210,7 @@ pub fn service(
     tracker: Box<dyn Tracker + Send>,
     robot: Box<dyn Robot + Send>,
     slicer: Option<Box<dyn navtwin_core::SlicerLink + Send>>,
-    calibration: Calibration,
+    calibration: CalibrationSet,
 ) -> NavigationService {
     service_with(tracker, robot, slicer, calibration, settings(cfg))
 }
@@ -220,7 +220,7 @@ pub fn service_with(
     tracker: Box<dyn Tracker + Send>,
     robot: Box<dyn Robot + Send>,
     slicer: Option<Box<dyn navtwin_core::SlicerLink + Send>>,
-    calibration: Calibration,
+    calibration: CalibrationSet,
     settings: ServiceSettings,
 ) -> NavigationService {
     let reach = Kr6Reach::load().unwrap();

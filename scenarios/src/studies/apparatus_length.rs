@@ -8,12 +8,12 @@
 use super::Context;
 use super::robot_registration::{GRID_HEADER, GridSpec, grid_table, heatmaps};
 use crate::error::{Result, ScenarioError};
-use crate::lab::Lab;
+use navtwin_lab::calibrated_tracker::CalibratedTracker;
 use crate::outcome::{Outcome, nums};
 use crate::plots::{Plot, Series, Style};
 use crate::polyfit::Polynomial;
-use crate::robot_cell::RobotCell;
-use crate::seeds::stage_rng;
+use navtwin_lab::robot_cell::RobotCell;
+use navtwin_lab::seeds::stage_rng;
 use nalgebra::{Point3, Rotation3, Vector3};
 use navtwin_core::registration::{residuals, rms};
 use navtwin_core::{Pose, fit_rigid, register};
@@ -125,7 +125,7 @@ impl ApparatusLength {
 
     /// K_T_R with the effective length: drives and measures the grid on `lab`, sweeps,
     /// and registers with the fit's minimum. Returns (K_T_R, effective length).
-    pub fn calibrate(&self, ctx: &Context, lab: &Lab) -> Result<(Pose, f64)> {
+    pub fn calibrate(&self, ctx: &Context, lab: &CalibratedTracker) -> Result<(Pose, f64)> {
         let run = self.grid.run(ctx, lab)?;
         let flanges: Vec<Pose> = run.visits.iter().map(|v| v.r_t_f).collect();
         let sweep = self.sweep(ctx, &run.measured_k, &flanges)?;
@@ -190,7 +190,7 @@ impl ApparatusLength {
     /// One trial.
     pub fn run(&self, ctx: &Context) -> Result<Outcome> {
         let params = &ctx.scenario.params;
-        let lab = Lab::new(params, params.calibration, ctx.seed)?;
+        let lab = CalibratedTracker::new(params, params.calibration, ctx.seed)?;
         let run = self.grid.run(ctx, &lab)?;
         let flanges: Vec<Pose> = run.visits.iter().map(|v| v.r_t_f).collect();
         let nominal = params.robot.apparatus_nominal_mm;

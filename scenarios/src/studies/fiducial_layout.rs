@@ -8,10 +8,10 @@
 
 use super::Context;
 use crate::error::{Result, ScenarioError};
-use crate::lab::mockup_fiducials_m;
+use navtwin_lab::calibrated_tracker::mockup_fiducials_m;
 use crate::outcome::{Outcome, num};
 use crate::plots::{Plot, Series, Style};
-use crate::seeds::stage_rng;
+use navtwin_lab::seeds::stage_rng;
 use crate::stats::rms;
 use nalgebra::{Point3, Vector3};
 use navtwin_core::error_prediction::predict;

@@ -8,37 +8,24 @@
 //! calibration (the software is not told).
 
 use super::Context;
-use super::pointer_calibration::{POINTER_BODY, calibrate_pointer};
-use crate::devices::{LiveDevices, Optics, Step};
+use super::pointer_calibration::calibrate_pointer;
 use crate::error::{Result, ScenarioError};
-use crate::lab::Lab;
 use crate::outcome::{Outcome, nums};
 use crate::plots::Plot;
-use crate::procedures::{MeasuredIn, measure_tip, pointer_u_t_i, tool_scene};
-use crate::scenes::{Motion, Tremor, touching};
-use crate::seeds::{stage_rng, stage_seed};
 use crate::stats::{mean, rms};
-use nalgebra::{Point3, Rotation3, Vector3};
-use navtwin_core::{Pose, random_half_study, register};
-use navtwin_sim::mockup::Mockup;
-use navtwin_sim::rigid_body::RigidBodyDef;
-use navtwin_sim::scene::Sphere;
+use nalgebra::Point3;
+use navtwin_core::{random_half_study, register};
+use navtwin_lab::bench::{LiveDevices, Optics};
+use navtwin_lab::calibrated_tracker::CalibratedTracker;
+use navtwin_lab::placement::w_t_m;
+use navtwin_lab::procedures::fiducials::{MockupStation, TouchSettings, touch_fiducials};
+use navtwin_lab::procedures::pointer::CalibratedPointer;
+use navtwin_lab::seeds::{stage_rng, stage_seed};
+use navtwin_sim::mockup::{Mockup, MockupVariant};
 use navtwin_sim::tools::Pointer;
-use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
-/// The mock-up marker's rigid-body name.
-pub const MOCKUP_BODY: &str = "Reference";
-
-/// How the mock-up is used.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Mount {
-    /// Fixed in the room: fiducials measured in K.
-    Fixed,
-    /// Tracked by its marker Mi: fiducials measured in Mi.
-    Mobile,
-}
+pub use navtwin_lab::placement::Mount;
 
 /// `kind = "mockup_verification"`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -78,41 +65,25 @@ fn one() -> f64 {
     1.0
 }
 
-/// The measured fiducials of one try (mock-up order).
-struct Try {
-    measured: Vec<Point3<f64>>,
-    reholds: usize,
-}
-
-/// Most holds a person tries on one fiducial before giving up.
-const MAX_HOLDS: usize = 10;
-
-/// A verification bench: the tracker, the calibrated pointer, the mock-up as made, the
-/// rigid bodies defined and the static spheres of the mock-up's marker.
+/// A verification bench: the tracker, the calibrated pointer and the mock-up on its mount
+/// (its marker defined when mobile).
 pub struct Bench {
     /// The tracker (knocked when the study breaks it).
-    pub lab: Lab,
+    pub lab: CalibratedTracker,
     /// The pointer.
     pub pointer: Pointer,
     /// Its calibration.
-    pub cal: super::pointer_calibration::CalibratedPointer,
-    /// The mock-up as manufactured.
-    pub mockup: Mockup,
-    /// Rigid bodies defined in the tracker (pointer, and Mi when mobile).
-    pub bodies: Vec<RigidBodyDef>,
-    /// Mi's spheres in W (mobile), else empty.
-    pub fixed: Vec<Sphere>,
+    pub cal: CalibratedPointer,
+    /// The mock-up on its mount.
+    pub station: MockupStation,
 }
 
-/// What the measurement of a try needs: the pointer, its calibration, the mock-up, the
-/// bodies defined and Mi's static spheres.
+/// What the touches of a try need: the pointer, its calibration, the mock-up on its mount.
 #[derive(Clone, Copy)]
 struct Parts<'a> {
     pointer: &'a Pointer,
-    cal: &'a super::pointer_calibration::CalibratedPointer,
-    mockup: &'a Mockup,
-    bodies: &'a [RigidBodyDef],
-    fixed: &'a [Sphere],
+    cal: &'a CalibratedPointer,
+    station: &'a MockupStation,
 }
 
 impl Bench {
@@ -120,27 +91,7 @@ impl Bench {
         Parts {
             pointer: &self.pointer,
             cal: &self.cal,
-            mockup: &self.mockup,
-            bodies: &self.bodies,
-            fixed: &self.fixed,
-        }
-    }
-}
-
-/// Where the mock-up stands: fixed, the block centred under the cameras' target; mobile,
-/// moved 20 mm along y and turned −10° about the vertical (the marker Mi travels with it).
-/// The mobile pose is one where no two of Mi's spheres merge in any camera's image: the
-/// sim's Mi is nearly planar and many orientations (e.g. ±20–30°) lose a sphere to blob
-/// merging, as a real tracker would.
-pub fn w_t_m(mount: Mount) -> Pose {
-    let centre = Pose::from_translation(Vector3::new(-50.0, -50.0, -15.0));
-    match mount {
-        Mount::Fixed => centre,
-        Mount::Mobile => {
-            Pose::from_parts(
-                Rotation3::from_axis_angle(&Vector3::z_axis(), -10f64.to_radians()),
-                Vector3::new(0.0, 20.0, 0.0),
-            ) * centre
+            station: &self.station,
         }
     }
 }
@@ -163,95 +114,42 @@ impl MockupVerification {
                 "tries and halves must be ≥ 1",
             ));
         }
-        if !(self.lean_rad.is_finite()
-            && self.hold_spread_rad.is_finite()
-            && self.hold_spread_rad >= 0.0)
-        {
-            return Err(ScenarioError::invalid(
-                "mockup_verification",
-                "angles must be finite",
-            ));
-        }
+        self.touch().validate()?;
         Ok(())
     }
 
-    /// Measures the 36 fiducials once (try `t`): the hand touches each, re-holding when
-    /// the tracker loses the pointer or Mi; in parallel on the sim, in order live.
-    fn measure_try(&self, ctx: &Context, optics: Optics, parts: &Parts, t: usize) -> Result<Try> {
+    /// How the hand holds the pointer on a fiducial.
+    pub fn touch(&self) -> TouchSettings {
+        TouchSettings {
+            lean_rad: self.lean_rad,
+            hold_spread_rad: self.hold_spread_rad,
+        }
+    }
+
+    /// Touches the 36 fiducials once (try `t`) on `optics`.
+    fn measure_try(
+        &self,
+        ctx: &Context,
+        optics: Optics,
+        parts: &Parts,
+        t: usize,
+    ) -> Result<navtwin_lab::procedures::fiducials::Touches> {
         let p = &ctx.scenario.params;
-        let w_t_m = w_t_m(self.mount);
         let frames = ctx
             .size
             .pick(p.sampling.frames_per_point, p.sampling.frames_per_point_ci);
-        let frame = match self.mount {
-            Mount::Fixed => MeasuredIn::Tracker,
-            Mount::Mobile => MeasuredIn::Body(MOCKUP_BODY),
-        };
-        let measured = optics.for_each(parts.mockup.fiducials.len(), |i| {
-            let f_m = &parts.mockup.fiducials[i];
-            // A person re-holds the pointer when the tracker loses it or the mock-up's
-            // marker (blobs merging in a camera): up to MAX_HOLDS attempts.
-            let mut last = None;
-            for attempt in 0..MAX_HOLDS {
-                let label = format!("try/{t}/fiducial/{i}/hold/{attempt}");
-                let mut rng = stage_rng(ctx.seed, &label);
-                let mut normal = |s: f64| -> f64 {
-                    let z: f64 = StandardNormal.sample(&mut rng);
-                    z * s
-                };
-                let seat = Vector3::new(
-                    normal(p.pointer.tip_seat_mm),
-                    normal(p.pointer.tip_seat_mm),
-                    0.0,
-                );
-                let tip_w = w_t_m.transform_point(f_m) + seat;
-                let hold = Rotation3::new(Vector3::new(
-                    normal(self.hold_spread_rad),
-                    normal(self.hold_spread_rad),
-                    normal(self.hold_spread_rad),
-                ));
-                let lean = Rotation3::from_axis_angle(&Vector3::x_axis(), -self.lean_rad);
-                let shaft = hold * lean * Vector3::z();
-                let mut scene = tool_scene(
-                    &parts.pointer.marker,
-                    pointer_u_t_i(parts.pointer),
-                    Motion::Held {
-                        w_t_u: touching(tip_w, shaft, Vector3::x()),
-                        tremor: Tremor::of_hand(&p.hand, ctx.seed, &format!("{label}/tremor")),
-                    },
-                );
-                scene.fixed = parts.fixed.to_vec();
-                let again = last
-                    .as_ref()
-                    .map_or(String::new(), |why| format!(" again ({why})"));
-                let step = Step::hand(
-                    format!(
-                        "Try {}: place the pointer's tip on fiducial {} (x rank {}, y rank {}) \
-                         and hold it still{again}",
-                        t + 1,
-                        i + 1,
-                        i / 6 + 1,
-                        i % 6 + 1
-                    ),
-                    scene,
-                );
-                let rec = optics.record(&step, parts.bodies, frames, ctx.seed, &label)?;
-                match measure_tip(&rec, POINTER_BODY, &parts.cal.tip_in_marker, frame) {
-                    Ok(sample) if sample.n * 2 >= frames => return Ok((sample.mean, attempt)),
-                    Ok(sample) => {
-                        last = Some(format!("only {} of {frames} frames usable", sample.n))
-                    }
-                    Err(e) => last = Some(e.to_string()),
-                }
-            }
-            Err(ScenarioError::Sim(format!(
-                "fiducial {i}: no usable measurement in {MAX_HOLDS} holds ({})",
-                last.unwrap_or_default()
-            )))
-        })?;
-        let reholds = measured.iter().map(|m| m.1).sum();
-        let measured = measured.into_iter().map(|m| m.0).collect();
-        Ok(Try { measured, reholds })
+        Ok(touch_fiducials(
+            optics,
+            p,
+            parts.station,
+            parts.pointer,
+            parts.cal,
+            &self.touch(),
+            parts.station.mockup.fiducials.len(),
+            frames,
+            ctx.seed,
+            t,
+        )?)
     }
 
     /// The pointer: the sim's, its marker cut to `pointer_spheres` and scaled.
@@ -268,49 +166,22 @@ impl MockupVerification {
         Ok(pointer)
     }
 
-    /// The mock-up as manufactured and, when mobile, its marker's spheres in W and its
-    /// body (defined on `optics`).
-    fn mockup_on(
-        &self,
-        ctx: &Context,
-        optics: Optics,
-    ) -> Result<(Mockup, Vec<Sphere>, Option<RigidBodyDef>)> {
+    /// The mock-up as manufactured on this study's mount, its marker defined on `optics`
+    /// when mobile.
+    fn station_on(&self, ctx: &Context, optics: Optics) -> Result<MockupStation> {
         let mockup = Mockup::new(
-            navtwin_sim::mockup::MockupVariant::CncTowers,
+            MockupVariant::CncTowers,
             ctx.scenario.params.mockup.cnc_tolerance_mm,
             stage_seed(ctx.seed, "mockup"),
         );
-        if self.mount == Mount::Fixed {
-            return Ok((mockup, vec![], None));
-        }
-        let w_t_mi = w_t_m(self.mount) * mockup.m_t_mi;
-        let fixed = mockup
-            .marker
-            .spheres_in(&w_t_mi)
-            .map(|c| Sphere {
-                center: c,
-                radius_mm: mockup.marker.sphere_radius_mm,
-            })
-            .collect();
-        let step = Step::hand(
-            format!("Place the mobile mock-up with its marker ({MOCKUP_BODY}) in view"),
-            tool_scene(
-                &mockup.marker,
-                Pose::identity(),
-                Motion::Keyframes {
-                    poses: vec![(0.0, w_t_mi)],
-                },
-            ),
-        );
-        let body = optics.define_body(&step, &[], 2, MOCKUP_BODY, ctx.seed)?;
-        Ok((mockup, fixed, Some(body)))
+        Ok(MockupStation::place(optics, mockup, self.mount, ctx.seed)?)
     }
 
     /// Calibrates the tracker and the pointer, (breaks the calibration,) makes the mock-up
     /// and defines its marker when mobile.
     pub fn bench(&self, ctx: &Context) -> Result<Bench> {
         let params = &ctx.scenario.params;
-        let good = Lab::new(params, params.calibration, ctx.seed)?;
+        let good = CalibratedTracker::new(params, params.calibration, ctx.seed)?;
         let pointer = self.pointer()?;
         let cal = calibrate_pointer(ctx, Optics::Sim(&good), &pointer)?;
         let lab = if self.broken {
@@ -318,15 +189,12 @@ impl MockupVerification {
         } else {
             good
         };
-        let (mockup, fixed, reference) = self.mockup_on(ctx, Optics::Sim(&lab))?;
-        let bodies = std::iter::once(cal.body.clone()).chain(reference).collect();
+        let station = self.station_on(ctx, Optics::Sim(&lab))?;
         Ok(Bench {
             lab,
             pointer,
             cal,
-            mockup,
-            bodies,
-            fixed,
+            station,
         })
     }
 
@@ -356,22 +224,19 @@ impl MockupVerification {
         let optics = Optics::Live(live);
         let pointer = self.pointer()?;
         let cal = calibrate_pointer(ctx, optics, &pointer)?;
-        let (mockup, fixed, reference) = self.mockup_on(ctx, optics)?;
-        let bodies: Vec<RigidBodyDef> =
-            std::iter::once(cal.body.clone()).chain(reference).collect();
+        let station = self.station_on(ctx, optics)?;
         let parts = Parts {
             pointer: &pointer,
             cal: &cal,
-            mockup: &mockup,
-            bodies: &bodies,
-            fixed: &fixed,
+            station: &station,
         };
         self.verify(ctx, optics, &parts)
     }
 
     /// The tries and their registrations on a calibrated bench.
     fn verify(&self, ctx: &Context, optics: Optics, parts: &Parts) -> Result<Outcome> {
-        let Parts { cal, mockup, .. } = *parts;
+        let Parts { cal, station, .. } = *parts;
+        let mockup = &station.mockup;
         let tries = ctx.size.pick(self.tries, self.tries_ci);
         let mut out = Outcome::default();
         let mut rows = Vec::new();
@@ -382,7 +247,7 @@ impl MockupVerification {
             let tr = self.measure_try(ctx, optics, parts, t)?;
             reholds += tr.reholds;
             let all = register(&mockup.nominal, &tr.measured)?;
-            crate::recording::scalar(&format!("{}/fre36_mm", self.prefix), all.fre_rms);
+            navtwin_lab::rerun_log::scalar(&format!("{}/fre36_mm", self.prefix), all.fre_rms);
             fre36.push(all.fre_rms);
             for (s, r) in residual_sum.iter_mut().zip(&all.residuals) {
                 *s += r / tries as f64;
@@ -403,7 +268,7 @@ impl MockupVerification {
                 ]));
             }
         }
-        crate::recording::mockup_fiducials(&w_t_m(self.mount), mockup, &residual_sum);
+        navtwin_lab::rerun_log::mockup_fiducials(&w_t_m(self.mount), mockup, &residual_sum);
         let pre = &self.prefix;
         out.metric(format!("{pre}_fre36_mm"), mean(&fre36));
         out.metric(format!("{pre}_fre18_mm"), mean(&fre18));

@@ -46,7 +46,7 @@ impl Size {
 pub struct Context<'a> {
     /// The scenario (parameters, devices, directory).
     pub scenario: &'a Scenario,
-    /// The trial's seed; stages derive theirs with [`crate::seeds::stage_seed`].
+    /// The trial's seed; stages derive theirs with [`navtwin_lab::seeds::stage_seed`].
     pub seed: u64,
     /// Full or reduced size.
     pub size: Size,

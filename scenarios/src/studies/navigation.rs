@@ -7,13 +7,15 @@
 
 use super::Context;
 use super::apparatus_length::ApparatusLength;
-use super::mockup_verification::{MOCKUP_BODY, MockupVerification, Mount, w_t_m};
+use super::mockup_verification::{MockupVerification, Mount};
 use crate::error::{Result, ScenarioError};
 use crate::outcome::{Outcome, nums};
-use crate::procedures::{poses_of, record, tool_scene};
-use crate::robot_cell::RobotCell;
-use crate::scenes::Motion;
-use crate::seeds::stage_rng;
+use navtwin_lab::LabError;
+use navtwin_lab::placement::w_t_m;
+use navtwin_lab::procedures::{MOCKUP_BODY, poses_of, record, tool_scene};
+use navtwin_lab::robot_cell::RobotCell;
+use navtwin_lab::scenes::Motion;
+use navtwin_lab::seeds::stage_rng;
 use nalgebra::{Point3, Rotation3, Vector3};
 use navtwin_core::navigation::NavigationChain;
 use navtwin_core::{Pose, register};
@@ -69,12 +71,13 @@ impl Navigation {
         let p = &ctx.scenario.params;
         let bench = self.verification.bench(ctx)?;
         let measured_mi = self.verification.measure(ctx, &bench, 0)?;
-        let mi_t_m = register(&measured_mi, &bench.mockup.nominal)?.fixed_t_moving;
+        let mockup = &bench.station.mockup;
+        let mi_t_m = register(&measured_mi, &mockup.nominal)?.fixed_t_moving;
         let (k_t_r, length) = self.registration.calibrate(ctx, &bench.lab)?;
         let w_t_m = w_t_m(Mount::Mobile);
-        let w_t_mi = w_t_m * bench.mockup.m_t_mi;
+        let w_t_mi = bench.station.w_t_mi();
         let scene = tool_scene(
-            &bench.mockup.marker,
+            &mockup.marker,
             Pose::identity(),
             Motion::Keyframes {
                 poses: vec![(0.0, w_t_mi)],
@@ -86,14 +89,14 @@ impl Navigation {
         let rec = record(
             &bench.lab,
             scene,
-            &bench.bodies[1..],
+            &bench.station.reference.clone().into_iter().collect::<Vec<_>>(),
             frames,
             ctx.seed,
             "navigation/mi",
         )?;
         let k_t_mi = *poses_of(&rec, MOCKUP_BODY)
             .first()
-            .ok_or_else(|| ScenarioError::Sim("the mock-up marker is not tracked".into()))?;
+            .ok_or_else(|| LabError::procedure("navigation", "the mock-up marker is not tracked"))?;
         let f_t_tool = Pose::from_translation(Vector3::new(0.0, 0.0, self.tool_length_mm));
         let chain = NavigationChain::new(k_t_r, k_t_mi, mi_t_m, f_t_tool)?;
         let cell = RobotCell::lab_as_built(&p.robot.geometric, p.robot.as_built_seed)?;
@@ -105,7 +108,7 @@ impl Navigation {
         let mut errors = Vec::new();
         for &[xr, yr] in &self.targets {
             let i = (xr - 1) * 6 + (yr - 1);
-            let m_t_target = Pose::from_parts(down, bench.mockup.nominal[i].coords);
+            let m_t_target = Pose::from_parts(down, mockup.nominal[i].coords);
             let r_t_f = chain.flange_command(&m_t_target)?;
             let (joints, reached) = cell.reach(&r_t_f, &q, p.robot.repeatability_mm, &mut rng)?;
             q = joints;
@@ -116,7 +119,7 @@ impl Navigation {
                     0.0,
                     self.tool_length_mm,
                 )));
-            let truth_w = w_t_m.transform_point(&bench.mockup.fiducials[i]);
+            let truth_w = w_t_m.transform_point(&mockup.fiducials[i]);
             let e = tip_w - truth_w;
             worst = worst.max(e.norm());
             errors.push(e.norm());

@@ -7,20 +7,22 @@
 //! prints); the pivot figure is the mean distance between the pivot and each pose's tip.
 
 use super::Context;
-use crate::devices::{Act, Optics, Step};
 use crate::error::{Result, ScenarioError};
-use crate::lab::Lab;
 use crate::outcome::{Outcome, nums};
 use crate::plots::{Plot, Series, Style};
-use crate::procedures::{pointer_u_t_i, poses_of, record, tool_scene};
-use crate::robot_cell::RobotCell;
-use crate::scenes::{Motion, Tremor, touching};
 use crate::stats::mean;
 use nalgebra::{Point3, Rotation3, Vector3};
-use navtwin_core::{
-    CartesianTarget, MotionCommand, PivotSettings, Pose, SpinSettings, calibrate_pivot,
-    calibrate_spin,
+use navtwin_core::{CartesianTarget, MotionCommand, Pose, SpinSettings, calibrate_spin};
+use navtwin_lab::bench::{Act, Optics, Step};
+use navtwin_lab::calibrated_tracker::CalibratedTracker;
+use navtwin_lab::placement::pointer_station as station;
+use navtwin_lab::procedures::pointer::{
+    CalibratedPointer, calibrate_pointer as calibrate_pointer_on, define_pointer,
+    pivot_by_hand, pointer_step, true_tip_in_body,
 };
+use navtwin_lab::procedures::{POINTER_BODY, poses_of, record, tool_scene};
+use navtwin_lab::robot_cell::RobotCell;
+use navtwin_lab::scenes::{Motion, Tremor};
 use navtwin_sim::rigid_body::RigidBodyDef;
 use navtwin_sim::tools::{Pointer, SpinFixture};
 use serde::{Deserialize, Serialize};
@@ -31,9 +33,6 @@ pub const A6_STATIONS: usize = 8;
 /// Widest A6 turn of the live spin (rad): 300°, turned towards A6's zero so that it stays
 /// inside A6's ±350° from any start.
 const A6_MAX_SPAN_RAD: f64 = 300.0 * std::f64::consts::PI / 180.0;
-
-/// The pointer's rigid-body name in the tracker.
-pub const POINTER_BODY: &str = "Stylus";
 
 /// `kind = "pointer_calibration"`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -55,129 +54,27 @@ pub struct PointerCalibration {
     pub spin_period_s: f64,
 }
 
-/// The pointer's definition and calibration as the verification uses it.
-#[derive(Debug, Clone)]
-pub struct CalibratedPointer {
-    /// The rigid body as defined in the tracker.
-    pub body: RigidBodyDef,
-    /// The tip in the body frame, from the pivot calibration.
-    pub tip_in_marker: Vector3<f64>,
-    /// The pivot calibration's mean distance (mm).
-    pub pivot_mean_mm: f64,
-}
-
-/// Where the pivot and spin happen: at the W origin, the shaft leaning 20° away from the
-/// cameras, the marker facing them (+x).
-fn station() -> Pose {
-    let lean = Rotation3::from_axis_angle(&Vector3::y_axis(), -20f64.to_radians());
-    touching(Point3::origin(), lean * Vector3::z(), Vector3::x())
-}
-
-/// The pointer moving as `motion` (tip convention of [`pointer_u_t_i`]), as a step.
-fn pointer_step(pointer: &Pointer, motion: Motion, instruction: impl Into<String>) -> Step {
-    Step::hand(
-        instruction,
-        tool_scene(&pointer.marker, pointer_u_t_i(pointer), motion),
-    )
-}
-
-/// Defines the pointer body in the simulated tracker.
-pub fn define_pointer(lab: &Lab, pointer: &Pointer, seed: u64) -> Result<RigidBodyDef> {
-    define_pointer_on(Optics::Sim(lab), pointer, seed)
-}
-
-/// Defines the pointer body (live: the body Motive streams as [`POINTER_BODY`]).
-pub fn define_pointer_on(optics: Optics, pointer: &Pointer, seed: u64) -> Result<RigidBodyDef> {
-    let step = pointer_step(
-        pointer,
-        Motion::Held {
-            w_t_u: station(),
-            tremor: Tremor::none(),
-        },
-        format!("Hold the pointer ({POINTER_BODY}) still in view of the cameras"),
-    );
-    optics.define_body(&step, &[], 1, POINTER_BODY, seed)
-}
-
-/// One pivot calibration by hand: returns the core result.
-pub fn pivot_by_hand(
-    ctx: &Context,
-    optics: Optics,
-    pointer: &Pointer,
-    body: &RigidBodyDef,
-    frames: usize,
-    period_s: f64,
-    label: &str,
-) -> Result<navtwin_core::PivotCalibration> {
-    let hand = &ctx.scenario.params.hand;
-    let step = pointer_step(
-        pointer,
-        Motion::Pivot {
-            w_t_u: station(),
-            cone_rad: hand.pivot_cone_rad,
-            period_s,
-            tremor: Tremor::of_hand(hand, ctx.seed, &format!("{label}/tremor")),
-        },
-        format!(
-            "Pivot: seat the pointer's tip in the divot and start rocking it about the tip \
-             (a cone, one turn every {period_s} s) for {frames} frames"
-        ),
-    );
-    let rec = optics.record(&step, std::slice::from_ref(body), frames, ctx.seed, label)?;
-    let poses = poses_of(&rec, POINTER_BODY);
-    let cal = calibrate_pivot(&poses, &PivotSettings::default());
-    crate::recording::pivot_result(&poses, &cal);
-    Ok(cal?)
-}
-
-/// Calibrates the pointer for the verification: defines it, then one pivot by hand. With
-/// `pointer.perfect_calibration` (simulated lab only) the true tip replaces the pivot's.
+/// Calibrates the pointer for a study ([`calibrate_pointer_on`] at the run's size: 500
+/// pivot frames, 100 at CI size). With `pointer.perfect_calibration` (simulated lab only)
+/// the true tip replaces the pivot's.
 pub fn calibrate_pointer(
     ctx: &Context,
     optics: Optics,
     pointer: &Pointer,
 ) -> Result<CalibratedPointer> {
-    let body = define_pointer_on(optics, pointer, ctx.seed)?;
     let frames = ctx.size.pick(500, 100);
-    let pivot = pivot_by_hand(ctx, optics, pointer, &body, frames, 2.5, "pointer/pivot")?;
-    let tip_in_marker = match (ctx.scenario.params.pointer.perfect_calibration, optics) {
-        (false, _) => pivot.tip_in_marker,
-        (true, Optics::Sim(lab)) => true_tip_in_body(lab, pointer, &body)?,
+    let mut cal = calibrate_pointer_on(optics, &ctx.scenario.params.hand, pointer, frames, ctx.seed)?;
+    match (ctx.scenario.params.pointer.perfect_calibration, optics) {
+        (false, _) => {}
+        (true, Optics::Sim(lab)) => cal.tip_in_marker = true_tip_in_body(lab, pointer, &cal.body)?,
         (true, Optics::Live(_)) => {
             return Err(ScenarioError::invalid(
                 "pointer.perfect_calibration",
                 "needs the simulated lab's ground truth",
             ));
         }
-    };
-    Ok(CalibratedPointer {
-        body,
-        tip_in_marker,
-        pivot_mean_mm: pivot.mean_distance,
-    })
-}
-
-/// The pointer's true tip in the tracker's body frame (ground truth, for the error budget):
-/// the body's spheres as defined are fitted to the true spheres mapped into K.
-fn true_tip_in_body(lab: &Lab, pointer: &Pointer, body: &RigidBodyDef) -> Result<Vector3<f64>> {
-    let k_t_i = lab.k_t_w * station() * pointer_u_t_i(pointer);
-    let true_k: Vec<Point3<f64>> = pointer.marker.spheres_in(&k_t_i).collect();
-    // The definition's sphere order is the reconstruction's: pair each with the nearest.
-    let c = navtwin_core::registration::centroid(&true_k);
-    let paired: Vec<Point3<f64>> = body
-        .markers_b
-        .iter()
-        .map(|b| {
-            let target = c + b.coords;
-            *true_k
-                .iter()
-                .min_by(|x, y| (*x - target).norm().total_cmp(&(*y - target).norm()))
-                .unwrap_or(&target)
-        })
-        .collect();
-    let k_t_body = navtwin_core::fit_rigid(&paired, &body.markers_b)?;
-    let tip_k = k_t_i.transform_point(&Point3::from(pointer.i_t_u().translation()));
-    Ok(k_t_body.inverse().transform_point(&tip_k).coords)
+    }
+    Ok(cal)
 }
 
 impl PointerCalibration {
@@ -290,7 +187,7 @@ impl PointerCalibration {
                     q[5] += span * k as f64 / (A6_STATIONS - 1) as f64;
                     live.move_robot(&MotionCommand::PtpJoints(q))?;
                     let rec = live.record(per_station)?;
-                    crate::recording::tracker_frames(&rec);
+                    navtwin_lab::rerun_log::tracker_frames(&rec);
                     poses.extend(poses_of(&rec, POINTER_BODY));
                 }
                 poses
@@ -305,14 +202,14 @@ impl PointerCalibration {
     fn spin_on_sim_a6(
         &self,
         ctx: &Context,
-        lab: &Lab,
+        lab: &CalibratedTracker,
         pointer: &Pointer,
         body: &RigidBodyDef,
         (cell, r_t_f, f_t_i): (&RobotCell, Pose, Pose),
         frames: usize,
         label: &str,
     ) -> Result<Vec<Pose>> {
-        let mut rng = crate::seeds::stage_rng(ctx.seed, &format!("{label}/robot"));
+        let mut rng = navtwin_lab::seeds::stage_rng(ctx.seed, &format!("{label}/robot"));
         let (q0, _) = cell.reach(&r_t_f, &cell.home, 0.0, &mut rng)?;
         let rate = ctx.scenario.params.tracker.frame_rate_hz;
         let poses = (0..frames)
@@ -347,7 +244,7 @@ impl PointerCalibration {
 
     /// One trial on the simulated lab.
     pub fn run(&self, ctx: &Context) -> Result<Outcome> {
-        let lab = Lab::new(
+        let lab = CalibratedTracker::new(
             &ctx.scenario.params,
             ctx.scenario.params.calibration,
             ctx.seed,
@@ -359,7 +256,7 @@ impl PointerCalibration {
     /// tip length error (against the pointer's true length) is the simulated lab's only.
     pub fn run_on(&self, ctx: &Context, optics: Optics) -> Result<Outcome> {
         let pointer = Pointer::default();
-        let body = define_pointer_on(optics, &pointer, ctx.seed)?;
+        let body = define_pointer(optics, &pointer, ctx.seed)?;
         let n = ctx.size.pick(self.trials, self.trials_ci);
         let (pf, sf) = ctx.size.pick(
             (self.pivot_frames, self.spin_frames),
@@ -372,12 +269,13 @@ impl PointerCalibration {
             let robot =
                 self.spin_by_robot(ctx, optics, &pointer, &body, sf, &format!("spin/robot/{t}"))?;
             let pivot = pivot_by_hand(
-                ctx,
                 optics,
+                &ctx.scenario.params.hand,
                 &pointer,
                 &body,
                 pf,
                 self.pivot_period_s,
+                ctx.seed,
                 &format!("pivot/{t}"),
             )?;
             let mut row = vec![

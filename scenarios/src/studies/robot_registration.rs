@@ -4,18 +4,19 @@
 //! seen; K_T_R by SVD registration of the measured (K) onto the intended (R) centres.
 
 use super::Context;
-use crate::devices::{Act, Arm, Optics, Placed, Step};
 use crate::error::{Result, ScenarioError};
-use crate::grid::{GridPoint, at, visiting_order};
-use crate::lab::Lab;
 use crate::outcome::{Outcome, num};
 use crate::plots::Plot;
-use crate::robot_cell::{APPARATUS_SPHERE_RADIUS_MM, CUBOID_CENTRE_R, RobotCell};
-use crate::seeds::stage_rng;
-use nalgebra::{Point3, Rotation3};
-use navtwin_core::{Registration, register};
-use rand::RngExt;
+use nalgebra::Point3;
+use navtwin_lab::bench::Optics;
+use navtwin_lab::calibrated_tracker::CalibratedTracker;
+use navtwin_lab::grid::GridPoint;
+use navtwin_lab::procedures::register_k_r;
+use navtwin_lab::procedures::robot_grid::RobotGrid;
+use navtwin_lab::robot_cell::CUBOID_CENTRE_R;
 use serde::{Deserialize, Serialize};
+
+pub use navtwin_lab::procedures::robot_grid::GridRun;
 
 /// The grid of a robot-registration run (`[study.grid]`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -36,25 +37,11 @@ pub struct GridSpec {
     pub angle_offset_rad: f64,
 }
 
-/// One grid run: where the robot went and what the tracker measured.
-#[derive(Debug, Clone)]
-pub struct GridRun {
-    /// Grid points in visiting order.
-    pub points: Vec<GridPoint>,
-    /// The visits, in the same order.
-    pub visits: Vec<Placed>,
-    /// Measured sphere centres (K), in the same order.
-    pub measured_k: Vec<Point3<f64>>,
-    /// Mean fraction of frames kept by the one-marker rule.
-    pub kept_fraction: f64,
-}
-
 impl GridSpec {
     /// Checks the grid (sizes divisible by the sub-volumes, finite angle).
     pub fn validate(&self) -> Result<()> {
-        let mut rng = stage_rng(0, "validate");
-        visiting_order(self.counts, self.cuboid_mm, self.subvolumes, &mut rng)?;
-        visiting_order(self.counts_ci, self.cuboid_mm, self.subvolumes_ci, &mut rng)?;
+        self.at_size(super::Size::Full).validate()?;
+        self.at_size(super::Size::Ci).validate()?;
         if !(self.angle_offset_rad.is_finite() && self.angle_offset_rad >= 0.0) {
             return Err(ScenarioError::invalid(
                 "angle_offset_rad",
@@ -64,90 +51,39 @@ impl GridSpec {
         Ok(())
     }
 
+    /// The grid at a run's size, centred on the registration cuboid's centre.
+    pub fn at_size(&self, size: super::Size) -> RobotGrid {
+        RobotGrid {
+            counts: size.pick(self.counts, self.counts_ci),
+            cuboid_mm: self.cuboid_mm,
+            subvolumes: size.pick(self.subvolumes, self.subvolumes_ci),
+            angle_offset_rad: self.angle_offset_rad,
+            centre_r: Point3::from(CUBOID_CENTRE_R),
+        }
+    }
+
     /// Drives the grid and measures every point on the simulated lab (points in
     /// parallel, each with its own random stream, so the result does not depend on the
     /// thread count).
-    pub fn run(&self, ctx: &Context, lab: &Lab) -> Result<GridRun> {
+    pub fn run(&self, ctx: &Context, lab: &CalibratedTracker) -> Result<GridRun> {
         self.run_on(ctx, Optics::Sim(lab))
     }
 
-    /// Drives the grid and measures every point on `optics` and the robot that goes with
-    /// them ([`Arm::of`]): each point a set-point, a wait until the robot stands still,
-    /// `frames_per_point` tracker frames under the one-marker rule.
+    /// Drives the grid and measures every point on `optics` (navtwin-lab's procedure),
+    /// commanding with the caliper length `robot.apparatus_nominal_mm`.
     pub fn run_on(&self, ctx: &Context, optics: Optics) -> Result<GridRun> {
         let p = &ctx.scenario.params;
-        let mut rng = stage_rng(ctx.seed, "grid/order");
-        let points = visiting_order(
-            ctx.size.pick(self.counts, self.counts_ci),
-            self.cuboid_mm,
-            ctx.size.pick(self.subvolumes, self.subvolumes_ci),
-            &mut rng,
-        )?;
-        let centre = Point3::from(CUBOID_CENTRE_R);
-        let targets: Vec<Point3<f64>> = points.iter().map(|g| at(&centre, g)).collect();
-        let a = self.angle_offset_rad;
-        let orientations: Vec<Rotation3<f64>> = points
-            .iter()
-            .map(|_| {
-                let mut s = || if rng.random::<bool>() { a } else { -a };
-                let (rz, ry, rx) = (s(), s(), s());
-                RobotCell::base_orientation() * Rotation3::from_euler_angles(rx, ry, rz)
-            })
-            .collect();
-        let arm = Arm::of(optics, &p.robot, stage_rng(ctx.seed, "grid/robot"))?;
-        optics.perform(&Step {
-            instruction: "Mount the apparatus (one sphere on its rod) on the flange and clear \
-                          the volume of every other marker"
-                .into(),
-            act: Act::OnFlange {
-                spheres_f: vec![Point3::new(0.0, 0.0, p.robot.apparatus_true_mm)],
-                radius_mm: APPARATUS_SPHERE_RADIUS_MM,
-            },
-        })?;
         let frames = ctx
             .size
             .pick(p.sampling.frames_per_point, p.sampling.frames_per_point_ci);
-        let place =
-            |i: usize| arm.place(&targets[i], &orientations[i], p.robot.apparatus_nominal_mm);
-        let measure = |i: usize, v: &Placed| {
-            optics.measure_single_marker(
-                v,
-                APPARATUS_SPHERE_RADIUS_MM,
-                frames,
-                ctx.seed,
-                &format!("grid/point/{i}"),
-            )
-        };
-        // The sim reaches every point at once (its noise drawn in visiting order), then
-        // measures them in parallel; live, each point is reached, then measured.
-        let (visits, samples): (Vec<Placed>, Vec<_>) = if optics.parallel() {
-            let visits = (0..targets.len()).map(place).collect::<Result<Vec<_>>>()?;
-            let samples = optics.for_each(visits.len(), |i| measure(i, &visits[i]))?;
-            (visits, samples)
-        } else {
-            (0..targets.len())
-                .map(|i| {
-                    let v = place(i)?;
-                    Ok((v, measure(i, &v)?))
-                })
-                .collect::<Result<Vec<_>>>()?
-                .into_iter()
-                .unzip()
-        };
-        let kept_fraction =
-            samples.iter().map(|s| s.n as f64).sum::<f64>() / (samples.len() * frames) as f64;
-        Ok(GridRun {
-            points,
-            visits,
-            measured_k: samples.iter().map(|s| s.mean).collect(),
-            kept_fraction,
-        })
+        Ok(self.at_size(ctx.size).drive(
+            optics,
+            &p.robot,
+            p.robot.apparatus_nominal_mm,
+            frames,
+            ctx.seed,
+        )?)
     }
-}
-
-/// K_T_R from measured (K) and assumed (R) sphere centres.
-pub fn register_k_r(measured_k: &[Point3<f64>], assumed_r: &[Point3<f64>]) -> Result<Registration> {
-    Ok(register(measured_k, assumed_r)?)
 }
 
 /// The error heatmaps of a grid: the residual averaged over z (x × y) and over y (x × z).
@@ -244,7 +180,7 @@ impl RobotRegistration {
 
     /// One trial on the simulated lab: drive, measure, register.
     pub fn run(&self, ctx: &Context) -> Result<Outcome> {
-        let lab = Lab::new(
+        let lab = CalibratedTracker::new(
             &ctx.scenario.params,
             ctx.scenario.params.calibration,
             ctx.seed,
@@ -257,8 +193,8 @@ impl RobotRegistration {
         let run = self.grid.run_on(ctx, optics)?;
         let assumed: Vec<Point3<f64>> = run.visits.iter().map(|v| v.intended_r).collect();
         let reg = register_k_r(&run.measured_k, &assumed)?;
-        crate::recording::registration_grid(&run.measured_k, &reg.residuals);
-        crate::recording::scalar("robot/fre_mm", reg.fre_rms);
+        navtwin_lab::rerun_log::registration_grid(&run.measured_k, &reg.residuals);
+        navtwin_lab::rerun_log::scalar("robot/fre_mm", reg.fre_rms);
         let mut out = Outcome::default();
         out.metric("robot_fre_mm", reg.fre_rms);
         out.metric(

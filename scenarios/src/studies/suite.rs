@@ -6,7 +6,7 @@ use super::Context;
 use crate::error::{Result, ScenarioError};
 use crate::outcome::Outcome;
 use crate::schema::Scenario;
-use crate::seeds::stage_seed;
+use navtwin_lab::seeds::stage_seed;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -39,7 +39,7 @@ impl Suite {
                         "a suite cannot contain a suite",
                     ));
                 }
-                s.file.devices.require_sim()?;
+                s.devices.require_sim()?;
                 Ok(s)
             })
             .collect()

@@ -7,10 +7,10 @@
 use super::Context;
 use crate::error::{Result, ScenarioError};
 use crate::outcome::{Outcome, num};
-use crate::params::{merge_tables, read_table};
+use navtwin_lab::params::{merge_tables, read_table};
 use crate::plots::{Plot, Series, Style};
 use crate::schema::Scenario;
-use crate::seeds::stage_seed;
+use navtwin_lab::seeds::stage_seed;
 use crate::stats::Summary;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -92,7 +92,7 @@ impl Variants {
                 "must be a single study",
             ));
         }
-        s.file.devices.require_sim()?;
+        s.devices.require_sim()?;
         Ok(s)
     }
 

@@ -6,11 +6,12 @@
 
 use super::Context;
 use crate::error::{Result, ScenarioError};
-use crate::grid::{at, visiting_order};
-use crate::lab::Lab;
+use navtwin_lab::LabError;
+use navtwin_lab::grid::{at, visiting_order};
+use navtwin_lab::calibrated_tracker::CalibratedTracker;
 use crate::outcome::{Outcome, nums};
-use crate::robot_cell::APPARATUS_SPHERE_RADIUS_MM;
-use crate::seeds::stage_rng;
+use navtwin_lab::robot_cell::APPARATUS_SPHERE_RADIUS_MM;
+use navtwin_lab::seeds::stage_rng;
 use nalgebra::Point3;
 use navtwin_core::register;
 use rayon::prelude::*;
@@ -43,11 +44,11 @@ impl WandCalibration {
     /// One trial.
     pub fn run(&self, ctx: &Context) -> Result<Outcome> {
         let p = &ctx.scenario.params;
-        let lab = Lab::new(p, p.calibration, ctx.seed)?;
+        let lab = CalibratedTracker::new(p, p.calibration, ctx.seed)?;
         let cal = lab
             .calibration
             .as_ref()
-            .ok_or_else(|| ScenarioError::Sim("wanding produced no calibration".into()))?;
+            .ok_or_else(|| LabError::procedure("wand calibration", "wanding produced no calibration"))?;
         let mut out = Outcome::default();
         out.metric("wand_reprojection_rms_px", cal.reprojection_rms_px);
         for (i, r) in cal.reports.iter().enumerate() {

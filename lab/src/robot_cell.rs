@@ -6,8 +6,7 @@
 //! the robot base stands on the far side of the volume from the cameras. The apparatus rod
 //! runs along the flange's z axis; at the base orientation the flange points straight down.
 
-use crate::error::{Result, ScenarioError};
-use crate::lab::sim;
+use crate::error::{LabError, Result};
 use nalgebra::{Point3, Rotation3, Vector3};
 use navtwin_core::{CartesianTarget, Joints, Pose};
 use navtwin_sim::geometric_errors::GeometricErrorParams;
@@ -50,8 +49,8 @@ pub struct Visit {
 impl RobotCell {
     /// The lab's cell (see the module docs).
     pub fn lab() -> Result<Self> {
-        let kr6 = Kr6::load().map_err(sim)?;
-        let ik = Kr6Ik::new(&kr6).map_err(sim)?;
+        let kr6 = Kr6::load()?;
+        let ik = Kr6Ik::new(&kr6)?;
         let c = Vector3::from(CUBOID_CENTRE_R);
         Ok(Self {
             as_built: kr6.clone(),
@@ -73,8 +72,13 @@ impl RobotCell {
     pub fn lab_as_built(geometric: &GeometricErrorParams, seed: u64) -> Result<Self> {
         let mut cell = Self::lab()?;
         let mut rng = crate::seeds::stage_rng(seed, "robot/as_built");
-        cell.as_built = geometric.as_built(&cell.kr6, &mut rng).map_err(sim)?;
+        cell.as_built = geometric.as_built(&cell.kr6, &mut rng)?;
         Ok(cell)
+    }
+
+    /// The robot as built: where the flange really goes for given joints.
+    pub fn as_built(&self) -> &Kr6 {
+        &self.as_built
     }
 
     /// Forward kinematics `R_T_F` of the model.
@@ -106,7 +110,10 @@ impl RobotCell {
         let sol = self
             .ik
             .choose(&self.kr6, &target, current)
-            .map_err(|e| ScenarioError::Sim(format!("robot refused {r_t_f:?}: {e}")))?;
+            .map_err(|source| LabError::Unreachable {
+                target: format!("{r_t_f:?}"),
+                source,
+            })?;
         let reached = self.as_built.fk(&sol.joints);
         let noise = Vector3::from_fn(|_, _| {
             let z: f64 = StandardNormal.sample(rng);
@@ -139,7 +146,7 @@ impl RobotCell {
     ) -> Result<Visit> {
         let r_t_f = Self::flange_for(point_r, rotation, nominal_mm);
         let (joints, reached) = self.reach(&r_t_f, q, repeatability_mm, rng)?;
-        crate::recording::robot_joints(&self.kr6, &self.w_t_r, &joints);
+        crate::rerun_log::robot_joints(&self.kr6, &self.w_t_r, &joints);
         *q = joints;
         let actual_r = reached.transform_point(&Point3::new(0.0, 0.0, true_mm));
         Ok(Visit {

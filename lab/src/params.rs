@@ -4,7 +4,7 @@
 //! Each field is a physical quantity of the lab with its unit in the name; the file
 //! documents where each value comes from. There is no per-experiment fudge factor.
 
-use crate::error::{Result, ScenarioError};
+use crate::error::{LabError, Result};
 use navtwin_sim::geometric_errors::GeometricErrorParams;
 use navtwin_sim::lens_residual::LensResidualParams;
 use navtwin_sim::rig::RigLayout;
@@ -56,7 +56,8 @@ pub struct PointerParams {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MockupParams {
-    /// Machining tolerance of each fiducial, per axis (mm, taken as 1σ).
+    /// Machining tolerance of each fiducial, per axis (mm): a bound, each coordinate drawn
+    /// uniform in ±tolerance (a machining tolerance is a band, not a spread).
     pub cnc_tolerance_mm: f64,
 }
 
@@ -64,7 +65,8 @@ pub struct MockupParams {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RobotParams {
-    /// Pose repeatability, per axis (mm, taken as 1σ).
+    /// Pose repeatability, per axis (mm, taken as 1σ of a Gaussian: the sim's controller and
+    /// the robot cell draw it so).
     pub repeatability_mm: f64,
     /// Apparatus length the scripts assume (caliper, mm).
     pub apparatus_nominal_mm: f64,
@@ -108,7 +110,7 @@ pub struct ErrorParams {
     /// The tracker's calibration: `wand` (default), or `perfect` to switch the calibration
     /// error off (error budget).
     #[serde(default)]
-    pub calibration: crate::lab::CalibrationState,
+    pub calibration: crate::calibrated_tracker::CalibrationState,
     /// The simulated tracker: frame rate, latency, drops, blob centroid noise,
     /// reconstruction and labelling tolerances (navtwin-sim's own settings).
     pub tracker: TrackerParams,
@@ -149,9 +151,9 @@ pub fn merge_tables(base: &mut toml::Table, over: &toml::Table) {
 
 /// Reads a TOML file into a table.
 pub fn read_table(path: &Path) -> Result<toml::Table> {
-    let text = std::fs::read_to_string(path).map_err(|e| ScenarioError::io(path, e))?;
+    let text = std::fs::read_to_string(path).map_err(|e| LabError::io(path, e))?;
     text.parse::<toml::Table>()
-        .map_err(|e| ScenarioError::Parse {
+        .map_err(|e| LabError::Parse {
             path: path.to_owned(),
             message: e.to_string(),
         })
@@ -165,7 +167,7 @@ impl ErrorParams {
         let params: ErrorParams =
             toml::Value::Table(table)
                 .try_into()
-                .map_err(|e: toml::de::Error| ScenarioError::Parse {
+                .map_err(|e: toml::de::Error| LabError::Parse {
                     path: path.to_owned(),
                     message: e.to_string(),
                 })?;
@@ -177,11 +179,11 @@ impl ErrorParams {
     pub fn validate(&self) -> Result<()> {
         self.tracker
             .validate()
-            .map_err(|e| ScenarioError::invalid("tracker", e.to_string()))?;
+            .map_err(|e| LabError::invalid("tracker", e.to_string()))?;
         self.lenses
             .residual
             .validate()
-            .map_err(|e| ScenarioError::invalid("lenses.residual", e.to_string()))?;
+            .map_err(|e| LabError::invalid("lenses.residual", e.to_string()))?;
         let non_negative = [
             ("hand.tremor_mm", self.hand.tremor_mm),
             ("hand.tremor_hz", self.hand.tremor_hz),
@@ -193,7 +195,7 @@ impl ErrorParams {
         ];
         for (what, v) in non_negative {
             if !(v.is_finite() && v >= 0.0) {
-                return Err(ScenarioError::invalid(what, format!("{v} is not ≥ 0")));
+                return Err(LabError::invalid(what, format!("{v} is not ≥ 0")));
             }
         }
         let positive = [
@@ -205,14 +207,14 @@ impl ErrorParams {
         ];
         for (what, v) in positive {
             if !(v.is_finite() && v > 0.0) {
-                return Err(ScenarioError::invalid(what, format!("{v} is not > 0")));
+                return Err(LabError::invalid(what, format!("{v} is not > 0")));
             }
         }
         if self.sampling.frames_per_point == 0
             || self.sampling.frames_per_point_ci == 0
             || self.wand.samples == 0
         {
-            return Err(ScenarioError::invalid(
+            return Err(LabError::invalid(
                 "sampling.frames_per_point(_ci)",
                 "must be at least 1",
             ));
@@ -224,7 +226,7 @@ impl ErrorParams {
             .chain(&self.broken_calibration.translation_mm)
             .all(|v| v.is_finite());
         if !finite {
-            return Err(ScenarioError::invalid(
+            return Err(LabError::invalid(
                 "broken_calibration",
                 "non-finite value",
             ));

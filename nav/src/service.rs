@@ -11,7 +11,7 @@
 //! Safety: a target goes to the robot only when (1) this step got a tracker frame and the
 //! reference pose used is at most `fresh_tracking_ms` older than it (tracker clock), (2) the
 //! calibration chain is complete and its `Mi_T_M` rests on a passed tracker-calibration
-//! [`Verification`] (mock-up FRE/TRE within the band, thesis §6.5), (3) the KR6 model reaches
+//! [`navtwin_core::Verification`] (mock-up FRE/TRE within the band, thesis §6.5), (3) the KR6 model reaches
 //! the pose from the current joints, and (4) the robot and Slicer links answered this step.
 //! Otherwise the target is refused and Slicer gets a STATUS saying why. A target arriving
 //! while the robot moves waits, the newest replacing older ones, and goes when the robot is
@@ -23,8 +23,11 @@
 //! until the robot acknowledges it. The interrupted target is never re-sent: after the stop,
 //! Slicer is told that a new `Target` is needed (no duplicated motion).
 
-use super::config::{MotionKind, NavigationConfig, SafetyConfig};
-use super::verification::Verification;
+use crate::config::{MotionKind, NavigationConfig, SafetyConfig};
+use crate::error::LiveError;
+use navtwin_core::{CalibrationSet, CoreError, Unverified};
+use navtwin_sim::ik::IkError;
+use thiserror::Error;
 use nalgebra::Vector3;
 use navtwin_core::{
     CartesianTarget, DeviceError, Joints, MotionCommand, NavigationChain, Pose, Robot, RobotState,
@@ -34,51 +37,10 @@ use navtwin_devices::calibration_files::{ThesisCalibration, write_calibration};
 use navtwin_devices::openigtlink::{names, status_code};
 use std::path::PathBuf;
 
-/// The three calibrations of the thesis' node and the verification `Mi_T_M` rests on; `None`
-/// while unknown.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct Calibration {
-    /// `R_T_K` (`environment_calib_trans.csv`).
-    pub r_t_k: Option<Pose>,
-    /// `Mi_T_M` (`reference_calib_trans.csv`, Slicer's `RefCalib`).
-    pub mi_t_m: Option<Pose>,
-    /// `I_T_U` (`stylus_calib_trans.csv`, Slicer's `StyCalib`).
-    pub i_t_u: Option<Pose>,
-    /// The tracker-calibration verification (`verification.toml`); without a passed one
-    /// `Mi_T_M` is not used for motion.
-    pub verification: Option<Verification>,
-}
-
-impl Calibration {
-    /// The missing links of the navigation chain, named with their files.
-    pub fn missing(&self) -> Vec<&'static str> {
-        let mut m = Vec::new();
-        if self.r_t_k.is_none() {
-            m.push("R_T_K (environment_calib_trans.csv)");
-        }
-        if self.mi_t_m.is_none() {
-            m.push("Mi_T_M (RefCalib, reference_calib_trans.csv)");
-        }
-        m
-    }
-
-    /// `Ok` when `Mi_T_M` may drive the robot: a verification passed within `limits`.
-    pub fn verified(
-        &self,
-        limits: &super::verification::VerificationThresholds,
-    ) -> Result<(), String> {
-        let v = self.verification.as_ref().ok_or(
-            "Mi_T_M unverified: no tracker-calibration verification (mock-up FRE/TRE check, verification.toml)",
-        )?;
-        v.check(limits)
-            .map_err(|e| format!("Mi_T_M unverified: {e}"))
-    }
-}
-
 /// Checks that the robot can take a flange pose from its current joints.
 pub trait Reachability: Send {
-    /// `Err(reason)` when the pose is out of reach or out of the joint limits.
-    fn check(&self, target: &CartesianTarget, current: &Joints) -> Result<(), String>;
+    /// `Err(why)` when the pose is out of reach or out of the joint limits.
+    fn check(&self, target: &CartesianTarget, current: &Joints) -> Result<(), IkError>;
 }
 
 /// The KR6 R900 sixx's kinematic model (navtwin-sim's URDF and analytic IK) as the check.
@@ -89,20 +51,44 @@ pub struct Kr6Reach {
 
 impl Kr6Reach {
     /// Loads the model.
-    pub fn load() -> Result<Self, String> {
-        let kr6 = navtwin_sim::kr6::Kr6::load().map_err(|e| e.to_string())?;
-        let ik = navtwin_sim::ik::Kr6Ik::new(&kr6).map_err(|e| e.to_string())?;
+    pub fn load() -> Result<Self, LiveError> {
+        let kr6 = navtwin_sim::kr6::Kr6::load()?;
+        let ik = navtwin_sim::ik::Kr6Ik::new(&kr6)?;
         Ok(Self { kr6, ik })
     }
 }
 
 impl Reachability for Kr6Reach {
-    fn check(&self, target: &CartesianTarget, current: &Joints) -> Result<(), String> {
-        self.ik
-            .choose(&self.kr6, target, current)
-            .map(|_| ())
-            .map_err(|e| e.to_string())
+    fn check(&self, target: &CartesianTarget, current: &Joints) -> Result<(), IkError> {
+        self.ik.choose(&self.kr6, target, current).map(|_| ())
     }
+}
+
+/// Why a target is refused (sent to Slicer as STATUS 13, not ready).
+#[derive(Debug, Clone, PartialEq, Error)]
+#[non_exhaustive]
+pub enum Refusal {
+    /// A link of the calibration chain is unknown.
+    #[error("calibration chain incomplete: {}", missing.join(", "))]
+    ChainIncomplete {
+        /// The missing links, named with their files.
+        missing: Vec<&'static str>,
+    },
+    /// `Mi_T_M` has no passed verification within the service's band.
+    #[error(transparent)]
+    Unverified(#[from] Unverified),
+    /// The mock-up marker Mi was never tracked.
+    #[error("reference body never tracked")]
+    ReferenceNeverTracked,
+    /// The chain's poses do not compose (a degenerate pose).
+    #[error("navigation chain: {0}")]
+    Chain(#[from] CoreError),
+    /// The robot's joints are not known yet.
+    #[error("robot state unknown")]
+    RobotStateUnknown,
+    /// The KR6 cannot take the flange pose.
+    #[error("target out of reach: {0}")]
+    OutOfReach(#[from] IkError),
 }
 
 /// What the service needs besides the devices.
@@ -183,7 +169,7 @@ pub struct NavigationService {
     robot: Box<dyn Robot + Send>,
     slicer: Option<Box<dyn SlicerLink + Send>>,
     reach: Box<dyn Reachability>,
-    calibration: Calibration,
+    calibration: CalibrationSet,
     settings: ServiceSettings,
     f_t_tool: Pose,
     /// Last valid K_T_Mi and its tracker timestamp (s).
@@ -228,7 +214,7 @@ impl NavigationService {
         robot: Box<dyn Robot + Send>,
         slicer: Option<Box<dyn SlicerLink + Send>>,
         reach: Box<dyn Reachability>,
-        calibration: Calibration,
+        calibration: CalibrationSet,
         settings: ServiceSettings,
     ) -> Self {
         let f_t_tool =
@@ -253,7 +239,7 @@ impl NavigationService {
     }
 
     /// The calibration in use.
-    pub fn calibration(&self) -> &Calibration {
+    pub fn calibration(&self) -> &CalibrationSet {
         &self.calibration
     }
 
@@ -514,21 +500,17 @@ impl NavigationService {
     }
 
     /// The flange command for a target, or why it is refused.
-    pub fn command_for(&self, m_t_target: &Pose) -> Result<MotionCommand, String> {
+    pub fn command_for(&self, m_t_target: &Pose) -> Result<MotionCommand, Refusal> {
         let (Some(r_t_k), Some(mi_t_m)) = (self.calibration.r_t_k, self.calibration.mi_t_m) else {
-            return Err(format!(
-                "calibration chain incomplete: {}",
-                self.calibration.missing().join(", ")
-            ));
+            return Err(Refusal::ChainIncomplete {
+                missing: self.calibration.missing(),
+            });
         };
         self.calibration
             .verified(&self.settings.safety.verification_limits())?;
-        let (k_t_mi, _) = self.reference.ok_or("reference body never tracked")?;
-        let chain = NavigationChain::new(r_t_k.inverse(), k_t_mi, mi_t_m, self.f_t_tool)
-            .map_err(|e| e.to_string())?;
-        let r_t_f = chain
-            .flange_command(m_t_target)
-            .map_err(|e| e.to_string())?;
+        let (k_t_mi, _) = self.reference.ok_or(Refusal::ReferenceNeverTracked)?;
+        let chain = NavigationChain::new(r_t_k.inverse(), k_t_mi, mi_t_m, self.f_t_tool)?;
+        let r_t_f = chain.flange_command(m_t_target)?;
         let target = CartesianTarget {
             r_t_f,
             status: None,
@@ -537,10 +519,8 @@ impl NavigationService {
         let current = self
             .robot_state
             .map(|s| s.joints)
-            .ok_or("robot state unknown")?;
-        self.reach
-            .check(&target, &current)
-            .map_err(|e| format!("target out of reach: {e}"))?;
+            .ok_or(Refusal::RobotStateUnknown)?;
+        self.reach.check(&target, &current)?;
         Ok(match self.settings.navigation.motion {
             MotionKind::Ptp => MotionCommand::Ptp(target),
             MotionKind::Lin => MotionCommand::Lin(target),
@@ -574,6 +554,7 @@ impl NavigationService {
                 report.command = Some(issued);
             }
             Err(why) => {
+                let why = why.to_string();
                 self.status(report, STATUS_NOT_READY, why.clone());
                 report.refused = Some(why);
             }
@@ -585,7 +566,7 @@ fn save(path: Option<&PathBuf>, which: ThesisCalibration, pose: &Pose) {
     if let Some(p) = path
         && let Err(e) = write_calibration(p, pose)
     {
-        eprintln!("navtwin live: {} not saved: {e}", which.file_name());
+        tracing::warn!(file = which.file_name(), error = %e, "calibration not saved");
     }
 }
 

@@ -12,9 +12,9 @@
 //! [`KukaRobot`]: navtwin_devices::kukavarproxy::KukaRobot
 //! [`IgtlSlicerLink`]: navtwin_devices::openigtlink::IgtlSlicerLink
 
-use super::error::{LiveError, Result};
-use super::service::{
-    Calibration, IssuedCommand, Kr6Reach, NavigationService, ServiceSettings, StepReport,
+use crate::error::{LiveError, Result};
+use crate::service::{
+    IssuedCommand, Kr6Reach, NavigationService, ServiceSettings, StepReport,
 };
 use nalgebra::Point3;
 use navtwin_core::{
@@ -287,11 +287,11 @@ pub struct Replayed {
 /// of the live session), at the live tracker's frame rate.
 pub fn replay(
     feed: Feed,
-    calibration: Calibration,
+    calibration: navtwin_core::CalibrationSet,
     settings: ServiceSettings,
     rate_hz: f64,
 ) -> Result<Replayed> {
-    let reach = Kr6Reach::load().map_err(LiveError::Sim)?;
+    let reach = Kr6Reach::load()?;
     let settings = ServiceSettings {
         reference_file: None,
         stylus_file: None,

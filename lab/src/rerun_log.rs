@@ -16,7 +16,7 @@
 //! parallel are laid end to end in the order they finish, so their order in the recording
 //! may differ from run to run (the results do not). The world is W, the sim's ground truth.
 
-use crate::error::{Result, ScenarioError};
+use crate::error::{LabError, Result};
 use nalgebra::Point3;
 use navtwin_core::{Joints, Pose, TrackerFrame};
 use navtwin_sim::kr6::{Kr6, Primitive};
@@ -74,7 +74,7 @@ impl Recording {
         if options.every_nth_frame == 1 {
             options.every_nth_frame = RUN_VIZ_EVERY;
         }
-        let viz = Viz::new(name, &options).map_err(viz_error)?;
+        let viz = Viz::new(name, &options)?;
         Ok(Some(Arc::new(Self {
             state: Mutex::new(State {
                 viz,
@@ -91,30 +91,30 @@ impl Recording {
 
     /// Runs `f` (trial 0) on a dedicated rayon pool as wide as the current one, every thread
     /// of which logs to this recording; then flushes it and reports the first logging error.
-    pub fn run<T: Send>(self: &Arc<Self>, f: impl FnOnce() -> Result<T> + Send) -> Result<T> {
+    #[cfg(feature = "parallel")]
+    pub fn run<T: Send, E: From<LabError> + Send>(
+        self: &Arc<Self>,
+        f: impl FnOnce() -> std::result::Result<T, E> + Send,
+    ) -> std::result::Result<T, E> {
         let me = Arc::clone(self);
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(rayon::current_num_threads())
             .thread_name(|i| format!("navtwin-recorded-{i}"))
             .start_handler(move |_| CURRENT.with(|c| *c.borrow_mut() = Some(Arc::clone(&me))))
             .build()
-            .map_err(|e| ScenarioError::Sim(format!("recording thread pool: {e}")))?;
+            .map_err(|e| LabError::procedure("recording thread pool", e.to_string()))?;
         let out = pool.install(f);
         drop(pool);
         let mut state = self
             .state
             .lock()
-            .map_err(|_| ScenarioError::Sim("recording: a logging thread panicked".into()))?;
+            .map_err(|_| LabError::procedure("recording", "a logging thread panicked"))?;
         if let Some(e) = state.error.take() {
-            return Err(viz_error(e));
+            return Err(LabError::from(e).into());
         }
-        state.viz.flush().map_err(viz_error)?;
+        state.viz.flush().map_err(LabError::from)?;
         out
     }
-}
-
-fn viz_error(e: navtwin_viz::VizError) -> ScenarioError {
-    ScenarioError::invalid("--rrd", e.to_string())
 }
 
 /// Runs `f` on the current thread's recording, if any; keeps the first error for

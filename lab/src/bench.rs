@@ -1,4 +1,4 @@
-//! The devices a study's procedures run on, chosen by the scenario's `[devices]` alone: the
+//! The bench a procedure runs on, chosen by the device set ([`crate::device_set`]) alone: the
 //! simulated lab, or a live tracker (Motive over NatNet) and robot (KukaVarProxy) reached
 //! through core's [`Tracker`] and [`Robot`] traits, with an [`Operator`] doing the hand-held
 //! steps.
@@ -10,26 +10,22 @@
 //! or the robot moved are dropped, and the tracker is sampled; points run one after
 //! another, in the procedure's order.
 
-use crate::error::{Result, ScenarioError};
-use crate::lab::Lab;
+use crate::calibrated_tracker::CalibratedTracker;
+use crate::device_set::{DeviceSet, OperatorConfig};
+use crate::error::{LabError, Result};
 use crate::params::RobotParams;
 use crate::procedures;
 use crate::robot_cell::{RobotCell, Visit};
 use crate::scenes::ToolScene;
-use crate::schema::{Devices, OperatorMode, RobotDevice, TrackerDevice};
 use nalgebra::{Point3, Rotation3};
-use navtwin_core::sampling::{PointSample, summarize};
+use navtwin_core::sampling::PointSample;
 use navtwin_core::{
     CartesianTarget, DeviceError, Joints, MotionCommand, Pose, Robot, RobotState, Tracker,
     TrackerFrame,
 };
-use navtwin_devices::kukavarproxy::{ClientConfig, KukaRobot, KukaRobotConfig};
-use navtwin_devices::natnet::{COMMAND_PORT, DATA_PORT, NatNetConfig, NatNetTracker};
 use navtwin_sim::rigid_body::RigidBodyDef;
 use rand::rngs::StdRng;
-use rayon::prelude::*;
 use std::io::BufRead;
-use std::net::{Ipv4Addr, SocketAddrV4};
 use std::sync::{Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
@@ -91,10 +87,10 @@ impl Operator for Prompt {
         let n = std::io::stdin()
             .lock()
             .read_line(&mut line)
-            .map_err(|e| ScenarioError::Live(format!("operator prompt: {e}")))?;
+            .map_err(|e| LabError::Operator(format!("prompt: {e}")))?;
         if n == 0 {
-            return Err(ScenarioError::Live(
-                "operator prompt: standard input closed (use a timed operator)".into(),
+            return Err(LabError::Operator(
+                "standard input closed (use a timed operator)".into(),
             ));
         }
         Ok(())
@@ -117,10 +113,10 @@ impl Operator for Timed {
 }
 
 /// The operator a scenario's `[devices] operator` names.
-pub fn operator_of(mode: &OperatorMode) -> Box<dyn Operator> {
+pub fn operator_of(mode: &OperatorConfig) -> Box<dyn Operator> {
     match mode {
-        OperatorMode::Prompt => Box::new(Prompt),
-        OperatorMode::Timed { dwell_s } => Box::new(Timed { dwell_s: *dwell_s }),
+        OperatorConfig::Prompt => Box::new(Prompt),
+        OperatorConfig::Timed { dwell_s } => Box::new(Timed { dwell_s: *dwell_s }),
     }
 }
 
@@ -128,34 +124,12 @@ fn lock<T: ?Sized>(m: &Mutex<T>) -> MutexGuard<'_, T> {
     m.lock().unwrap_or_else(|p| p.into_inner())
 }
 
-fn device(what: &'static str) -> impl Fn(DeviceError) -> ScenarioError {
-    move |e| ScenarioError::Live(format!("{what}: {e}"))
-}
 
 /// The live devices of a run: the tracker, the robot (if any) and the operator.
 pub struct LiveDevices {
     tracker: Mutex<Box<dyn Tracker + Send>>,
     robot: Option<Mutex<Box<dyn Robot + Send>>>,
     operator: Mutex<Box<dyn Operator>>,
-}
-
-fn v4(s: &str, default_port: u16, what: &str) -> Result<SocketAddrV4> {
-    s.parse::<SocketAddrV4>()
-        .or_else(|_| {
-            s.parse::<Ipv4Addr>()
-                .map(|ip| SocketAddrV4::new(ip, default_port))
-        })
-        .map_err(|_| ScenarioError::invalid(what, format!("{s:?} is not an IPv4 address[:port]")))
-}
-
-fn host_port(s: &str) -> Result<(String, u16)> {
-    let (host, port) = s
-        .rsplit_once(':')
-        .ok_or_else(|| ScenarioError::invalid("kukavarproxy.address", "needs host:port"))?;
-    let port = port
-        .parse()
-        .map_err(|_| ScenarioError::invalid("kukavarproxy.address", format!("port {port:?}")))?;
-    Ok((host.to_owned(), port))
 }
 
 impl LiveDevices {
@@ -172,58 +146,14 @@ impl LiveDevices {
         }
     }
 
-    /// Opens the live devices `[devices]` names (the NatNet client, the KukaVarProxy
-    /// adapter; both connect at their first request). `None` when the tracker is simulated.
-    pub fn open(devices: &Devices, operator: Box<dyn Operator>) -> Result<Option<Self>> {
-        devices.check_combination()?;
-        let TrackerDevice::Natnet {
-            server,
-            local,
-            multicast,
-            frame_rate_hz,
-            timeout_ms,
-        } = &devices.tracker
-        else {
+    /// Opens the live devices of `devices` (both connect at their first request); `None`
+    /// when the tracker is simulated.
+    pub fn open(devices: &DeviceSet, operator: Box<dyn Operator>) -> Result<Option<Self>> {
+        devices.refuse_live_robot_with_sim_tracker()?;
+        let Some(tracker) = devices.tracker.open(None) else {
             return Ok(None);
         };
-        let server = v4(server, COMMAND_PORT, "natnet.server")?;
-        let local = v4(local, DATA_PORT, "natnet.local")?;
-        let multicast_group = multicast
-            .as_deref()
-            .map(|g| {
-                g.parse::<Ipv4Addr>()
-                    .ok()
-                    .filter(Ipv4Addr::is_multicast)
-                    .ok_or_else(|| {
-                        ScenarioError::invalid("natnet.multicast", format!("{g:?} is not a group"))
-                    })
-            })
-            .transpose()?;
-        let tracker = NatNetTracker::new(NatNetConfig {
-            server_address: *server.ip(),
-            command_port: server.port(),
-            data_port: local.port(),
-            local_address: *local.ip(),
-            multicast_group,
-            timeout: Duration::from_millis(*timeout_ms),
-            frame_rate_hz: *frame_rate_hz,
-            ..NatNetConfig::default()
-        });
-        let robot = match &devices.robot {
-            RobotDevice::Sim => None,
-            RobotDevice::Kukavarproxy { address } => {
-                let (host, port) = host_port(address)?;
-                Some(Box::new(KukaRobot::new(KukaRobotConfig {
-                    client: ClientConfig {
-                        host,
-                        port,
-                        ..ClientConfig::default()
-                    },
-                    ..KukaRobotConfig::default()
-                })) as Box<dyn Robot + Send>)
-            }
-        };
-        Ok(Some(Self::new(Box::new(tracker), robot, operator)))
+        Ok(Some(Self::new(tracker, devices.robot.open(None), operator)))
     }
 
     /// Has the operator do `step`.
@@ -238,14 +168,15 @@ impl LiveDevices {
         let deadline = Instant::now() + DRAIN_TIMEOUT;
         while Instant::now() < deadline {
             let asked = Instant::now();
-            tracker.next_frame().map_err(device("tracker"))?;
+            tracker.next_frame().map_err(LabError::device("tracker"))?;
             if asked.elapsed() >= half_period {
                 return Ok(());
             }
         }
-        Err(ScenarioError::Live(format!(
-            "tracker: frames kept arriving faster than its rate for {DRAIN_TIMEOUT:?}"
-        )))
+        Err(LabError::procedure(
+            "tracker",
+            format!("frames kept arriving faster than its rate for {DRAIN_TIMEOUT:?}"),
+        ))
     }
 
     /// `frames` consecutive tracker frames from now on (older queued frames dropped).
@@ -253,18 +184,18 @@ impl LiveDevices {
         let mut tracker = lock(&self.tracker);
         Self::drain(tracker.as_mut())?;
         (0..frames)
-            .map(|_| tracker.next_frame().map_err(device("tracker")))
+            .map(|_| tracker.next_frame().map_err(LabError::device("tracker")))
             .collect()
     }
 
     /// Runs a motion to its end and returns where the robot stands.
     pub fn move_robot(&self, cmd: &MotionCommand) -> Result<RobotState> {
         let robot = self.robot.as_ref().ok_or_else(|| {
-            ScenarioError::Live("this procedure needs a robot: set [devices] robot".into())
+            LabError::procedure("robot", "this procedure needs a robot: set [robot] kind")
         })?;
         let mut robot = lock(robot);
-        robot.command(cmd).map_err(device("robot"))?;
-        robot.wait_idle(MOTION_TIMEOUT_S).map_err(device("robot"))
+        robot.command(cmd).map_err(LabError::device("robot"))?;
+        robot.wait_idle(MOTION_TIMEOUT_S).map_err(LabError::device("robot"))
     }
 
     /// True when a robot is connected.
@@ -277,7 +208,7 @@ impl LiveDevices {
 #[derive(Clone, Copy)]
 pub enum Optics<'a> {
     /// The simulated tracker of a trial.
-    Sim(&'a Lab),
+    Sim(&'a CalibratedTracker),
     /// The live tracker and the operator.
     Live(&'a LiveDevices),
 }
@@ -321,7 +252,7 @@ impl Optics<'_> {
             Optics::Live(live) => {
                 live.perform(step)?;
                 let rec = live.record(frames)?;
-                crate::recording::tracker_frames(&rec);
+                crate::rerun_log::tracker_frames(&rec);
                 Ok(rec)
             }
         }
@@ -350,9 +281,10 @@ impl Optics<'_> {
                     .filter_map(|f| f.body(name))
                     .find(|b| b.tracking_valid && b.markers.len() >= 3)
                     .ok_or_else(|| {
-                        ScenarioError::Live(format!(
-                            "rigid body {name:?} not tracked in 100 frames: define it in Motive"
-                        ))
+                        LabError::procedure(
+                            name,
+                            "not tracked in 100 frames: define the rigid body in Motive",
+                        )
                     })?;
                 let body_t_k = b.pose.inverse();
                 Ok(RigidBodyDef {
@@ -369,7 +301,7 @@ impl Optics<'_> {
     }
 
     /// Measures the apparatus sphere where `placed` left it, by the one-marker rule
-    /// ([`single_marker`]): simulated, a sphere standing at the true centre; live, the
+    /// ([`crate::procedures::single_marker`]): simulated, a sphere standing at the true centre; live, the
     /// tracker's frames now.
     pub fn measure_single_marker(
         &self,
@@ -382,58 +314,43 @@ impl Optics<'_> {
         match self {
             Optics::Sim(lab) => {
                 let truth = placed.truth_w.ok_or_else(|| {
-                    ScenarioError::Sim(format!("{label}: a simulated visit without its truth"))
+                    LabError::procedure(label, "a simulated visit without its truth")
                 })?;
                 lab.measure_single_marker(truth, radius_mm, frames, seed, label)
             }
             Optics::Live(live) => {
                 let rec = live.record(frames)?;
-                crate::recording::tracker_frames(&rec);
-                single_marker(&rec, label)
+                crate::rerun_log::tracker_frames(&rec);
+                crate::procedures::single_marker(&rec, label)
             }
         }
     }
 
-    /// `f(i)` for every `i < n`, in parallel on the sim, one after another (in order)
-    /// live; results in index order either way.
+    /// `f(i)` for every `i < n`, in parallel on the sim (with the `parallel` feature), one
+    /// after another (in order) live; results in index order either way, and the same
+    /// results either way (each point draws from its own stream).
     pub fn for_each<T: Send>(
         &self,
         n: usize,
         f: impl Fn(usize) -> Result<T> + Sync + Send,
     ) -> Result<Vec<T>> {
+        #[cfg(feature = "parallel")]
         if self.parallel() {
-            (0..n).into_par_iter().map(f).collect()
-        } else {
-            (0..n).map(f).collect()
+            use rayon::prelude::*;
+            return (0..n).into_par_iter().map(f).collect();
         }
+        (0..n).map(f).collect()
     }
 }
 
 fn hand_scene(step: &Step) -> Result<ToolScene> {
     match &step.act {
         Act::Hand(scene) => Ok(scene.clone()),
-        Act::OnFlange { .. } => Err(ScenarioError::Sim(format!(
-            "{}: a flange-mounted step has no hand scene",
-            step.instruction
-        ))),
+        Act::OnFlange { .. } => Err(LabError::procedure(
+            step.instruction.clone(),
+            "a flange-mounted step has no hand scene",
+        )),
     }
-}
-
-/// §7's one-marker rule: a frame is kept only when exactly one unlabelled marker is seen;
-/// the kept positions are averaged.
-pub fn single_marker(frames: &[TrackerFrame], label: &str) -> Result<PointSample> {
-    let kept: Vec<Point3<f64>> = frames
-        .iter()
-        .filter(|f| f.unlabelled.len() == 1)
-        .map(|f| f.unlabelled[0])
-        .collect();
-    if kept.is_empty() {
-        return Err(ScenarioError::Sim(format!(
-            "{label}: no frame with exactly one marker in {}",
-            frames.len()
-        )));
-    }
-    Ok(summarize(&kept)?)
 }
 
 /// Where the robot put the apparatus: what was commanded and, simulated, the truth.

@@ -13,11 +13,11 @@ use navtwin_devices::natnet::EmulatorConfig;
 use navtwin_devices::natnet::{Packet, Version, decode_packet};
 use navtwin_devices::openigtlink::{Content, IgtlClient, Message, Transform, encode_message};
 use navtwin_devices::record::{Channel, Record, RecordReader};
-use navtwin_scenarios::live::LiveConfig;
-use navtwin_scenarios::live::emulate::{start_kukavarproxy, start_motive};
-use navtwin_scenarios::live::replay::{Feed, replay};
-use navtwin_scenarios::live::session::{Session, save_calibration, settings};
-use navtwin_scenarios::live::sim_lab::SimLab;
+use navtwin_nav::LiveConfig;
+use navtwin_nav::emulate::{start_kukavarproxy, start_motive};
+use navtwin_nav::replay::{Feed, replay};
+use navtwin_nav::session::{Session, save_calibration, settings};
+use navtwin_lab::world::SimLab;
 use std::net::{Ipv4Addr, SocketAddrV4, UdpSocket};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -85,7 +85,7 @@ impl Tee {
 fn emulated_lab_over_loopback_reaches_the_target_and_replays_identically() {
     let dir = tempfile::tempdir().unwrap();
     let sim_cfg = LiveConfig::load(&workspace().join("config/live-sim.toml")).unwrap();
-    let lab = SimLab::new(sim_cfg.sim.as_ref().unwrap(), &sim_cfg.navigation).unwrap();
+    let lab = SimLab::new(sim_cfg.sim.as_ref().unwrap()).unwrap();
     let calibration = lab.calibrate().unwrap().calibration;
 
     let data_port = free_udp_port();
@@ -100,7 +100,7 @@ fn emulated_lab_over_loopback_reaches_the_target_and_replays_identically() {
         },
     )
     .unwrap();
-    let kvp = start_kukavarproxy("127.0.0.1", 0, 7).unwrap();
+    let kvp = start_kukavarproxy(&lab, "127.0.0.1", 0).unwrap();
     let d = dir.path().display();
     let text = format!(
         r#"
@@ -135,7 +135,7 @@ save = false
     let mut session = Session::from_config(&cfg, Some(&recording)).unwrap();
     let peer = IgtlClient::connect(session.slicer_addr.unwrap(), Duration::from_secs(2)).unwrap();
 
-    let corner = navtwin_scenarios::lab::mockup_fiducials_m()[35];
+    let corner = navtwin_lab::calibrated_tracker::mockup_fiducials_m()[35];
     let target = Pose::from_parts(
         Rotation3::from_axis_angle(&Vector3::y_axis(), std::f64::consts::PI),
         corner.coords + Vector3::new(0.0, 0.0, 10.0),
@@ -160,8 +160,9 @@ save = false
         commanded |= r.command.is_some();
     }
     assert!(reached, "commanded {commanded} after {steps} steps");
-    let r_t_f = session.service.robot_state().unwrap().r_t_f;
-    let err = (lab.tool_w(&r_t_f, cfg.navigation.tool_length_mm) - lab.target_w(&target)).norm();
+    let joints = session.service.robot_state().unwrap().joints;
+    let err =
+        (lab.tool_w_at(&joints, cfg.navigation.tool_length_mm) - lab.target_w(&target)).norm();
     eprintln!("loopback: tip error {err:.3} mm after {steps} steps");
     assert!(err < 1.0, "tip error {err} mm");
     // Slicer got the streams.
@@ -249,6 +250,6 @@ save = false
     assert_eq!(first, run());
 }
 
-fn calibration_from(cfg: &LiveConfig) -> navtwin_scenarios::live::Calibration {
-    navtwin_scenarios::live::session::load_calibration(cfg).unwrap()
+fn calibration_from(cfg: &LiveConfig) -> navtwin_core::CalibrationSet {
+    navtwin_nav::session::load_calibration(cfg).unwrap()
 }

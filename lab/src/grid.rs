@@ -2,7 +2,7 @@
 //! split into sub-volumes that are visited one after the other, the points of each in a
 //! seeded random order (short paths, no order bias).
 
-use crate::error::{Result, ScenarioError};
+use crate::error::{Result, LabError};
 use nalgebra::{Point3, Vector3};
 use rand::Rng;
 use rand::seq::SliceRandom;
@@ -43,7 +43,7 @@ pub fn visiting_order<R: Rng>(
 ) -> Result<Vec<GridPoint>> {
     for a in 0..3 {
         if counts[a] == 0 || blocks[a] == 0 || !counts[a].is_multiple_of(blocks[a]) {
-            return Err(ScenarioError::invalid(
+            return Err(LabError::invalid(
                 "grid",
                 format!(
                     "axis {a}: {} points cannot be split into {} sub-volumes",
@@ -52,7 +52,7 @@ pub fn visiting_order<R: Rng>(
             ));
         }
         if !(size_mm[a].is_finite() && size_mm[a] >= 0.0) {
-            return Err(ScenarioError::invalid(
+            return Err(LabError::invalid(
                 "grid",
                 "cuboid size must be finite and ≥ 0",
             ));
@@ -63,7 +63,7 @@ pub fn visiting_order<R: Rng>(
         .try_fold(1usize, |acc, &c| acc.checked_mul(c))
         .filter(|&n| n <= MAX_GRID_POINTS);
     if total.is_none() {
-        return Err(ScenarioError::invalid(
+        return Err(LabError::invalid(
             "grid",
             format!("{counts:?} is more than {MAX_GRID_POINTS} grid points"),
         ));

@@ -2,17 +2,15 @@
 //! the lab's), the start-up calibration (files or the simulated lab's procedures), the
 //! optional recording, and the paced step loop of `navtwin live`.
 
-use super::config::{LiveConfig, RobotConfig, SlicerConfig, StartupCalibration, TrackerConfig};
-use super::error::{LiveError, Result};
-use super::recording::{LoopbackSim, Recorded};
-use super::service::{Calibration, Kr6Reach, NavigationService, ServiceSettings, StepReport};
-use super::sim_lab::{SharedSimRobot, SimLab, StartupReport, WallClockRobot};
-use super::verification::Verification;
-use navtwin_core::{Pose, Robot, SlicerLink, Tracker};
+use crate::config::{LiveConfig, StartupCalibration};
+use crate::error::{LiveError, Result};
+use crate::recording::{LoopbackSim, Recorded};
+use crate::service::{Kr6Reach, NavigationService, ServiceSettings, StepReport};
+use navtwin_core::{CalibrationSet, Pose, Robot, SlicerLink, Tracker, Verification};
 use navtwin_devices::calibration_files::{read_calibration, write_calibration};
-use navtwin_devices::kukavarproxy::{ClientConfig, KukaRobot, KukaRobotConfig};
-use navtwin_devices::natnet::{NatNetConfig, NatNetTracker};
 use navtwin_devices::openigtlink::IgtlSlicerLink;
+use navtwin_lab::device_set::{DeviceSet, RobotConfig, SlicerConfig, TrackerConfig};
+use navtwin_lab::world::{SharedSimRobot, SimLab, StartupReport, WallClockRobot};
 use navtwin_devices::record::{Device, Recorder, SharedRecorder, Tap};
 use std::fs::File;
 use std::io::BufWriter;
@@ -79,7 +77,7 @@ pub fn save_verification(path: &Path, v: &Verification) -> Result<()> {
 }
 
 /// Loads the calibration files that exist; a corrupt file is refused.
-pub fn load_calibration(cfg: &LiveConfig) -> Result<Calibration> {
+pub fn load_calibration(cfg: &LiveConfig) -> Result<CalibrationSet> {
     let c = &cfg.calibration;
     let read = |p: &Path| -> Result<Option<Pose>> {
         if p.exists() {
@@ -89,7 +87,7 @@ pub fn load_calibration(cfg: &LiveConfig) -> Result<Calibration> {
         }
     };
     let verification = c.verification_file();
-    Ok(Calibration {
+    Ok(CalibrationSet {
         r_t_k: read(&c.environment)?,
         mi_t_m: read(&c.reference)?,
         i_t_u: read(&c.stylus)?,
@@ -101,7 +99,7 @@ pub fn load_calibration(cfg: &LiveConfig) -> Result<Calibration> {
 }
 
 /// Writes a calibration's known links and its verification to the configured files.
-pub fn save_calibration(cfg: &LiveConfig, cal: &Calibration) -> Result<()> {
+pub fn save_calibration(cfg: &LiveConfig, cal: &CalibrationSet) -> Result<()> {
     let c = &cfg.calibration;
     for (path, pose) in [
         (&c.environment, cal.r_t_k),
@@ -139,15 +137,16 @@ impl Session {
     /// Opens the devices, calibrates, and builds the service; `record` starts a recording.
     pub fn from_config(cfg: &LiveConfig, record: Option<&Path>) -> Result<Self> {
         let sim = match &cfg.sim {
-            Some(s) if cfg.uses_sim() => Some(SimLab::new(s, &cfg.navigation)?),
+            Some(s) if cfg.uses_sim() => Some(SimLab::new(s)?),
             _ => None,
         };
         let (startup, calibration) = match cfg.calibration.startup {
             StartupCalibration::Files => (None, load_calibration(cfg)?),
             StartupCalibration::Sim => {
-                let lab = sim
-                    .as_ref()
-                    .ok_or_else(|| LiveError::Sim("no [sim] section".into()))?;
+                let lab = sim.as_ref().ok_or_else(|| LiveError::Config {
+                    path: "[sim]".into(),
+                    message: "calibration.startup = \"sim\" needs a [sim] section".into(),
+                })?;
                 let report = lab.calibrate()?;
                 // Saved, the session uses what the files hold (as a restart or a replay
                 // will: reading re-orthonormalises the rotation in the last digits).
@@ -165,27 +164,27 @@ impl Session {
             .transpose()?;
         let tap = recorder.as_ref().map(SharedRecorder::tap);
         // A recording holds what the wires delivered: simulated devices go on loopback.
-        let (loopback, tracker_cfg, robot_cfg) = match (&tap, sim.as_ref()) {
+        let (loopback, devices) = match (&tap, sim.as_ref()) {
             (Some(_), Some(lab)) => {
-                let (l, t, r) = LoopbackSim::start(&cfg.tracker, &cfg.robot, lab)?;
-                (Some(l), t, r)
+                let (l, d) = LoopbackSim::start(&cfg.devices, lab)?;
+                (Some(l), d)
             }
-            _ => (None, cfg.tracker.clone(), cfg.robot.clone()),
+            _ => (None, cfg.devices.clone()),
         };
         let mut sim_robot = None;
         let (tracker, robot): (Box<dyn Tracker + Send>, Box<dyn Robot + Send>) =
-            match (&tracker_cfg, &robot_cfg, sim.as_ref()) {
+            match (&devices.tracker, &devices.robot, sim.as_ref()) {
                 (TrackerConfig::Sim, RobotConfig::Sim, Some(lab)) => {
                     let (t, r) = lab.devices()?;
                     sim_robot = Some(r.clone());
                     (Box::new(t), Box::new(r))
                 }
-                (t, r, lab) => (
-                    open_tracker(t, lab, tap.as_ref())?,
-                    open_robot(r, lab, tap.as_ref())?,
+                (_, _, lab) => (
+                    open_tracker(&devices, lab, tap.as_ref())?,
+                    open_robot(&devices, lab, tap.as_ref())?,
                 ),
             };
-        let (slicer, slicer_addr): (Option<Box<dyn SlicerLink + Send>>, _) = match &cfg.slicer {
+        let (slicer, slicer_addr): (Option<Box<dyn SlicerLink + Send>>, _) = match &cfg.devices.slicer {
             SlicerConfig::None => (None, None),
             SlicerConfig::Openigtlink { bind, port } => {
                 let mut link = IgtlSlicerLink::serve(SocketAddrV4::new(*bind, *port).into())
@@ -209,11 +208,11 @@ impl Session {
                 }),
             ),
         };
-        let pace_hz = match (&tracker_cfg, &cfg.sim) {
+        let pace_hz = match (&devices.tracker, &cfg.sim) {
             (TrackerConfig::Sim, Some(s)) if s.pace => Some(tracker.frame_rate_hz()),
             _ => None,
         };
-        let reach = Kr6Reach::load().map_err(LiveError::Sim)?;
+        let reach = Kr6Reach::load()?;
         let service = NavigationService::new(
             tracker,
             robot,
@@ -277,60 +276,33 @@ impl Session {
     }
 }
 
+/// The tracker of `devices`: the live one it names, or the simulated world's.
 fn open_tracker(
-    cfg: &TrackerConfig,
+    devices: &DeviceSet,
     lab: Option<&SimLab>,
     tap: Option<&Tap>,
 ) -> Result<Box<dyn Tracker + Send>> {
-    Ok(match cfg {
-        TrackerConfig::Sim => {
-            let lab = lab.ok_or_else(|| LiveError::Sim("no [sim] section".into()))?;
-            Box::new(lab.tracker()?)
-        }
-        TrackerConfig::Natnet(n) => {
-            let mut t = NatNetTracker::new(NatNetConfig {
-                server_address: n.server,
-                command_port: n.command_port,
-                data_port: n.data_port,
-                local_address: n.local_address,
-                multicast_group: n.multicast,
-                timeout: Duration::from_millis(n.timeout_ms),
-                frame_rate_hz: n.frame_rate_hz,
-                ..NatNetConfig::default()
-            });
-            if let Some(tap) = tap {
-                t.set_tap(tap.clone());
-            }
-            Box::new(t)
-        }
-    })
+    if let Some(t) = devices.tracker.open(tap) {
+        return Ok(t);
+    }
+    Ok(Box::new(sim_world(lab)?.tracker()?))
 }
 
+/// The robot of `devices`: the live one it names, or the simulated world's on wall-clock time.
 fn open_robot(
-    cfg: &RobotConfig,
+    devices: &DeviceSet,
     lab: Option<&SimLab>,
     tap: Option<&Tap>,
 ) -> Result<Box<dyn Robot + Send>> {
-    Ok(match cfg {
-        RobotConfig::Sim => {
-            let lab = lab.ok_or_else(|| LiveError::Sim("no [sim] section".into()))?;
-            Box::new(WallClockRobot::new(lab.robot()?))
-        }
-        RobotConfig::Kukavarproxy(k) => {
-            let mut r = KukaRobot::new(KukaRobotConfig {
-                client: ClientConfig {
-                    host: k.host.clone(),
-                    port: k.port,
-                    reply_timeout_ms: k.reply_timeout_ms,
-                    ..ClientConfig::default()
-                },
-                variables: k.variables.clone(),
-                ..KukaRobotConfig::default()
-            });
-            if let Some(tap) = tap {
-                r.client_mut().set_reply_tap(tap.clone());
-            }
-            Box::new(r)
-        }
+    if let Some(r) = devices.robot.open(tap) {
+        return Ok(r);
+    }
+    Ok(Box::new(WallClockRobot::new(sim_world(lab)?.robot()?)))
+}
+
+fn sim_world(lab: Option<&SimLab>) -> Result<&SimLab> {
+    lab.ok_or_else(|| LiveError::Config {
+        path: "[sim]".into(),
+        message: "a `sim` device needs a [sim] section".into(),
     })
 }

@@ -2,14 +2,16 @@
 //! 6.6–6.8): the calibrated pointer touches the fiducials, all of them are registered to
 //! the model (FRE₃₆), then random halves are registered and tested on the other half
 //! (TRE₁₈); the calibration passes when both lie in the accepted band. The navigation
-//! service uses `Mi_T_M` only with a passed [`Verification`].
+//! service uses `Mi_T_M` only with a passed [`Verification`], held with the three
+//! calibrations in a [`CalibrationSet`].
 
-use crate::outcome::Outcome;
+use crate::pose::Pose;
+use crate::registration::{random_half_study, register};
+use crate::CoreError;
 use nalgebra::Point3;
-use navtwin_core::{CoreError, random_half_study, register};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
-use std::time::{SystemTime, UNIX_EPOCH};
+use thiserror::Error;
 
 /// Random halves of the thesis' verification (experiments A, B and C).
 pub const THESIS_HALVES: usize = 3;
@@ -61,13 +63,6 @@ pub struct Verification {
     pub passed: bool,
     /// When it was measured (seconds since the Unix epoch, UTC).
     pub when_unix_s: u64,
-}
-
-/// Seconds since the Unix epoch now (0 if the clock is before it).
-pub fn now_unix_s() -> u64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map_or(0, |d| d.as_secs())
 }
 
 fn within(value: f64, max: f64) -> bool {
@@ -122,25 +117,6 @@ impl Verification {
         ))
     }
 
-    /// The verdict of a `mockup_verification` study's result (metrics `{prefix}_fre36_mm`
-    /// and `{prefix}_tre18_mm`), `None` when the outcome lacks them.
-    pub fn from_outcome(
-        outcome: &Outcome,
-        prefix: &str,
-        thresholds: VerificationThresholds,
-        when_unix_s: u64,
-    ) -> Option<Self> {
-        let fre = outcome.get(&format!("{prefix}_fre36_mm"))?;
-        let tre = outcome.get(&format!("{prefix}_tre18_mm"))?;
-        Some(Self::judge(
-            crate::lab::mockup_fiducials_m().len(),
-            fre,
-            tre,
-            thresholds,
-            when_unix_s,
-        ))
-    }
-
     /// True when the stored verdict is the one its errors and band give (a file whose flag
     /// disagrees is corrupt or edited by hand).
     pub fn is_consistent(&self) -> bool {
@@ -156,28 +132,98 @@ impl Verification {
 
     /// `Ok` when it passed and its errors are also within `limits` (the service's own);
     /// otherwise why `Mi_T_M` may not be used, with the values against the thresholds.
-    pub fn check(&self, limits: &VerificationThresholds) -> Result<(), String> {
-        let fre_max = self.thresholds.fre_max_mm.min(limits.fre_max_mm);
-        let tre_max = self.thresholds.tre_max_mm.min(limits.tre_max_mm);
-        if self.passed && within(self.fre_mm, fre_max) && within(self.tre_mm, tre_max) {
+    pub fn check(&self, limits: &VerificationThresholds) -> Result<(), VerificationFailed> {
+        let fre_max_mm = self.thresholds.fre_max_mm.min(limits.fre_max_mm);
+        let tre_max_mm = self.thresholds.tre_max_mm.min(limits.tre_max_mm);
+        if self.passed && within(self.fre_mm, fre_max_mm) && within(self.tre_mm, tre_max_mm) {
             return Ok(());
         }
-        let mark = |v: f64, max: f64| if within(v, max) { "" } else { " FAILED" };
-        Err(format!(
-            "tracker calibration verification failed: FRE{n} {fre:.3} mm (max {fre_max:.3} mm){f}, TRE {tre:.3} mm (max {tre_max:.3} mm){t}",
-            n = self.fiducials,
-            fre = self.fre_mm,
-            tre = self.tre_mm,
-            f = mark(self.fre_mm, fre_max),
-            t = mark(self.tre_mm, tre_max),
-        ))
+        Err(VerificationFailed {
+            fiducials: self.fiducials,
+            fre_mm: self.fre_mm,
+            fre_max_mm,
+            tre_mm: self.tre_mm,
+            tre_max_mm,
+        })
+    }
+}
+
+/// A verification whose errors are outside the band a check demands.
+#[derive(Debug, Clone, Copy, PartialEq, Error)]
+#[error(
+    "tracker calibration verification failed: FRE{fiducials} {fre_mm:.3} mm (max {fre_max_mm:.3} mm){}, TRE {tre_mm:.3} mm (max {tre_max_mm:.3} mm){}",
+    mark(*fre_mm, *fre_max_mm),
+    mark(*tre_mm, *tre_max_mm)
+)]
+pub struct VerificationFailed {
+    /// Fiducials of the verification.
+    pub fiducials: usize,
+    /// Its FRE (mm).
+    pub fre_mm: f64,
+    /// The largest FRE accepted (mm).
+    pub fre_max_mm: f64,
+    /// Its TRE (mm).
+    pub tre_mm: f64,
+    /// The largest TRE accepted (mm).
+    pub tre_max_mm: f64,
+}
+
+fn mark(v: f64, max: f64) -> &'static str {
+    if within(v, max) { "" } else { " FAILED" }
+}
+
+/// The three calibrations of the thesis' navigation node and the verification `Mi_T_M`
+/// rests on; `None` while unknown.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct CalibrationSet {
+    /// `R_T_K` (`environment_calib_trans.csv`).
+    pub r_t_k: Option<Pose>,
+    /// `Mi_T_M` (`reference_calib_trans.csv`, Slicer's `RefCalib`).
+    pub mi_t_m: Option<Pose>,
+    /// `I_T_U` (`stylus_calib_trans.csv`, Slicer's `StyCalib`).
+    pub i_t_u: Option<Pose>,
+    /// The tracker-calibration verification (`verification.toml`); without a passed one
+    /// `Mi_T_M` is not used for motion.
+    pub verification: Option<Verification>,
+}
+
+/// Why `Mi_T_M` may not drive the robot.
+#[derive(Debug, Clone, Copy, PartialEq, Error)]
+pub enum Unverified {
+    /// No verification is known.
+    #[error(
+        "Mi_T_M unverified: no tracker-calibration verification (mock-up FRE/TRE check, verification.toml)"
+    )]
+    Missing,
+    /// The verification failed or lies outside the demanded band.
+    #[error("Mi_T_M unverified: {0}")]
+    Failed(#[from] VerificationFailed),
+}
+
+impl CalibrationSet {
+    /// The missing links of the navigation chain, named with their files.
+    pub fn missing(&self) -> Vec<&'static str> {
+        let mut m = Vec::new();
+        if self.r_t_k.is_none() {
+            m.push("R_T_K (environment_calib_trans.csv)");
+        }
+        if self.mi_t_m.is_none() {
+            m.push("Mi_T_M (RefCalib, reference_calib_trans.csv)");
+        }
+        m
+    }
+
+    /// `Ok` when `Mi_T_M` may drive the robot: a verification passed within `limits`.
+    pub fn verified(&self, limits: &VerificationThresholds) -> Result<(), Unverified> {
+        let v = self.verification.as_ref().ok_or(Unverified::Missing)?;
+        Ok(v.check(limits)?)
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::lab::mockup_fiducials_m;
+    use crate::mockup::fiducials;
     use nalgebra::Vector3;
     use rand::rngs::StdRng;
     use rand::{RngExt, SeedableRng};
@@ -201,7 +247,7 @@ mod tests {
     fn a_check_names_the_failed_values_and_thresholds() {
         let band = VerificationThresholds::default();
         let failed = Verification::judge(36, 2.5, 0.3, band, 0);
-        let why = failed.check(&band).unwrap_err();
+        let why = failed.check(&band).unwrap_err().to_string();
         assert!(
             why.contains("FRE36 2.500 mm (max 1.000 mm) FAILED"),
             "{why}"
@@ -223,21 +269,9 @@ mod tests {
     }
 
     #[test]
-    fn a_study_outcome_gives_its_verdict() {
-        let mut out = Outcome::default();
-        out.metric("broken_fre36_mm", 2.8454);
-        let band = VerificationThresholds::default();
-        assert_eq!(Verification::from_outcome(&out, "broken", band, 5), None);
-        out.metric("broken_tre18_mm", 2.6212);
-        let v = Verification::from_outcome(&out, "broken", band, 5).unwrap();
-        assert_eq!((v.fiducials, v.fre_mm, v.tre_mm), (36, 2.8454, 2.6212));
-        assert!(!v.passed && v.when_unix_s == 5);
-    }
-
-    #[test]
     fn measured_fiducials_with_noise_pass_and_a_distortion_fails() {
-        let design = mockup_fiducials_m();
-        let k_t_m = navtwin_core::Pose::from_translation(Vector3::new(10.0, -20.0, 30.0));
+        let design = fiducials();
+        let k_t_m = Pose::from_translation(Vector3::new(10.0, -20.0, 30.0));
         let mut rng = StdRng::seed_from_u64(7);
         // ±0.1 mm measurement noise: FRE and TRE of that order.
         let noisy: Vec<Point3<f64>> = design

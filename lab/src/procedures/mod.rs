@@ -1,9 +1,17 @@
-//! The lab's hand and robot procedures on the simulated tracker: defining a rigid body as
-//! Motive does, recording tool poses, pivot and spin calibration (core's solvers), and
-//! measuring a fiducial with the calibrated pointer (100 frames averaged).
+//! The thesis' procedures, written once against the bench ([`crate::bench::Optics`] and
+//! [`crate::bench::Arm`]: the simulated lab or the live devices): defining a rigid body as
+//! Motive does, recording tool poses, measuring the pointer's tip and a single marker;
+//! and, one module each, the pointer calibration ([`pointer`]), the fiducial touches on
+//! the mock-up ([`fiducials`]) and the robot-registration grid ([`robot_grid`]). The
+//! studies (navtwin-scenarios) and the live world's start-up calibration
+//! ([`crate::world::SimLab::calibrate`]) call these, and nothing else.
 
-use crate::error::{Result, ScenarioError};
-use crate::lab::{Lab, sim};
+pub mod fiducials;
+pub mod pointer;
+pub mod robot_grid;
+
+use crate::calibrated_tracker::CalibratedTracker;
+use crate::error::{LabError, Result};
 use crate::scenes::{Motion, ToolScene};
 use crate::seeds::stage_seed;
 use nalgebra::{Matrix3, Point3, Rotation3, Vector3};
@@ -39,7 +47,7 @@ pub fn tool_scene(marker: &MarkerLayout, u_t_i: Pose, motion: Motion) -> ToolSce
 /// reconstructed (origin at their centroid, axes = K), as Motive's "create from selected
 /// markers" does. Other rigid bodies already defined are passed in `known`.
 pub fn define_body(
-    lab: &Lab,
+    lab: &CalibratedTracker,
     scene: ToolScene,
     known: &[RigidBodyDef],
     id: i32,
@@ -49,24 +57,24 @@ pub fn define_body(
     let n = scene.spheres_i.len();
     let mut tracker = lab.tracker(scene, stage_seed(seed, &format!("define/{name}")))?;
     for def in known {
-        tracker.define_rigid_body(def.clone()).map_err(sim)?;
+        tracker.define_rigid_body(def.clone())?;
     }
     for _ in 0..100 {
-        let f = tracker.frame().map_err(sim)?;
+        let f = tracker.frame()?;
         if f.unlabelled.len() == n {
             return Ok(RigidBodyDef::from_markers(id, name, &f.unlabelled)
-                .map_err(sim)?
+                ?
                 .0);
         }
     }
-    Err(ScenarioError::Sim(format!(
-        "{name}: its {n} spheres were never all reconstructed at once"
+    Err(LabError::procedure(name, format!(
+        "its {n} spheres were never all reconstructed at once"
     )))
 }
 
 /// Records `frames` tracker frames of a scene with the given bodies defined.
 pub fn record(
-    lab: &Lab,
+    lab: &CalibratedTracker,
     scene: ToolScene,
     bodies: &[RigidBodyDef],
     frames: usize,
@@ -75,12 +83,12 @@ pub fn record(
 ) -> Result<Vec<TrackerFrame>> {
     let mut tracker = lab.tracker(scene, stage_seed(seed, label))?;
     for def in bodies {
-        tracker.define_rigid_body(def.clone()).map_err(sim)?;
+        tracker.define_rigid_body(def.clone())?;
     }
     let recorded = (0..frames)
-        .map(|_| tracker.frame().map_err(sim))
+        .map(|_| tracker.frame())
         .collect::<Result<Vec<_>>>()?;
-    crate::recording::tracker_frames(&recorded);
+    crate::rerun_log::tracker_frames(&recorded);
     Ok(recorded)
 }
 
@@ -138,7 +146,7 @@ pub fn measure_tip(
             MeasuredIn::Tracker => String::new(),
             MeasuredIn::Body(name) => format!(", {name} valid in {}", valid(name)),
         };
-        return Err(ScenarioError::Sim(format!(
+        return Err(LabError::procedure(pointer, format!(
             "no usable frame of {}: {pointer} valid in {}{reference}, markers seen {}",
             frames.len(),
             valid(pointer),
@@ -151,3 +159,35 @@ pub fn measure_tip(
     }
     Ok(summarize(&points)?)
 }
+
+/// §7's one-marker rule: a frame is kept only when exactly one unlabelled marker is seen;
+/// the kept positions are averaged.
+pub fn single_marker(frames: &[TrackerFrame], label: &str) -> Result<PointSample> {
+    let kept: Vec<Point3<f64>> = frames
+        .iter()
+        .filter(|f| f.unlabelled.len() == 1)
+        .map(|f| f.unlabelled[0])
+        .collect();
+    if kept.is_empty() {
+        return Err(LabError::procedure(
+            label,
+            format!("no frame with exactly one marker in {}", frames.len()),
+        ));
+    }
+    Ok(summarize(&kept)?)
+}
+
+/// `K_T_R` from measured (K) and assumed (R) sphere centres (§7: the measured centres are
+/// registered onto the commanded ones).
+pub fn register_k_r(
+    measured_k: &[Point3<f64>],
+    assumed_r: &[Point3<f64>],
+) -> Result<navtwin_core::Registration> {
+    Ok(navtwin_core::register(measured_k, assumed_r)?)
+}
+
+/// The pointer's rigid-body name in the tracker (Motive's, and the sim's).
+pub const POINTER_BODY: &str = "Stylus";
+
+/// The mock-up marker Mi's rigid-body name.
+pub const MOCKUP_BODY: &str = "Reference";

@@ -26,24 +26,27 @@ pub enum LiveError {
     /// A calibration file was refused.
     #[error(transparent)]
     CalibrationFile(#[from] navtwin_devices::calibration_files::CalibrationFileError),
-    /// The simulated lab or its start-up calibration failed.
-    #[error("simulated lab: {0}")]
-    Sim(String),
+    /// The lab failed: its parameter file, the simulated world or its start-up calibration.
+    #[error(transparent)]
+    Lab(#[from] navtwin_lab::LabError),
+    /// The robot's kinematic model (the reach check) could not be loaded.
+    #[error("robot model: {0}")]
+    RobotModel(#[from] navtwin_sim::kr6::RobotModelError),
+    /// The reach check's inverse kinematics could not be set up.
+    #[error("inverse kinematics: {0}")]
+    Ik(#[from] navtwin_sim::ik::IkError),
     /// A recording could not be written or read.
     #[error("recording: {0}")]
     Record(#[from] navtwin_devices::record::RecordError),
     /// A recorded message does not decode.
     #[error("recording: {0}")]
     Replay(String),
-    /// An emulator could not start.
-    #[error("emulator: {0}")]
-    Emulator(String),
-}
-
-impl From<crate::error::ScenarioError> for LiveError {
-    fn from(e: crate::error::ScenarioError) -> Self {
-        Self::Sim(e.to_string())
-    }
+    /// The Motive emulator could not start.
+    #[error("Motive emulator: {0}")]
+    MotiveEmulator(#[from] navtwin_devices::natnet::NatNetError),
+    /// An emulator's socket could not be opened (the KukaVarProxy server, a loopback port).
+    #[error("emulator socket: {0}")]
+    EmulatorSocket(std::io::Error),
 }
 
 /// Result of live-mode calls.

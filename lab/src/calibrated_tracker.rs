@@ -6,7 +6,7 @@ pub fn mockup_fiducials_m() -> Vec<Point3<f64>> {
     navtwin_sim::mockup::Mockup::cnc(0).nominal
 }
 
-use crate::error::{Result, ScenarioError};
+use crate::error::Result;
 use crate::params::ErrorParams;
 use crate::seeds::stage_seed;
 use nalgebra::Point3;
@@ -37,7 +37,7 @@ pub enum CalibrationState {
 /// The simulated optical tracker of a trial: where the cameras really are (W) and what
 /// the software believes (K), with the tracker settings.
 #[derive(Debug, Clone)]
-pub struct Lab {
+pub struct CalibratedTracker {
     /// The cameras as they stand (W).
     pub truth: Rig,
     /// The cameras as the calibration has them (K).
@@ -50,7 +50,7 @@ pub struct Lab {
     pub calibration: Option<Calibration>,
 }
 
-impl Lab {
+impl CalibratedTracker {
     /// The rig of `params.rig` (the sim's lab lenses, cycled if there are more than three
     /// cameras) in the given calibration state; the wanding draws from `seed`.
     pub fn new(params: &ErrorParams, state: CalibrationState, seed: u64) -> Result<Self> {
@@ -62,7 +62,7 @@ impl Lab {
                 let mut rng = crate::seeds::stage_rng(params.lenses.seed, "lenses/residual");
                 rig.with_lens_residuals(&params.lenses.residual, &mut rng)
             })
-            .map_err(sim)?;
+            ?;
         let (calibrated, k_t_w, report) = match state {
             CalibrationState::Perfect => (truth.clone(), Pose::identity(), None),
             CalibrationState::Wand | CalibrationState::WandThenBumped => {
@@ -71,7 +71,7 @@ impl Lab {
                     ..params.wand
                 };
                 let cal =
-                    wand_calibrate(&truth, &wanding, stage_seed(seed, "wand")).map_err(sim)?;
+                    wand_calibrate(&truth, &wanding, stage_seed(seed, "wand"))?;
                 (cal.rig.clone(), cal.k_t_w(&truth), Some(cal))
             }
         };
@@ -79,11 +79,11 @@ impl Lab {
             let b = &params.broken_calibration;
             truth
                 .bumped(b.camera, b.rotation_rad.into(), b.translation_mm.into())
-                .map_err(sim)?
+                ?
         } else {
             truth
         };
-        crate::recording::lab(&truth, &k_t_w);
+        crate::rerun_log::lab(&truth, &k_t_w);
         Ok(Self {
             truth,
             calibrated,
@@ -100,13 +100,13 @@ impl Lab {
         lab.truth = self
             .truth
             .bumped(b.camera, b.rotation_rad.into(), b.translation_mm.into())
-            .map_err(sim)?;
+            ?;
         Ok(lab)
     }
 
     /// A tracker over `scene` with its own seed.
     pub fn tracker<S: SphereScene>(&self, scene: S, seed: u64) -> Result<SimTracker<S>> {
-        SimTracker::new(scene, &self.truth, &self.calibrated, self.tracker, seed).map_err(sim)
+        SimTracker::new(scene, &self.truth, &self.calibrated, self.tracker, seed)
     }
 
     /// Measures one sphere standing still at `center_w` as §7 does: `frames` tracker
@@ -129,16 +129,11 @@ impl Lab {
         let mut tracker = self.tracker(scene, stage_seed(seed, label))?;
         let recorded = (0..frames)
             .map(|i| {
-                let f: TrackerFrame = tracker.frame().map_err(sim)?;
-                crate::recording::tracker_frame(&f, i == 0);
+                let f: TrackerFrame = tracker.frame()?;
+                crate::rerun_log::tracker_frame(&f, i == 0);
                 Ok(f)
             })
             .collect::<Result<Vec<_>>>()?;
-        crate::devices::single_marker(&recorded, label)
+        crate::procedures::single_marker(&recorded, label)
     }
-}
-
-/// A sim error as a scenario error.
-pub fn sim(e: impl std::fmt::Display) -> ScenarioError {
-    ScenarioError::Sim(e.to_string())
 }

@@ -8,9 +8,9 @@
 //! it (an OpenIGTLink message when the poll drains it), so the file is in the order the
 //! service used its inputs, which is what makes [`super::replay`] deterministic.
 
-use super::config::{KvpSection, NatNetSection, RobotConfig, TrackerConfig};
-use super::error::{LiveError, Result};
-use super::sim_lab::{SimLab, WallClockRobot};
+use crate::error::{LiveError, Result};
+use navtwin_lab::device_set::{DeviceSet, KvpSection, NatNetSection, RobotConfig, TrackerConfig};
+use navtwin_lab::world::{SimLab, WallClockRobot};
 use nalgebra::Point3;
 use navtwin_core::{
     DeviceError, MotionCommand, Pose, Robot, RobotState, SlicerLink, SlicerMessage, Tracker,
@@ -115,23 +115,15 @@ pub struct LoopbackSim {
     _kvp: Option<EmulatorHandle>,
 }
 
-fn emulator(e: impl std::fmt::Display) -> LiveError {
-    LiveError::Emulator(e.to_string())
-}
-
 impl LoopbackSim {
-    /// Starts an emulator for each simulated device and returns the wire configurations
-    /// that reach them (a wire device's configuration is returned unchanged).
-    pub fn start(
-        tracker: &TrackerConfig,
-        robot: &RobotConfig,
-        lab: &SimLab,
-    ) -> Result<(Self, TrackerConfig, RobotConfig)> {
-        let (motive, tracker) = match tracker {
+    /// Starts an emulator for each simulated device and returns the device set that reaches
+    /// them (a wire device's configuration is returned unchanged).
+    pub fn start(devices: &DeviceSet, lab: &SimLab) -> Result<(Self, DeviceSet)> {
+        let (motive, tracker) = match &devices.tracker {
             TrackerConfig::Sim => {
                 let data_port = UdpSocket::bind((Ipv4Addr::LOCALHOST, 0))
                     .and_then(|s| s.local_addr())
-                    .map_err(emulator)?
+                    .map_err(LiveError::EmulatorSocket)?
                     .port();
                 let sim = lab.tracker()?;
                 let frame_rate_hz = sim.frame_rate_hz();
@@ -144,8 +136,7 @@ impl LoopbackSim {
                         destination: SocketAddrV4::new(Ipv4Addr::LOCALHOST, data_port),
                         ..EmulatorConfig::default()
                     },
-                )
-                .map_err(emulator)?;
+                )?;
                 let wire = TrackerConfig::Natnet(NatNetSection {
                     server: Ipv4Addr::LOCALHOST,
                     local_address: Ipv4Addr::LOCALHOST,
@@ -159,7 +150,7 @@ impl LoopbackSim {
             }
             wire => (None, wire.clone()),
         };
-        let (kvp, robot) = match robot {
+        let (kvp, robot) = match &devices.robot {
             RobotConfig::Sim => {
                 let variables = KrcVariables::default();
                 let cfg = KvpEmulatorConfig {
@@ -171,7 +162,7 @@ impl LoopbackSim {
                 let handle =
                     KukaVarProxyEmulator::bind(cfg, Box::new(WallClockRobot::new(lab.robot()?)))
                         .and_then(KukaVarProxyEmulator::spawn)
-                        .map_err(emulator)?;
+                        .map_err(LiveError::EmulatorSocket)?;
                 let wire = RobotConfig::Kukavarproxy(Box::new(KvpSection {
                     host: "127.0.0.1".into(),
                     port: handle.local_addr().port(),
@@ -187,8 +178,11 @@ impl LoopbackSim {
                 _motive: motive,
                 _kvp: kvp,
             },
-            tracker,
-            robot,
+            DeviceSet {
+                tracker,
+                robot,
+                ..devices.clone()
+            },
         ))
     }
 }

@@ -1,10 +1,11 @@
 //! The emulators of `navtwin emulate`: a Motive stand-in streaming the simulated lab's
 //! tracker over NatNet (wall-clock paced by the devices' emulator), and a KukaVarProxy
-//! stand-in over the simulated KR6 on wall-clock time.
+//! stand-in over the world's KR6 on wall-clock time; both from the one world of a live
+//! configuration's `[sim]` section.
 
-use super::config::LiveConfig;
-use super::error::{LiveError, Result};
-use super::sim_lab::{SimLab, WallClockRobot, home_robot};
+use crate::config::LiveConfig;
+use crate::error::{LiveError, Result};
+use navtwin_lab::world::{SimLab, WallClockRobot};
 use navtwin_devices::kukavarproxy::{
     EmulatorConfig as KvpEmulatorConfig, EmulatorHandle, KukaVarProxyEmulator,
 };
@@ -13,19 +14,23 @@ use std::path::Path;
 use std::sync::atomic::AtomicBool;
 
 /// The simulated lab of a live configuration's `[sim]` section.
-pub fn lab_of(config: &Path) -> Result<SimLab> {
+/// `seed`, when given, replaces the section's seed.
+pub fn lab_of(config: &Path, seed: Option<u64>) -> Result<SimLab> {
     let cfg = LiveConfig::load(config)?;
-    let sim = cfg.sim.as_ref().ok_or_else(|| LiveError::Config {
+    let mut sim = cfg.sim.clone().ok_or_else(|| LiveError::Config {
         path: config.to_owned(),
         message: "no [sim] section to emulate".into(),
     })?;
-    SimLab::new(sim, &cfg.navigation)
+    if let Some(s) = seed {
+        sim.seed = s;
+    }
+    Ok(SimLab::new(&sim)?)
 }
 
 /// Starts a Motive emulator streaming the lab's tracker (background threads).
 pub fn start_motive(lab: &SimLab, config: EmulatorConfig) -> Result<MotiveEmulator> {
     MotiveEmulator::start(Box::new(lab.tracker()?), lab.body_descriptions(), config)
-        .map_err(|e| LiveError::Emulator(e.to_string()))
+        .map_err(LiveError::from)
 }
 
 /// `navtwin emulate motive`: streams until `stop` is set; returns the frames sent.
@@ -36,13 +41,13 @@ pub fn run_motive(lab: &SimLab, config: EmulatorConfig, stop: &AtomicBool) -> Re
         config,
         stop,
     )
-    .map_err(|e| LiveError::Emulator(e.to_string()))
+    .map_err(LiveError::from)
 }
 
-/// `navtwin emulate kukavarproxy`: the simulated KR6 at home on wall-clock time, served on
-/// `bind:port` (the lab's repeatability, 0.03 mm, drawn from `seed`).
-pub fn start_kukavarproxy(bind: &str, port: u16, seed: u64) -> Result<EmulatorHandle> {
-    let robot = WallClockRobot::new(home_robot(0.03, seed)?);
+/// `navtwin emulate kukavarproxy`: the world's KR6 (as built, its repeatability from the
+/// parameter file) at home on wall-clock time, served on `bind:port`.
+pub fn start_kukavarproxy(lab: &SimLab, bind: &str, port: u16) -> Result<EmulatorHandle> {
+    let robot = WallClockRobot::new(lab.robot()?);
     let cfg = KvpEmulatorConfig {
         bind: bind.to_owned(),
         port,
@@ -50,5 +55,5 @@ pub fn start_kukavarproxy(bind: &str, port: u16, seed: u64) -> Result<EmulatorHa
     };
     KukaVarProxyEmulator::bind(cfg, Box::new(robot))
         .and_then(KukaVarProxyEmulator::spawn)
-        .map_err(|e| LiveError::Emulator(e.to_string()))
+        .map_err(LiveError::EmulatorSocket)
 }

@@ -2,8 +2,9 @@
 
 use nalgebra::{Rotation3, Vector3};
 use navtwin_core::{MotionCommand, Pose, Robot};
-use navtwin_scenarios::live::config::{LiveConfig, SlicerConfig};
-use navtwin_scenarios::live::session::{Session, load_verification};
+use navtwin_lab::device_set::SlicerConfig;
+use navtwin_nav::config::LiveConfig;
+use navtwin_nav::session::{Session, load_verification};
 use std::path::{Path, PathBuf};
 
 fn workspace() -> PathBuf {
@@ -16,7 +17,7 @@ fn workspace() -> PathBuf {
 /// The shipped live-sim configuration, unpaced, no Slicer, calibration files in `dir`.
 fn sim_config(dir: &Path) -> LiveConfig {
     let mut cfg = LiveConfig::load(&workspace().join("config/live-sim.toml")).unwrap();
-    cfg.slicer = SlicerConfig::None;
+    cfg.devices.slicer = SlicerConfig::None;
     cfg.calibration.environment = dir.join("environment_calib_trans.csv");
     cfg.calibration.reference = dir.join("reference_calib_trans.csv");
     cfg.calibration.stylus = dir.join("stylus_calib_trans.csv");
@@ -27,7 +28,7 @@ fn sim_config(dir: &Path) -> LiveConfig {
 
 /// The tool over fiducial `i` of the design, `above_mm` higher, pointing down (−z of M).
 fn over_fiducial(i: usize, above_mm: f64) -> Pose {
-    let f = navtwin_scenarios::lab::mockup_fiducials_m()[i];
+    let f = navtwin_lab::calibrated_tracker::mockup_fiducials_m()[i];
     Pose::from_parts(
         Rotation3::from_axis_angle(&Vector3::y_axis(), std::f64::consts::PI),
         f.coords + Vector3::new(0.0, 0.0, above_mm),
@@ -80,7 +81,7 @@ fn reaches_the_four_corner_fiducials_within_a_millimetre() {
             sent |= r.command.is_some();
         }
         assert!(sent, "no command for corner {corner}");
-        let r_t_f = s.sim_robot.as_ref().unwrap().clone().state().unwrap().r_t_f;
+        let r_t_f = s.sim_robot.as_ref().unwrap().lock().physical_r_t_f();
         let lab = s.sim.as_ref().unwrap();
         let err = (lab.tool_w(&r_t_f, 100.0) - lab.target_w(&target)).norm();
         eprintln!("corner {corner}: tip error {err:.3} mm");

@@ -9,14 +9,16 @@ use navtwin_core::{
     DeviceError, MotionCommand, Pose, Robot, RobotState, SlicerLink, SlicerMessage, Tracker,
     TrackerFrame,
 };
-use navtwin_scenarios::live::config::{LiveConfig, RobotConfig, TrackerConfig};
-use navtwin_scenarios::live::service::{
-    Calibration, Hold, Kr6Reach, NavigationService, STATUS_TIME_OUT, StepReport,
+use navtwin_lab::device_set::{RobotConfig, TrackerConfig};
+use navtwin_nav::config::LiveConfig;
+use navtwin_core::CalibrationSet;
+use navtwin_nav::service::{
+    Hold, Kr6Reach, NavigationService, STATUS_TIME_OUT, StepReport,
 };
-use navtwin_scenarios::live::session::{load_verification, save_verification, settings};
-use navtwin_scenarios::live::sim_lab::SimLab;
-use navtwin_scenarios::live::{Verification, VerificationThresholds};
-use navtwin_scenarios::robot_cell::RobotCell;
+use navtwin_nav::session::{load_verification, save_verification, settings};
+use navtwin_lab::world::SimLab;
+use navtwin_core::{Verification, VerificationThresholds};
+use navtwin_lab::robot_cell::RobotCell;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex, OnceLock};
 
@@ -32,11 +34,11 @@ fn sim_config() -> LiveConfig {
 }
 
 /// The simulated lab and its start-up calibration, built once for the whole file.
-fn lab() -> &'static (SimLab, Calibration) {
-    static LAB: OnceLock<(SimLab, Calibration)> = OnceLock::new();
+fn lab() -> &'static (SimLab, CalibrationSet) {
+    static LAB: OnceLock<(SimLab, CalibrationSet)> = OnceLock::new();
     LAB.get_or_init(|| {
         let cfg = sim_config();
-        let lab = SimLab::new(cfg.sim.as_ref().unwrap(), &cfg.navigation).unwrap();
+        let lab = SimLab::new(cfg.sim.as_ref().unwrap()).unwrap();
         let cal = lab.calibrate().unwrap().calibration;
         (lab, cal)
     })
@@ -160,7 +162,7 @@ impl SlicerLink for StreamingSlicer {
 }
 
 fn over_fiducial(i: usize, above_mm: f64) -> Pose {
-    let f = navtwin_scenarios::lab::mockup_fiducials_m()[i];
+    let f = navtwin_lab::calibrated_tracker::mockup_fiducials_m()[i];
     Pose::from_parts(
         Rotation3::from_axis_angle(&Vector3::y_axis(), std::f64::consts::PI),
         f.coords + Vector3::new(0.0, 0.0, above_mm),
@@ -172,7 +174,7 @@ type Statuses = Arc<Mutex<Vec<(u16, String)>>>;
 fn service(
     fault: (usize, usize, Fault),
     target: Pose,
-    calibration: Calibration,
+    calibration: CalibrationSet,
 ) -> (NavigationService, Statuses) {
     let (s, statuses, _) = service_with_link(fault, target, calibration);
     (s, statuses)
@@ -181,7 +183,7 @@ fn service(
 fn service_with_link(
     fault: (usize, usize, Fault),
     target: Pose,
-    calibration: Calibration,
+    calibration: CalibrationSet,
 ) -> (
     NavigationService,
     Statuses,
@@ -339,7 +341,7 @@ fn unreachable_targets_and_an_incomplete_chain_are_refused() {
             .any(|(_, m)| m.contains("out of reach"))
     );
 
-    let incomplete = Calibration {
+    let incomplete = CalibrationSet {
         mi_t_m: None,
         ..*cal
     };
@@ -360,14 +362,14 @@ fn unreachable_targets_and_an_incomplete_chain_are_refused() {
 #[test]
 fn shipped_configurations_parse_and_bad_ones_are_refused() {
     let sim = sim_config();
-    assert!(matches!(sim.tracker, TrackerConfig::Sim));
-    assert!(matches!(sim.robot, RobotConfig::Sim));
+    assert!(matches!(sim.devices.tracker, TrackerConfig::Sim));
+    assert!(matches!(sim.devices.robot, RobotConfig::Sim));
     let lab = LiveConfig::load(&workspace().join("config/live-lab.toml")).unwrap();
-    let TrackerConfig::Natnet(n) = &lab.tracker else {
+    let TrackerConfig::Natnet(n) = &lab.devices.tracker else {
         panic!("lab tracker is not natnet")
     };
     assert_eq!(n.multicast, Some("239.255.42.99".parse().unwrap()));
-    let RobotConfig::Kukavarproxy(k) = &lab.robot else {
+    let RobotConfig::Kukavarproxy(k) = &lab.devices.robot else {
         panic!("lab robot is not kukavarproxy")
     };
     assert_eq!(k.port, 7000);
@@ -528,7 +530,7 @@ fn an_unverified_or_failed_verification_refuses_every_target() {
             "TRE 1.500 mm (max 1.000 mm) FAILED",
         ),
     ] {
-        let unverified = Calibration {
+        let unverified = CalibrationSet {
             verification,
             ..*cal
         };

@@ -1,0 +1,404 @@
+//! The one device set: which tracker, robot, Slicer link and operator a run uses, written the
+//! same way in a scenario file and in a live configuration, and the one factory that opens
+//! the live ones ([`DeviceSet::open_tracker`], [`DeviceSet::open_robot`]).
+//!
+//! ```toml
+//! [tracker]
+//! kind = "natnet"              # or "sim"
+//! server = "192.168.1.10"      # Motive's address (its command socket)
+//! local_address = "192.168.1.20"
+//! multicast = "239.255.42.99"  # absent: unicast
+//! [robot]
+//! kind = "kukavarproxy"        # or "sim"
+//! host = "192.168.1.30"
+//! [slicer]
+//! kind = "openigtlink"         # or "none"
+//! bind = "127.0.0.1"
+//! port = 18944
+//! [operator]
+//! kind = "timed"               # or "prompt"
+//! dwell_s = 3.0
+//! ```
+//!
+//! Every section may be left out: the simulated tracker and robot, no Slicer, a prompting
+//! operator. Unknown keys are refused with their name. A new device kind is a variant here
+//! and its arm in `open_tracker` / `open_robot`; nothing else reads the kinds' settings.
+
+use crate::error::{LabError, Result};
+use navtwin_core::{Robot, Tracker};
+use navtwin_devices::kukavarproxy::{ClientConfig, KrcVariables, KukaRobot, KukaRobotConfig};
+use navtwin_devices::natnet::{COMMAND_PORT, DATA_PORT, NatNetConfig, NatNetTracker};
+use navtwin_devices::record::Tap;
+use serde::{Deserialize, Serialize};
+use std::net::Ipv4Addr;
+use std::path::Path;
+use std::time::Duration;
+
+/// The keys of a configuration table that belong to the device set.
+pub const SECTIONS: [&str; 4] = ["tracker", "robot", "slicer", "operator"];
+
+/// `[tracker]`: `kind = "sim"` or `kind = "natnet"`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum TrackerConfig {
+    /// The simulated three-camera tracker of the lab, in process.
+    #[default]
+    Sim,
+    /// Motive over NatNet 2.7.
+    Natnet(NatNetSection),
+}
+
+/// `[tracker]` with `kind = "natnet"`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NatNetSection {
+    /// Motive's address (its command socket).
+    pub server: Ipv4Addr,
+    /// The local interface (bind, multicast join).
+    pub local_address: Ipv4Addr,
+    /// Multicast group of the data stream; absent = unicast (Motive sends to `local_address`).
+    #[serde(default)]
+    pub multicast: Option<Ipv4Addr>,
+    /// Motive's command port.
+    #[serde(default = "default_command_port")]
+    pub command_port: u16,
+    /// The data port.
+    #[serde(default = "default_data_port")]
+    pub data_port: u16,
+    /// The Motive project's frame rate (Hz; NatNet 2.7 does not carry it).
+    #[serde(default = "default_rate")]
+    pub frame_rate_hz: f64,
+    /// How long to wait for a frame or a command answer (ms).
+    #[serde(default = "default_timeout_ms")]
+    pub timeout_ms: u64,
+}
+
+fn default_command_port() -> u16 {
+    COMMAND_PORT
+}
+fn default_data_port() -> u16 {
+    DATA_PORT
+}
+fn default_rate() -> f64 {
+    100.0
+}
+/// Fifty frame periods at the lab's 100 fps.
+fn default_timeout_ms() -> u64 {
+    500
+}
+
+/// `[robot]`: `kind = "sim"` or `kind = "kukavarproxy"`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum RobotConfig {
+    /// The simulated KR6 R900 sixx of the lab, in process.
+    #[default]
+    Sim,
+    /// A KRC4 behind KukaVarProxy.
+    Kukavarproxy(Box<KvpSection>),
+}
+
+/// `[robot]` with `kind = "kukavarproxy"`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct KvpSection {
+    /// Controller host name or address.
+    pub host: String,
+    /// Proxy port.
+    #[serde(default = "default_kvp_port")]
+    pub port: u16,
+    /// Time allowed for one reply (ms).
+    #[serde(default = "default_reply_ms")]
+    pub reply_timeout_ms: u64,
+    /// The motion program's variable names (`docs/kukavarproxy.md`).
+    #[serde(default)]
+    pub variables: KrcVariables,
+}
+
+fn default_kvp_port() -> u16 {
+    7000
+}
+fn default_reply_ms() -> u64 {
+    1000
+}
+
+/// `[slicer]`: `kind = "none"` or `kind = "openigtlink"`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum SlicerConfig {
+    /// No Slicer: targets can only come from a recording or a test.
+    #[default]
+    None,
+    /// An OpenIGTLink server Slicer's OpenIGTLinkIF connects to as a client.
+    Openigtlink {
+        /// Address to bind.
+        bind: Ipv4Addr,
+        /// Port (Slicer's default 18944; 0 picks a free one).
+        port: u16,
+    },
+}
+
+/// `[operator]`: who does the hand-held steps of a procedure on live devices.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum OperatorConfig {
+    /// A person: each step is shown and waits for Enter.
+    #[default]
+    Prompt,
+    /// Non-interactive: each step is shown and given `dwell_s` seconds.
+    Timed {
+        /// Seconds per step.
+        dwell_s: f64,
+    },
+}
+
+/// The device set of a run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct DeviceSet {
+    /// The tracker.
+    #[serde(default)]
+    pub tracker: TrackerConfig,
+    /// The robot.
+    #[serde(default)]
+    pub robot: RobotConfig,
+    /// The Slicer link.
+    #[serde(default)]
+    pub slicer: SlicerConfig,
+    /// Who does the hand-held steps with a live tracker.
+    #[serde(default)]
+    pub operator: OperatorConfig,
+}
+
+impl DeviceSet {
+    /// Takes the device sections ([`SECTIONS`]) out of a configuration table read from
+    /// `path` and checks them; the rest of the table is left to its own schema.
+    pub fn take_from(table: &mut toml::Table, path: &Path) -> Result<Self> {
+        let mut own = toml::Table::new();
+        for key in SECTIONS {
+            if let Some(v) = table.remove(key) {
+                own.insert(key.to_owned(), v);
+            }
+        }
+        let set: Self =
+            toml::Value::Table(own)
+                .try_into()
+                .map_err(|e: toml::de::Error| LabError::Parse {
+                    path: path.to_owned(),
+                    message: e.to_string(),
+                })?;
+        set.validate()?;
+        Ok(set)
+    }
+
+    /// The sections as a table (the inverse of [`DeviceSet::take_from`]).
+    pub fn to_table(&self) -> Result<toml::Table> {
+        toml::Table::try_from(self).map_err(|e| LabError::invalid("devices", e.to_string()))
+    }
+
+    /// True when the tracker is live.
+    pub fn tracker_is_live(&self) -> bool {
+        !matches!(self.tracker, TrackerConfig::Sim)
+    }
+
+    /// True when the tracker or the robot is simulated.
+    pub fn uses_sim(&self) -> bool {
+        matches!(self.tracker, TrackerConfig::Sim) || matches!(self.robot, RobotConfig::Sim)
+    }
+
+    /// True when both the tracker and the robot are simulated.
+    pub fn all_sim(&self) -> bool {
+        matches!(self.tracker, TrackerConfig::Sim) && matches!(self.robot, RobotConfig::Sim)
+    }
+
+    /// Refuses values no device can work with.
+    pub fn validate(&self) -> Result<()> {
+        if let TrackerConfig::Natnet(n) = &self.tracker {
+            if !(n.frame_rate_hz.is_finite() && n.frame_rate_hz > 0.0) {
+                return Err(LabError::invalid("tracker.frame_rate_hz", "must be > 0"));
+            }
+            if n.timeout_ms == 0 {
+                return Err(LabError::invalid("tracker.timeout_ms", "must be > 0"));
+            }
+            if let Some(g) = n.multicast.filter(|g| !g.is_multicast()) {
+                return Err(LabError::invalid(
+                    "tracker.multicast",
+                    format!("{g} is not a multicast group"),
+                ));
+            }
+        }
+        if let OperatorConfig::Timed { dwell_s } = self.operator
+            && !(dwell_s.is_finite() && dwell_s >= 0.0)
+        {
+            return Err(LabError::invalid(
+                "operator.dwell_s",
+                "must be finite and ≥ 0",
+            ));
+        }
+        Ok(())
+    }
+
+    /// Refuses a live robot seen by the simulated tracker (the sim's cameras cannot see a
+    /// real arm).
+    pub fn refuse_live_robot_with_sim_tracker(&self) -> Result<()> {
+        match (&self.tracker, &self.robot) {
+            (TrackerConfig::Sim, RobotConfig::Kukavarproxy(_)) => {
+                Err(LabError::LiveDeviceUnavailable {
+                    device: "robot",
+                    kind: "kukavarproxy",
+                })
+            }
+            _ => Ok(()),
+        }
+    }
+
+    /// Refuses any live device (studies that run on the simulated lab only).
+    pub fn require_sim(&self) -> Result<()> {
+        if self.tracker_is_live() {
+            return Err(LabError::LiveDeviceUnavailable {
+                device: "tracker",
+                kind: "natnet",
+            });
+        }
+        self.refuse_live_robot_with_sim_tracker()?;
+        self.refuse_slicer()
+    }
+
+    /// Refuses a Slicer link (no study uses one).
+    pub fn refuse_slicer(&self) -> Result<()> {
+        match self.slicer {
+            SlicerConfig::Openigtlink { .. } => Err(LabError::LiveDeviceUnavailable {
+                device: "slicer",
+                kind: "openigtlink",
+            }),
+            SlicerConfig::None => Ok(()),
+        }
+    }
+}
+
+impl TrackerConfig {
+    /// Opens a live tracker (it connects at its first request); `None` for the simulated
+    /// one, which the world provides. `tap` records what the wire delivers.
+    pub fn open(&self, tap: Option<&Tap>) -> Option<Box<dyn Tracker + Send>> {
+        match self {
+            TrackerConfig::Sim => None,
+            TrackerConfig::Natnet(n) => {
+                let mut t = NatNetTracker::new(NatNetConfig {
+                    server_address: n.server,
+                    command_port: n.command_port,
+                    data_port: n.data_port,
+                    local_address: n.local_address,
+                    multicast_group: n.multicast,
+                    timeout: Duration::from_millis(n.timeout_ms),
+                    frame_rate_hz: n.frame_rate_hz,
+                    ..NatNetConfig::default()
+                });
+                if let Some(tap) = tap {
+                    t.set_tap(tap.clone());
+                }
+                Some(Box::new(t))
+            }
+        }
+    }
+}
+
+impl RobotConfig {
+    /// Opens a live robot (it connects at its first request); `None` for the simulated
+    /// one, which the world provides. `tap` records the replies.
+    pub fn open(&self, tap: Option<&Tap>) -> Option<Box<dyn Robot + Send>> {
+        match self {
+            RobotConfig::Sim => None,
+            RobotConfig::Kukavarproxy(k) => {
+                let mut r = KukaRobot::new(KukaRobotConfig {
+                    client: ClientConfig {
+                        host: k.host.clone(),
+                        port: k.port,
+                        reply_timeout_ms: k.reply_timeout_ms,
+                        ..ClientConfig::default()
+                    },
+                    variables: k.variables.clone(),
+                    ..KukaRobotConfig::default()
+                });
+                if let Some(tap) = tap {
+                    r.client_mut().set_reply_tap(tap.clone());
+                }
+                Some(Box::new(r))
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> Result<(DeviceSet, toml::Table)> {
+        let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| {
+            LabError::invalid("test", e.to_string())
+        })?;
+        let set = DeviceSet::take_from(&mut table, Path::new("test.toml"))?;
+        Ok((set, table))
+    }
+
+    #[test]
+    fn absent_sections_are_the_simulated_lab_and_other_keys_stay() {
+        let (set, rest) = parse("name = \"x\"\n[study]\nkind = \"k\"\n").unwrap();
+        assert_eq!(set, DeviceSet::default());
+        assert!(set.all_sim());
+        assert!(rest.contains_key("name") && rest.contains_key("study"));
+    }
+
+    #[test]
+    fn live_sections_parse_with_their_defaults() {
+        let (set, rest) = parse(
+            "[tracker]\nkind = \"natnet\"\nserver = \"10.0.0.1\"\nlocal_address = \"10.0.0.2\"\n\
+             [robot]\nkind = \"kukavarproxy\"\nhost = \"10.0.0.3\"\n\
+             [operator]\nkind = \"timed\"\ndwell_s = 2.5\n",
+        )
+        .unwrap();
+        assert!(rest.is_empty());
+        let TrackerConfig::Natnet(n) = &set.tracker else {
+            panic!("not natnet: {:?}", set.tracker)
+        };
+        assert_eq!((n.command_port, n.data_port, n.timeout_ms), (1510, 1511, 500));
+        let RobotConfig::Kukavarproxy(k) = &set.robot else {
+            panic!("not kukavarproxy")
+        };
+        assert_eq!(k.port, 7000);
+        assert_eq!(set.operator, OperatorConfig::Timed { dwell_s: 2.5 });
+        assert!(set.tracker_is_live() && !set.uses_sim());
+    }
+
+    #[test]
+    fn unknown_keys_and_bad_values_are_refused_by_name() {
+        let e = parse("[tracker]\nkind = \"sim\"\nsever = \"1.2.3.4\"\n").unwrap_err();
+        assert!(e.to_string().contains("sever"), "{e}");
+        let e = parse(
+            "[tracker]\nkind = \"natnet\"\nserver = \"10.0.0.1\"\nlocal_address = \"10.0.0.2\"\n\
+             multicast = \"10.0.0.9\"\n",
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("tracker.multicast"), "{e}");
+        let e = parse("[operator]\nkind = \"timed\"\ndwell_s = -1.0\n").unwrap_err();
+        assert!(e.to_string().contains("operator.dwell_s"), "{e}");
+    }
+
+    #[test]
+    fn a_live_robot_needs_a_live_tracker_and_studies_refuse_slicer() {
+        let (set, _) = parse("[robot]\nkind = \"kukavarproxy\"\nhost = \"h\"\n").unwrap();
+        assert!(set.refuse_live_robot_with_sim_tracker().is_err());
+        let (set, _) =
+            parse("[slicer]\nkind = \"openigtlink\"\nbind = \"127.0.0.1\"\nport = 0\n").unwrap();
+        assert!(set.refuse_slicer().is_err() && set.require_sim().is_err());
+    }
+
+    #[test]
+    fn a_device_set_round_trips_through_its_table() {
+        let (set, _) = parse("[operator]\nkind = \"timed\"\ndwell_s = 1.0\n").unwrap();
+        let mut table = set.to_table().unwrap();
+        assert_eq!(
+            DeviceSet::take_from(&mut table, Path::new("t")).unwrap(),
+            set
+        );
+    }
+}

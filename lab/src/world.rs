@@ -1,0 +1,444 @@
+//! The one simulated world: the wand-calibrated tracker ([`CalibratedTracker`]), the
+//! mock-up on its mobile mount with its marker Mi, the pointer and the KR6 of the robot cell
+//! as built, all from the one parameter file and a seed — the same world every study meets
+//! (navtwin-scenarios) and the one the navigation service, the emulators and `navtwin live`
+//! run on (navtwin-nav).
+//!
+//! [`SimLab::calibrate`] is the start-up calibration done as the lab does it, from
+//! measurements only, by the studies' own procedures ([`crate::procedures`]):
+//! - `I_T_U`: define the pointer body, rock it about its tip by hand, pivot calibration;
+//! - `Mi_T_M`: touch the first `fiducials` fiducials with the calibrated pointer,
+//!   `frames_per_point` frames each, tip averaged in Mi, registered to the design (§6.5);
+//!   the same points verify the tracker calibration (FRE of all, TRE of three random
+//!   halves, judged against the default 1 mm band);
+//! - `R_T_K`: the apparatus sphere visits an n×n×n grid in the registration cuboid (flange
+//!   down, commanded with §7.1's compensated length) under the one-marker rule (§7).
+//!
+//! While a session runs, the in-process robot's clock follows the tracker's: each frame
+//! advances the robot to the frame's timestamp ([`ClockedTracker`]), so a session is
+//! deterministic for a seed. [`WallClockRobot`] is the same robot on wall-clock time, for
+//! the KukaVarProxy emulator.
+
+use crate::bench::Optics;
+use crate::calibrated_tracker::{CalibratedTracker, CalibrationState};
+use crate::error::{LabError, Result};
+use crate::params::ErrorParams;
+use crate::placement::{Mount, w_t_m};
+use crate::procedures::fiducials::{MockupStation, TouchSettings, touch_fiducials};
+use crate::procedures::pointer::{calibrate_pointer, define_pointer};
+use crate::procedures::robot_grid::RobotGrid;
+use crate::procedures::register_k_r;
+use crate::robot_cell::{CUBOID_CENTRE_R, RobotCell};
+use crate::scenes::ToolScene;
+use crate::seeds::stage_seed;
+use nalgebra::{Point3, Vector3};
+use navtwin_core::{
+    CalibrationSet, DeviceError, Joints, MotionCommand, Pose, Robot, RobotState,
+    THESIS_HALVES, Tracker, TrackerFrame, Verification, VerificationThresholds, register,
+};
+use navtwin_devices::natnet::RigidBodyDescription;
+use navtwin_sim::controller::{ControllerConfig, SimRobot, TrajectoryHandle};
+use navtwin_sim::ik::Kr6Ik;
+use navtwin_sim::kr6::Kr6;
+use navtwin_sim::mockup::{Mockup, MockupVariant};
+use navtwin_sim::rigid_body::RigidBodyDef;
+use navtwin_sim::tools::Pointer;
+use navtwin_sim::tracker::SimTracker;
+use rand::SeedableRng;
+use rand::rngs::StdRng;
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::Instant;
+
+/// Seconds since the Unix epoch now (0 if the clock is before it).
+pub fn now_unix_s() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs())
+}
+
+/// `[sim]` of a live configuration: the simulated world and its start-up calibration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimLabConfig {
+    /// The shared parameter file (`scenarios/params.toml`).
+    pub params: PathBuf,
+    /// Seed of every random draw of the simulated lab.
+    pub seed: u64,
+    /// Tracker calibration state (wand, perfect, wand_then_bumped).
+    pub calibration_state: CalibrationState,
+    /// Tracker frames averaged per measured point in the start-up calibration.
+    pub frames_per_point: usize,
+    /// Robot registration grid: points per axis (n³ points).
+    pub robot_grid: usize,
+    /// Edge of the robot registration cube (mm), centred on the mock-up.
+    pub robot_grid_mm: f64,
+    /// Fiducials touched with the pointer for `Mi_T_M` and the verification (the first n of
+    /// the 36; at least 6, for the verification's random halves).
+    pub fiducials: usize,
+    /// Apparatus length used to command the registration grid (mm): §7.1's compensated
+    /// 56.156 mm.
+    pub apparatus_length_mm: f64,
+    /// Pace the in-process devices at the tracker's frame rate in wall-clock time.
+    pub pace: bool,
+}
+
+impl Default for SimLabConfig {
+    fn default() -> Self {
+        Self {
+            params: PathBuf::from("../scenarios/params.toml"),
+            seed: 1,
+            calibration_state: CalibrationState::Wand,
+            frames_per_point: 20,
+            robot_grid: 3,
+            robot_grid_mm: 200.0,
+            fiducials: 36,
+            apparatus_length_mm: 56.156,
+            pace: true,
+        }
+    }
+}
+
+impl SimLabConfig {
+    /// Refuses a start-up calibration that cannot be done.
+    pub fn validate(&self) -> Result<()> {
+        if self.frames_per_point == 0 || self.robot_grid < 2 || self.fiducials < 6 {
+            return Err(LabError::invalid(
+                "sim",
+                "frames_per_point ≥ 1, robot_grid ≥ 2 and fiducials ≥ 6 (the verification's halves) are needed",
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// What the start-up calibration measured.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StartupReport {
+    /// The calibration found.
+    pub calibration: CalibrationSet,
+    /// Pivot calibration's mean tip-to-pivot distance (mm).
+    pub pivot_mean_mm: f64,
+    /// FRE of the mock-up registration (mm).
+    pub mockup_fre_mm: f64,
+    /// FRE of the robot ↔ tracker registration (mm).
+    pub robot_fre_mm: f64,
+}
+
+/// The simulated world.
+pub struct SimLab {
+    /// The tracker (truth and calibration).
+    pub tracker: CalibratedTracker,
+    /// Shared parameters.
+    pub params: ErrorParams,
+    /// The robot as built and where it stands.
+    pub cell: RobotCell,
+    /// The mock-up on its mobile mount, its marker Mi defined.
+    pub station: MockupStation,
+    /// The pointer.
+    pub pointer: Pointer,
+    /// The pointer's body as defined in the tracker.
+    pub stylus: RigidBodyDef,
+    /// How the operator holds the pointer on a fiducial.
+    pub touch: TouchSettings,
+    cfg: SimLabConfig,
+}
+
+impl SimLab {
+    /// Builds the world of `cfg` and defines both bodies in the tracker, as Motive's user
+    /// does (the same definitions the procedures make).
+    pub fn new(cfg: &SimLabConfig) -> Result<Self> {
+        cfg.validate()?;
+        let params = ErrorParams::load(&cfg.params, &toml::Table::new())?;
+        let tracker = CalibratedTracker::new(&params, cfg.calibration_state, cfg.seed)?;
+        let cell = RobotCell::lab_as_built(&params.robot.geometric, params.robot.as_built_seed)?;
+        let pointer = Pointer::default();
+        let mockup = Mockup::new(
+            MockupVariant::CncTowers,
+            params.mockup.cnc_tolerance_mm,
+            stage_seed(cfg.seed, "mockup"),
+        );
+        let optics = Optics::Sim(&tracker);
+        let station = MockupStation::place(optics, mockup, Mount::Mobile, cfg.seed)?;
+        let stylus = define_pointer(optics, &pointer, cfg.seed)?;
+        Ok(Self {
+            tracker,
+            cell,
+            station,
+            pointer,
+            stylus,
+            touch: TouchSettings::default(),
+            params,
+            cfg: cfg.clone(),
+        })
+    }
+
+    fn bodies(&self) -> Vec<RigidBodyDef> {
+        std::iter::once(self.stylus.clone())
+            .chain(self.station.reference.clone())
+            .collect()
+    }
+
+    /// The rigid-body descriptions a Motive emulator announces for this world.
+    pub fn body_descriptions(&self) -> Vec<RigidBodyDescription> {
+        self.bodies()
+            .iter()
+            .map(|b| RigidBodyDescription {
+                name: b.name.clone(),
+                id: b.id,
+                parent_id: -1,
+                offset: [0.0; 3],
+            })
+            .collect()
+    }
+
+    /// The start-up calibration (module docs), from measurements only.
+    pub fn calibrate(&self) -> Result<StartupReport> {
+        let seed = self.cfg.seed;
+        let frames = self.cfg.frames_per_point;
+        let optics = Optics::Sim(&self.tracker);
+        // I_T_U: pivot by hand (the pivot needs more frames than a point).
+        let cal = calibrate_pointer(
+            optics,
+            &self.params.hand,
+            &self.pointer,
+            (10 * frames).max(100),
+            seed,
+        )?;
+        let i_t_u = Pose::from_translation(cal.tip_in_marker);
+        // Mi_T_M: touch the fiducials, tip averaged in Mi; the same touches verify.
+        let n = self.cfg.fiducials.min(self.station.mockup.nominal.len());
+        let touches = touch_fiducials(
+            optics,
+            &self.params,
+            &self.station,
+            &self.pointer,
+            &cal,
+            &self.touch,
+            n,
+            frames,
+            seed,
+            0,
+        )?;
+        let design = &self.station.mockup.nominal[..n];
+        let mockup_reg = register(&touches.measured, design)?;
+        let verification = Verification::measure(
+            &touches.measured,
+            design,
+            THESIS_HALVES,
+            VerificationThresholds::default(),
+            &mut StdRng::seed_from_u64(stage_seed(seed, "verification")),
+            now_unix_s(),
+        )?;
+        // R_T_K: the apparatus grid, flange down, in the registration cuboid.
+        let (g, edge) = (self.cfg.robot_grid, self.cfg.robot_grid_mm);
+        let grid = RobotGrid {
+            counts: [g; 3],
+            cuboid_mm: [edge; 3],
+            subvolumes: [1; 3],
+            angle_offset_rad: 0.0,
+            centre_r: Point3::from(CUBOID_CENTRE_R),
+        };
+        let run = grid.drive(
+            optics,
+            &self.params.robot,
+            self.cfg.apparatus_length_mm,
+            frames,
+            seed,
+        )?;
+        let intended: Vec<Point3<f64>> = run.visits.iter().map(|v| v.intended_r).collect();
+        let robot_reg = register_k_r(&run.measured_k, &intended)?;
+        Ok(StartupReport {
+            calibration: CalibrationSet {
+                r_t_k: Some(robot_reg.fixed_t_moving.inverse()),
+                mi_t_m: Some(mockup_reg.fixed_t_moving),
+                i_t_u: Some(i_t_u),
+                verification: Some(verification),
+            },
+            pivot_mean_mm: cal.pivot_mean_mm,
+            mockup_fre_mm: mockup_reg.fre_rms,
+            robot_fre_mm: robot_reg.fre_rms,
+        })
+    }
+
+    /// The session's tracker: the pointer resting on fiducial 0, the mock-up marker.
+    pub fn tracker(&self) -> Result<SimTracker<ToolScene>> {
+        let scene = self.station.touch_scene(
+            &self.params,
+            &self.pointer,
+            &self.touch,
+            0,
+            self.cfg.seed,
+            "session/touch",
+        );
+        let mut t = self
+            .tracker
+            .tracker(scene, stage_seed(self.cfg.seed, "session"))?;
+        for b in self.bodies() {
+            t.define_rigid_body(b)?;
+        }
+        Ok(t)
+    }
+
+    /// The session's robot at its home pose (its clock at 0): the controller plans with
+    /// the nominal KR6, the flange physically goes where the as-built one takes it.
+    pub fn robot(&self) -> Result<SimRobot> {
+        Ok(home_robot(
+            self.params.robot.repeatability_mm,
+            stage_seed(self.cfg.seed, "controller"),
+        )?
+        .with_physical(Arc::new(self.cell.as_built().clone())))
+    }
+
+    /// The in-process devices on one clock: the tracker, the robot, and a handle on the robot.
+    pub fn devices(&self) -> Result<(ClockedTracker, SharedSimRobot)> {
+        let robot = SharedSimRobot(Arc::new(Mutex::new(self.robot()?)));
+        let tracker = ClockedTracker {
+            tracker: self.tracker()?,
+            robot: robot.clone(),
+        };
+        Ok((tracker, robot))
+    }
+
+    /// `W_T_M`: where the mock-up really stands.
+    pub fn w_t_m(&self) -> Pose {
+        w_t_m(self.station.mount)
+    }
+
+    /// Where a target in M really is in W (the truth a test compares with).
+    pub fn target_w(&self, m_t_target: &Pose) -> Point3<f64> {
+        self.w_t_m()
+            .transform_point(&Point3::from(m_t_target.translation()))
+    }
+
+    /// Where the end-effector's point really is in W for a physical flange pose
+    /// (`tool_length_mm` along flange z: the sim's navigation tip).
+    pub fn tool_w(&self, r_t_f: &Pose, tool_length_mm: f64) -> Point3<f64> {
+        self.cell
+            .w_t_r
+            .transform_point(&r_t_f.transform_point(&Point3::new(0.0, 0.0, tool_length_mm)))
+    }
+
+    /// Where the end-effector's point really is in W with the robot at `joints` (the
+    /// as-built flange; the repeatability offset, not known from the joints, left out).
+    pub fn tool_w_at(&self, joints: &Joints, tool_length_mm: f64) -> Point3<f64> {
+        self.tool_w(&self.cell.as_built().fk(joints), tool_length_mm)
+    }
+}
+
+/// The lab's KR6 at the robot cell's home pose, its clock at 0 (nominal kinematics; see
+/// [`SimLab::robot`] for the as-built one).
+pub fn home_robot(repeatability_mm: f64, seed: u64) -> Result<SimRobot> {
+    let kr6 = Kr6::load()?;
+    let ik = Kr6Ik::new(&kr6)?;
+    let home = RobotCell::lab()?.home;
+    let cfg = ControllerConfig {
+        repeatability_mm,
+        seed,
+        ..ControllerConfig::default()
+    };
+    SimRobot::new(
+        Arc::new(kr6),
+        Arc::new(ik),
+        cfg,
+        home,
+        TrajectoryHandle::at_rest(home),
+    )
+    .map_err(LabError::device("robot"))
+}
+
+/// The sim robot shared between the service and the tracker's clock.
+#[derive(Clone)]
+pub struct SharedSimRobot(Arc<Mutex<SimRobot>>);
+
+impl SharedSimRobot {
+    /// The robot (poisoning ignored: the robot has no invariant a panic could break).
+    pub fn lock(&self) -> MutexGuard<'_, SimRobot> {
+        self.0.lock().unwrap_or_else(|p| p.into_inner())
+    }
+}
+
+impl Robot for SharedSimRobot {
+    fn command(&mut self, cmd: &MotionCommand) -> std::result::Result<(), DeviceError> {
+        self.lock().command(cmd)
+    }
+    fn state(&mut self) -> std::result::Result<RobotState, DeviceError> {
+        self.lock().state()
+    }
+    fn wait_idle(&mut self, timeout_s: f64) -> std::result::Result<RobotState, DeviceError> {
+        self.lock().wait_idle(timeout_s)
+    }
+    fn stop(&mut self) -> std::result::Result<(), DeviceError> {
+        self.lock().stop()
+    }
+}
+
+/// The sim tracker driving the sim robot's clock: each frame advances the robot to the
+/// frame's timestamp.
+pub struct ClockedTracker {
+    tracker: SimTracker<ToolScene>,
+    robot: SharedSimRobot,
+}
+
+impl Tracker for ClockedTracker {
+    fn next_frame(&mut self) -> std::result::Result<TrackerFrame, DeviceError> {
+        let f = self.tracker.next_frame()?;
+        self.robot.lock().advance_to(f.timestamp_s);
+        Ok(f)
+    }
+    fn frame_rate_hz(&self) -> f64 {
+        self.tracker.frame_rate_hz()
+    }
+}
+
+/// The sim robot on wall-clock time (docs/kukavarproxy.md's recipe): every call first
+/// advances it to the time elapsed since it was wrapped.
+pub struct WallClockRobot {
+    robot: SimRobot,
+    start: Instant,
+}
+
+impl WallClockRobot {
+    /// Wraps a robot; its clock starts now.
+    pub fn new(robot: SimRobot) -> Self {
+        Self {
+            robot,
+            start: Instant::now(),
+        }
+    }
+    fn tick(&mut self) {
+        let t = self.start.elapsed().as_secs_f64();
+        self.robot.advance_to(t);
+    }
+}
+
+impl Robot for WallClockRobot {
+    fn command(&mut self, cmd: &MotionCommand) -> std::result::Result<(), DeviceError> {
+        self.tick();
+        self.robot.command(cmd)
+    }
+    fn state(&mut self) -> std::result::Result<RobotState, DeviceError> {
+        self.tick();
+        self.robot.state()
+    }
+    fn wait_idle(&mut self, timeout_s: f64) -> std::result::Result<RobotState, DeviceError> {
+        let deadline = Instant::now() + std::time::Duration::from_secs_f64(timeout_s.max(0.0));
+        loop {
+            let s = self.state()?;
+            if !s.moving {
+                return Ok(s);
+            }
+            if Instant::now() >= deadline {
+                return Err(DeviceError::Timeout(format!(
+                    "still moving after {timeout_s} s"
+                )));
+            }
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        }
+    }
+    fn stop(&mut self) -> std::result::Result<(), DeviceError> {
+        self.tick();
+        self.robot.stop()
+    }
+}
