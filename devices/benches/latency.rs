@@ -14,11 +14,11 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
+/// The real Motive 1.7.2 frame of `devices/tests/data/natnet` (see its README.md).
 fn capture() -> Vec<u8> {
-    let shared = std::env::var_os("NAVTWIN_SHARED")
-        .map(std::path::PathBuf::from)
-        .unwrap_or_else(|| std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared"));
-    std::fs::read(shared.join("data/natnet/m172_001.bin")).expect("Motive capture")
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/natnet/m172_001.bin");
+    std::fs::read(&path).unwrap_or_else(|e| panic!("Motive capture {}: {e}", path.display()))
 }
 
 fn names() -> HashMap<i32, String> {

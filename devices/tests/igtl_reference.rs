@@ -1,4 +1,4 @@
-//! The OpenIGTLink library's reference messages of `shared/data/openigtlink` decode to
+//! The OpenIGTLink library's reference messages of `devices/tests/data/openigtlink` decode to
 //! their known values and re-encode byte for byte; bad CRCs and cut messages are refused.
 
 mod natnet_support;

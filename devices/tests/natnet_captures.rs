@@ -1,4 +1,4 @@
-//! The real Motive 1.7.2 captures of `shared/data/natnet` decode to the values in its
+//! The real Motive 1.7.2 captures of `devices/tests/data/natnet` decode to the values in its
 //! README and re-encode byte for byte; the tracker-frame mapping converts metres to mm.
 
 mod natnet_support;

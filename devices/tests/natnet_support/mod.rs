@@ -1,5 +1,5 @@
-//! Test support shared by the NatNet and OpenIGTLink tests: where `shared/` and the
-//! Python peers are, and a bounded way to run a peer script.
+//! Test support shared by the NatNet and OpenIGTLink tests: the reference messages of
+//! `devices/tests/data/`, where the Python peers are, and a bounded way to run a peer script.
 #![allow(dead_code)]
 
 use std::io::Read;
@@ -16,16 +16,16 @@ pub fn workspace() -> PathBuf {
         .to_path_buf()
 }
 
-/// `shared/`: env `NAVTWIN_SHARED`, else `<workspace>/../shared`.
-pub fn shared() -> PathBuf {
-    std::env::var_os("NAVTWIN_SHARED")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| workspace().join("..").join("shared"))
+/// The reference data of this crate's tests (`devices/tests/data/`, see its README.md).
+pub fn data_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("tests")
+        .join("data")
 }
 
-/// Reads a reference message of `shared/data/`.
+/// Reads a reference message of `devices/tests/data/`, e.g. `"natnet/m172_001.bin"`.
 pub fn reference(rel: &str) -> Vec<u8> {
-    let p = shared().join("data").join(rel);
+    let p = data_dir().join(rel);
     std::fs::read(&p).unwrap_or_else(|e| panic!("reference data {}: {e}", p.display()))
 }
 
