@@ -1,4 +1,4 @@
-//! The lab's coordinate frames (SPEC.md letters) and a small graph that chains transforms.
+//! The lab's coordinate frames (docs/lab.md, Frames) and a small graph that chains transforms.
 
 use crate::error::{CoreError, Result};
 use crate::pose::Pose;
@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::fmt;
 
-/// A coordinate frame of the lab, named with the letters of SPEC.md.
+/// A coordinate frame of the lab, named with the letters of docs/lab.md (Frames).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 pub enum Frame {
     /// Tracker (camera system) frame.

@@ -7,7 +7,7 @@ use crate::registration::centroid;
 use nalgebra::{Point3, Vector3};
 use rand::{Rng, RngExt};
 
-/// The design rules (defaults from SPEC.md: n = 4, 50–100 mm, Δd_min = 5 mm, Δα_min = 2°).
+/// The design rules (docs/lab.md, Markers and pointer: n = 4, 50–100 mm, Δd_min 5 mm, Δα_min 2°).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MarkerDesignRules {
     /// Spheres per marker n (S = n(n−1)/2 segments).

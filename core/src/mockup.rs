@@ -1,4 +1,4 @@
-//! The third (CNC aluminium) mock-up prototype of the thesis (§4.3, SPEC.md): 36 fiducials
+//! The third (CNC aluminium) mock-up prototype (thesis §6.1, docs/lab.md Mock-up): 36 fiducials
 //! at the centres of the tops of 6×6 towers, each milled to its own height.
 
 use nalgebra::Point3;

@@ -93,7 +93,7 @@ impl ThesisCalibration {
         }
     }
 
-    /// The transform in SPEC.md's letters.
+    /// The transform in the letters of docs/lab.md (Frames).
     pub fn transform(self) -> &'static str {
         match self {
             Self::Environment => "R_T_K",

@@ -1,4 +1,4 @@
-//! Shared fixtures of the tracker tests and bench: two 4-sphere markers that meet SPEC.md's
+//! Shared fixtures of the tracker tests and bench: two 4-sphere markers that meet docs/lab.md's
 //! design rules (segments 50–100 mm, pairwise ≥ 5 mm apart; any triangle of one differs
 //! from every triangle of the other by ≥ 5 mm in some side) and a scene moving them.
 
