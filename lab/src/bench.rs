@@ -15,16 +15,16 @@ use crate::device_set::{DeviceSet, OperatorConfig};
 use crate::error::{LabError, Result};
 use crate::params::RobotParams;
 use crate::procedures;
-use crate::robot_cell::{RobotCell, Visit};
+use crate::robot_cell::RobotCell;
 use crate::scenes::ToolScene;
 use nalgebra::{Point3, Rotation3};
 use navtwin_core::sampling::PointSample;
 use navtwin_core::{
-    CartesianTarget, DeviceError, Joints, MotionCommand, Pose, Robot, RobotState, Tracker,
+    CartesianTarget, MotionCommand, Pose, Robot, RobotState, Tracker,
     TrackerFrame,
 };
 use navtwin_sim::rigid_body::RigidBodyDef;
-use rand::rngs::StdRng;
+use navtwin_sim::controller::SimRobot;
 use std::io::BufRead;
 use std::sync::{Mutex, MutexGuard};
 use std::time::{Duration, Instant};
@@ -252,7 +252,7 @@ impl Optics<'_> {
             Optics::Live(live) => {
                 live.perform(step)?;
                 let rec = live.record(frames)?;
-                crate::rerun_log::tracker_frames(&rec);
+                crate::observe::notify(|o| o.tracker_frames(&rec));
                 Ok(rec)
             }
         }
@@ -320,7 +320,7 @@ impl Optics<'_> {
             }
             Optics::Live(live) => {
                 let rec = live.record(frames)?;
-                crate::rerun_log::tracker_frames(&rec);
+                crate::observe::notify(|o| o.tracker_frames(&rec));
                 crate::procedures::single_marker(&rec, label)
             }
         }
@@ -364,22 +364,50 @@ pub struct Placed {
     pub truth_w: Option<Point3<f64>>,
 }
 
-impl From<Visit> for Placed {
-    fn from(v: Visit) -> Self {
-        Self {
-            r_t_f: v.r_t_f,
-            intended_r: v.intended_r,
-            truth_w: Some(v.actual_w),
-        }
-    }
+/// The simulated robot of a procedure: the world's KR6 behind core's [`Robot`] trait (the
+/// sim's controller planning with the nominal model, the flange going where the as-built
+/// robot takes it, its repeatability drawn per motion), and the rod it carries.
+pub struct SimArm {
+    robot: Mutex<SimRobot>,
+    w_t_r: Pose,
+    true_mm: f64,
 }
 
-/// The simulated robot of a procedure: the cell, where it stands, its noise stream.
-pub struct SimArm {
-    cell: RobotCell,
-    state: Mutex<(Joints, StdRng)>,
-    true_mm: f64,
-    repeatability_mm: f64,
+impl SimArm {
+    /// The simulated robot of `robot` (the as-built KR6, its repeatability, the rod of
+    /// `apparatus_true_mm`) at its home pose, its repeatability drawn from `seed`'s stream
+    /// one motion after another.
+    pub fn new(robot: &RobotParams, seed: u64) -> Result<Self> {
+        let cell = RobotCell::lab_as_built(&robot.geometric, robot.as_built_seed)?;
+        Ok(Self {
+            robot: Mutex::new(cell.controller(robot.repeatability_mm, seed)?),
+            w_t_r: cell.w_t_r,
+            true_mm: robot.apparatus_true_mm,
+        })
+    }
+
+    /// `W_T_R`: where the robot stands.
+    pub fn w_t_r(&self) -> Pose {
+        self.w_t_r
+    }
+
+    /// Runs a PTP to the flange pose `r_t_f` to its end; returns where the robot reports
+    /// itself and the physical flange `R_T_F` (the sim's ground truth).
+    pub fn reach(&self, r_t_f: &Pose) -> Result<(RobotState, Pose)> {
+        let mut robot = lock(&self.robot);
+        robot
+            .command(&MotionCommand::Ptp(CartesianTarget {
+                r_t_f: *r_t_f,
+                status: None,
+                turn: None,
+            }))
+            .map_err(LabError::device("robot"))?;
+        let state = robot
+            .wait_idle(MOTION_TIMEOUT_S)
+            .map_err(LabError::device("robot"))?;
+        crate::observe::notify(|o| o.robot_joints(robot.model(), &self.w_t_r, &state.joints));
+        Ok((state, robot.physical_r_t_f()))
+    }
 }
 
 /// What moves the apparatus.
@@ -391,53 +419,41 @@ pub enum Arm<'a> {
 }
 
 impl<'a> Arm<'a> {
-    /// The simulated robot of `robot` (the as-built KR6, its repeatability, the rod of
-    /// `apparatus_true_mm`) from its home pose, drawing its repeatability noise from `rng`
-    /// in visiting order.
-    pub fn sim(robot: &RobotParams, rng: StdRng) -> Result<Self> {
-        let cell = RobotCell::lab_as_built(&robot.geometric, robot.as_built_seed)?;
-        Ok(Arm::Sim(Box::new(SimArm {
-            state: Mutex::new((cell.home, rng)),
-            cell,
-            true_mm: robot.apparatus_true_mm,
-            repeatability_mm: robot.repeatability_mm,
-        })))
+    /// The simulated robot of `robot` ([`SimArm::new`]).
+    pub fn sim(robot: &RobotParams, seed: u64) -> Result<Self> {
+        Ok(Arm::Sim(Box::new(SimArm::new(robot, seed)?)))
     }
 
     /// The arm of a set of optics: the live robot with live optics, else the sim's.
-    pub fn of(optics: Optics<'a>, robot: &RobotParams, rng: StdRng) -> Result<Self> {
+    pub fn of(optics: Optics<'a>, robot: &RobotParams, seed: u64) -> Result<Self> {
         match optics {
-            Optics::Sim(_) => Self::sim(robot, rng),
+            Optics::Sim(_) => Self::sim(robot, seed),
             Optics::Live(live) => Ok(Arm::Live(live)),
         }
     }
 
     /// Moves the sphere to `intended_r` with the flange at `rotation`, commanding with a
-    /// rod of `nominal_mm` along flange z: the sim reaches it at once (IK, FK, noise);
-    /// live, a PTP set-point and a wait until the robot stands still.
+    /// rod of `nominal_mm` along flange z: a PTP set-point and a wait until the robot stands
+    /// still, through core's [`Robot`] trait on the sim as live (the sim also returns where
+    /// the sphere really is).
     pub fn place(
         &self,
         intended_r: &Point3<f64>,
         rotation: &Rotation3<f64>,
         nominal_mm: f64,
     ) -> Result<Placed> {
+        let r_t_f = RobotCell::flange_for(intended_r, rotation, nominal_mm);
         match self {
             Arm::Sim(s) => {
-                let mut guard = lock(&s.state);
-                let (q, rng) = &mut *guard;
-                let v = s.cell.visit_one(
-                    intended_r,
-                    rotation,
-                    nominal_mm,
-                    s.true_mm,
-                    s.repeatability_mm,
-                    q,
-                    rng,
-                )?;
-                Ok(v.into())
+                let (_, physical) = s.reach(&r_t_f)?;
+                let actual_r = physical.transform_point(&Point3::new(0.0, 0.0, s.true_mm));
+                Ok(Placed {
+                    r_t_f,
+                    intended_r: *intended_r,
+                    truth_w: Some(s.w_t_r.transform_point(&actual_r)),
+                })
             }
             Arm::Live(live) => {
-                let r_t_f = RobotCell::flange_for(intended_r, rotation, nominal_mm);
                 live.move_robot(&MotionCommand::Ptp(CartesianTarget {
                     r_t_f,
                     status: None,

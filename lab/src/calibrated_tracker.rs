@@ -1,11 +1,6 @@
 //! The simulated optical tracker of a trial: the true rig, the wand calibration the
 //! software believes (or a perfect or knocked one), and single-marker measurement (§7).
 
-/// The 36 fiducials of the CNC mock-up in M as designed (navtwin-sim's mock-up, Table 6.1).
-pub fn mockup_fiducials_m() -> Vec<Point3<f64>> {
-    navtwin_sim::mockup::Mockup::cnc(0).nominal
-}
-
 use crate::error::Result;
 use crate::params::ErrorParams;
 use crate::seeds::stage_seed;
@@ -17,6 +12,11 @@ use navtwin_sim::scene::{Sphere, SphereScene, StaticScene};
 use navtwin_sim::tracker::{SimTracker, TrackerParams};
 use navtwin_sim::wand_calibration::{Calibration, WandingParams, wand_calibrate};
 use serde::{Deserialize, Serialize};
+
+/// The 36 fiducials of the CNC mock-up in M as designed (core's Table 6.1 layout).
+pub fn mockup_fiducials_m() -> Vec<Point3<f64>> {
+    navtwin_core::mockup::fiducials()
+}
 
 /// The state of the tracker's calibration a study runs with.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -83,7 +83,7 @@ impl CalibratedTracker {
         } else {
             truth
         };
-        crate::rerun_log::lab(&truth, &k_t_w);
+        crate::observe::notify(|o| o.tracker(&truth, &k_t_w));
         Ok(Self {
             truth,
             calibrated,
@@ -106,7 +106,13 @@ impl CalibratedTracker {
 
     /// A tracker over `scene` with its own seed.
     pub fn tracker<S: SphereScene>(&self, scene: S, seed: u64) -> Result<SimTracker<S>> {
-        SimTracker::new(scene, &self.truth, &self.calibrated, self.tracker, seed)
+        Ok(SimTracker::new(
+            scene,
+            &self.truth,
+            &self.calibrated,
+            self.tracker,
+            seed,
+        )?)
     }
 
     /// Measures one sphere standing still at `center_w` as §7 does: `frames` tracker
@@ -130,7 +136,7 @@ impl CalibratedTracker {
         let recorded = (0..frames)
             .map(|i| {
                 let f: TrackerFrame = tracker.frame()?;
-                crate::rerun_log::tracker_frame(&f, i == 0);
+                crate::observe::notify(|o| o.tracker_frame(&f, i == 0));
                 Ok(f)
             })
             .collect::<Result<Vec<_>>>()?;

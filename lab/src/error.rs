@@ -85,9 +85,6 @@ pub enum LabError {
     /// The operator could not be asked (standard input closed).
     #[error("operator: {0}")]
     Operator(String),
-    /// The Rerun recording failed.
-    #[error("--rrd: {0}")]
-    Viz(#[from] navtwin_viz::VizError),
 }
 
 impl LabError {

@@ -23,7 +23,9 @@
 //! ```
 //!
 //! Studies (navtwin-scenarios) and the navigation service (navtwin-nav) both build the lab
-//! from here; neither has a lab of its own.
+//! from here; neither has a lab of its own. What the lab measures can be watched
+//! ([`observe`]: the Rerun recording of a run plugs in there), so the lab itself needs no
+//! viewer SDK.
 
 #![warn(missing_docs)]
 
@@ -32,10 +34,10 @@ pub mod calibrated_tracker;
 pub mod device_set;
 pub mod error;
 pub mod grid;
+pub mod observe;
 pub mod params;
 pub mod placement;
 pub mod procedures;
-pub mod rerun_log;
 pub mod robot_cell;
 pub mod scenes;
 pub mod seeds;

@@ -9,11 +9,13 @@
 use crate::error::{LabError, Result};
 use nalgebra::{Point3, Rotation3, Vector3};
 use navtwin_core::{CartesianTarget, Joints, Pose};
+use navtwin_sim::controller::{ControllerConfig, SimRobot, TrajectoryHandle};
 use navtwin_sim::geometric_errors::GeometricErrorParams;
 use navtwin_sim::ik::Kr6Ik;
 use navtwin_sim::kr6::Kr6;
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
+use std::sync::Arc;
 
 /// Radius of the apparatus sphere (mm): a 12.7 mm (½″) passive marker.
 pub const APPARATUS_SPHERE_RADIUS_MM: f64 = 6.35;
@@ -33,17 +35,6 @@ pub struct RobotCell {
     pub w_t_r: Pose,
     /// Joint configuration the robot starts from.
     pub home: Joints,
-}
-
-/// A visited point: what was commanded and where the sphere really was.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Visit {
-    /// The commanded flange pose `R_T_F` (computed with the nominal apparatus length).
-    pub r_t_f: Pose,
-    /// The sphere centre the script intended, in R (what the registration assumes).
-    pub intended_r: Point3<f64>,
-    /// The sphere centre as it really was, in W.
-    pub actual_w: Point3<f64>,
 }
 
 impl RobotCell {
@@ -131,49 +122,23 @@ impl RobotCell {
         )
     }
 
-    /// Visits one intended sphere centre `point_r` from the joints `q` (updated to where
-    /// the robot ends), commanding with `nominal_mm` and carrying a rod of `true_mm`.
-    #[allow(clippy::too_many_arguments)]
-    pub fn visit_one<R: Rng>(
-        &self,
-        point_r: &Point3<f64>,
-        rotation: &Rotation3<f64>,
-        nominal_mm: f64,
-        true_mm: f64,
-        repeatability_mm: f64,
-        q: &mut Joints,
-        rng: &mut R,
-    ) -> Result<Visit> {
-        let r_t_f = Self::flange_for(point_r, rotation, nominal_mm);
-        let (joints, reached) = self.reach(&r_t_f, q, repeatability_mm, rng)?;
-        crate::rerun_log::robot_joints(&self.kr6, &self.w_t_r, &joints);
-        *q = joints;
-        let actual_r = reached.transform_point(&Point3::new(0.0, 0.0, true_mm));
-        Ok(Visit {
-            r_t_f,
-            intended_r: *point_r,
-            actual_w: self.w_t_r.transform_point(&actual_r),
-        })
-    }
-
-    /// Visits `points_r` (intended sphere centres in R) with flange orientations
-    /// `orientations`, commanding with `nominal_mm` and carrying a rod of `true_mm`.
-    pub fn visit<R: Rng>(
-        &self,
-        points_r: &[Point3<f64>],
-        orientations: &[Rotation3<f64>],
-        nominal_mm: f64,
-        true_mm: f64,
-        repeatability_mm: f64,
-        rng: &mut R,
-    ) -> Result<Vec<Visit>> {
-        let mut q = self.home;
-        points_r
-            .iter()
-            .zip(orientations)
-            .map(|(p, rot)| {
-                self.visit_one(p, rot, nominal_mm, true_mm, repeatability_mm, &mut q, rng)
-            })
-            .collect()
+    /// The controller of this robot at its home pose (its clock at 0): the sim's KRC4
+    /// planning and reporting with the nominal KR6, the flange physically going where the
+    /// as-built one takes it, `repeatability_mm` (1σ per axis) drawn from `seed` per motion.
+    pub fn controller(&self, repeatability_mm: f64, seed: u64) -> Result<SimRobot> {
+        let cfg = ControllerConfig {
+            repeatability_mm,
+            seed,
+            ..ControllerConfig::default()
+        };
+        Ok(SimRobot::new(
+            Arc::new(self.kr6.clone()),
+            Arc::new(self.ik.clone()),
+            cfg,
+            self.home,
+            TrajectoryHandle::at_rest(self.home),
+        )
+        .map_err(LabError::device("robot"))?
+        .with_physical(Arc::new(self.as_built.clone())))
     }
 }

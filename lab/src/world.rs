@@ -31,15 +31,13 @@ use crate::procedures::register_k_r;
 use crate::robot_cell::{CUBOID_CENTRE_R, RobotCell};
 use crate::scenes::ToolScene;
 use crate::seeds::stage_seed;
-use nalgebra::{Point3, Vector3};
+use nalgebra::Point3;
 use navtwin_core::{
     CalibrationSet, DeviceError, Joints, MotionCommand, Pose, Robot, RobotState,
     THESIS_HALVES, Tracker, TrackerFrame, Verification, VerificationThresholds, register,
 };
 use navtwin_devices::natnet::RigidBodyDescription;
-use navtwin_sim::controller::{ControllerConfig, SimRobot, TrajectoryHandle};
-use navtwin_sim::ik::Kr6Ik;
-use navtwin_sim::kr6::Kr6;
+use navtwin_sim::controller::SimRobot;
 use navtwin_sim::mockup::{Mockup, MockupVariant};
 use navtwin_sim::rigid_body::RigidBodyDef;
 use navtwin_sim::tools::Pointer;
@@ -284,11 +282,10 @@ impl SimLab {
     /// The session's robot at its home pose (its clock at 0): the controller plans with
     /// the nominal KR6, the flange physically goes where the as-built one takes it.
     pub fn robot(&self) -> Result<SimRobot> {
-        Ok(home_robot(
+        self.cell.controller(
             self.params.robot.repeatability_mm,
             stage_seed(self.cfg.seed, "controller"),
-        )?
-        .with_physical(Arc::new(self.cell.as_built().clone())))
+        )
     }
 
     /// The in-process devices on one clock: the tracker, the robot, and a handle on the robot.
@@ -325,27 +322,6 @@ impl SimLab {
     pub fn tool_w_at(&self, joints: &Joints, tool_length_mm: f64) -> Point3<f64> {
         self.tool_w(&self.cell.as_built().fk(joints), tool_length_mm)
     }
-}
-
-/// The lab's KR6 at the robot cell's home pose, its clock at 0 (nominal kinematics; see
-/// [`SimLab::robot`] for the as-built one).
-pub fn home_robot(repeatability_mm: f64, seed: u64) -> Result<SimRobot> {
-    let kr6 = Kr6::load()?;
-    let ik = Kr6Ik::new(&kr6)?;
-    let home = RobotCell::lab()?.home;
-    let cfg = ControllerConfig {
-        repeatability_mm,
-        seed,
-        ..ControllerConfig::default()
-    };
-    SimRobot::new(
-        Arc::new(kr6),
-        Arc::new(ik),
-        cfg,
-        home,
-        TrajectoryHandle::at_rest(home),
-    )
-    .map_err(LabError::device("robot"))
 }
 
 /// The sim robot shared between the service and the tracker's clock.

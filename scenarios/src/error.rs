@@ -38,6 +38,9 @@ pub enum ScenarioError {
     /// The lab failed: its parameters, a device (sim or live), a procedure, the operator.
     #[error(transparent)]
     Lab(#[from] LabError),
+    /// The Rerun recording (`--rrd`, `--viewer`, `--connect`) failed.
+    #[error("--rrd: {0}")]
+    Viz(#[from] navtwin_viz::VizError),
     /// Shard outputs that do not fit together.
     #[error("merge: {0}")]
     Merge(String),

@@ -15,6 +15,7 @@ pub mod outcome;
 pub mod output;
 pub mod plots;
 pub mod polyfit;
+pub mod rerun_log;
 pub mod runner;
 pub mod schema;
 pub mod stats;

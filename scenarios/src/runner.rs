@@ -13,7 +13,7 @@ use crate::output::{
     DETAIL_DIR, RunMeta, Shard, TrialRecord, Trials, finalize, read_meta, read_trials, write_meta,
     write_notes, write_table, write_trials,
 };
-use navtwin_lab::rerun_log::Recording;
+use crate::rerun_log::Recording;
 use crate::schema::Scenario;
 use navtwin_lab::seeds::trial_seed;
 use crate::studies::{Context, Size, Study};
@@ -171,7 +171,7 @@ pub fn run_scenario(path: &Path, opts: &RunOptions) -> Result<RunReport> {
 }
 
 /// [`run_scenario`], recording trial 0 (if it is in this shard) as `viz` asks
-/// ([`navtwin_lab::rerun_log`]); the outputs are the same with or without a recording. With a
+/// ([`crate::rerun_log`]); the outputs are the same with or without a recording. With a
 /// live tracker the devices are opened once and the trials run one after another.
 pub fn run_scenario_recorded(
     path: &Path,

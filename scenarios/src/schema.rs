@@ -18,6 +18,7 @@
 //! ```
 
 use crate::error::{Result, ScenarioError};
+use navtwin_lab::device_set::DeviceSet;
 use navtwin_lab::params::{ErrorParams, read_table};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};

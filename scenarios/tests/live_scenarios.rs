@@ -17,7 +17,7 @@ use navtwin_devices::kukavarproxy::{EmulatorConfig as KvpConfig, KukaVarProxyEmu
 use navtwin_devices::natnet::{EmulatorConfig, MotiveEmulator, RigidBodyDescription};
 use navtwin_lab::bench::{Act, LiveDevices, Operator, Optics, Step};
 use navtwin_lab::calibrated_tracker::CalibratedTracker;
-use navtwin_lab::world::{WallClockRobot, home_robot};
+use navtwin_lab::world::WallClockRobot;
 use navtwin_scenarios::outcome::Outcome;
 use navtwin_lab::robot_cell::{APPARATUS_SPHERE_RADIUS_MM, RobotCell};
 use navtwin_scenarios::runner::run_trial_live;
@@ -137,9 +137,9 @@ impl EmulatedLab {
                 RobotCell::lab_as_built(&params.robot.geometric, params.robot.as_built_seed)
                     .unwrap();
             let (kr6, w_t_r) = (cell.as_built().clone(), cell.w_t_r);
-            let robot = home_robot(params.robot.repeatability_mm, seed)
-                .unwrap()
-                .with_physical(Arc::new(kr6.clone()));
+            let robot = cell
+                .controller(params.robot.repeatability_mm, seed)
+                .unwrap();
             let trajectory = robot.trajectory();
             // The two clocks start together: the robot's follows the wall clock from here.
             let start = Instant::now();

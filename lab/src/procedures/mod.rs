@@ -86,9 +86,9 @@ pub fn record(
         tracker.define_rigid_body(def.clone())?;
     }
     let recorded = (0..frames)
-        .map(|_| tracker.frame())
+        .map(|_| tracker.frame().map_err(LabError::from))
         .collect::<Result<Vec<_>>>()?;
-    crate::rerun_log::tracker_frames(&recorded);
+    crate::observe::notify(|o| o.tracker_frames(&recorded));
     Ok(recorded)
 }
 

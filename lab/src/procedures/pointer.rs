@@ -78,7 +78,7 @@ pub fn pivot_by_hand(
     let rec = optics.record(&step, std::slice::from_ref(body), frames, seed, label)?;
     let poses = poses_of(&rec, POINTER_BODY);
     let cal = calibrate_pivot(&poses, &PivotSettings::default());
-    crate::rerun_log::pivot_result(&poses, &cal);
+    crate::observe::notify(|o| o.pivot_result(&poses, &cal));
     Ok(cal?)
 }
 

@@ -8,7 +8,7 @@ use crate::error::Result;
 use crate::grid::{GridPoint, at, visiting_order};
 use crate::params::RobotParams;
 use crate::robot_cell::{APPARATUS_SPHERE_RADIUS_MM, RobotCell};
-use crate::seeds::stage_rng;
+use crate::seeds::{stage_rng, stage_seed};
 use nalgebra::{Point3, Rotation3};
 use rand::RngExt;
 
@@ -75,7 +75,7 @@ impl RobotGrid {
                 RobotCell::base_orientation() * Rotation3::from_euler_angles(rx, ry, rz)
             })
             .collect();
-        let arm = Arm::of(optics, robot, stage_rng(seed, "grid/robot"))?;
+        let arm = Arm::of(optics, robot, stage_seed(seed, "grid/robot"))?;
         optics.perform(&Step {
             instruction: "Mount the apparatus (one sphere on its rod) on the flange and clear \
                           the volume of every other marker"

@@ -17,6 +17,7 @@ use nalgebra::Point3;
 use navtwin_core::{random_half_study, register};
 use navtwin_lab::bench::{LiveDevices, Optics};
 use navtwin_lab::calibrated_tracker::CalibratedTracker;
+use navtwin_lab::observe::notify;
 use navtwin_lab::placement::w_t_m;
 use navtwin_lab::procedures::fiducials::{MockupStation, TouchSettings, touch_fiducials};
 use navtwin_lab::procedures::pointer::CalibratedPointer;
@@ -247,7 +248,7 @@ impl MockupVerification {
             let tr = self.measure_try(ctx, optics, parts, t)?;
             reholds += tr.reholds;
             let all = register(&mockup.nominal, &tr.measured)?;
-            navtwin_lab::rerun_log::scalar(&format!("{}/fre36_mm", self.prefix), all.fre_rms);
+            notify(|o| o.scalar(&format!("{}/fre36_mm", self.prefix), all.fre_rms));
             fre36.push(all.fre_rms);
             for (s, r) in residual_sum.iter_mut().zip(&all.residuals) {
                 *s += r / tries as f64;
@@ -268,7 +269,7 @@ impl MockupVerification {
                 ]));
             }
         }
-        navtwin_lab::rerun_log::mockup_fiducials(&w_t_m(self.mount), mockup, &residual_sum);
+        notify(|o| o.mockup_fiducials(&w_t_m(self.mount), mockup, &residual_sum));
         let pre = &self.prefix;
         out.metric(format!("{pre}_fre36_mm"), mean(&fre36));
         out.metric(format!("{pre}_fre18_mm"), mean(&fre18));

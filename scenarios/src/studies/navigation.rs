@@ -2,7 +2,8 @@
 //! thesis — K_T_R from the robot registration with the effective apparatus length (§7.1),
 //! Mi_T_M from registering the 36 fiducials measured in Mi (§6.5, mobile), the pointer's
 //! calibration (§6.3) — turns a target set in M into a flange command (core's
-//! `NavigationChain`); the robot drives there (IK, repeatability) and the tip of the
+//! `NavigationChain`); the robot drives there (a PTP through core's `Robot` trait: the
+//! sim's controller on the as-built KR6, with its repeatability) and the tip of the
 //! navigation end-effector is compared with the fiducial where it really is.
 
 use super::Context;
@@ -13,9 +14,9 @@ use crate::outcome::{Outcome, nums};
 use navtwin_lab::LabError;
 use navtwin_lab::placement::w_t_m;
 use navtwin_lab::procedures::{MOCKUP_BODY, poses_of, record, tool_scene};
-use navtwin_lab::robot_cell::RobotCell;
 use navtwin_lab::scenes::Motion;
-use navtwin_lab::seeds::stage_rng;
+use navtwin_lab::bench::SimArm;
+use navtwin_lab::seeds::stage_seed;
 use nalgebra::{Point3, Rotation3, Vector3};
 use navtwin_core::navigation::NavigationChain;
 use navtwin_core::{Pose, register};
@@ -99,9 +100,8 @@ impl Navigation {
             .ok_or_else(|| LabError::procedure("navigation", "the mock-up marker is not tracked"))?;
         let f_t_tool = Pose::from_translation(Vector3::new(0.0, 0.0, self.tool_length_mm));
         let chain = NavigationChain::new(k_t_r, k_t_mi, mi_t_m, f_t_tool)?;
-        let cell = RobotCell::lab_as_built(&p.robot.geometric, p.robot.as_built_seed)?;
-        let mut rng = stage_rng(ctx.seed, "navigation/robot");
-        let mut q = cell.home;
+        let arm = SimArm::new(&p.robot, stage_seed(ctx.seed, "navigation/robot"))?;
+        let w_t_r = arm.w_t_r();
         let down = Rotation3::from_axis_angle(&Vector3::y_axis(), std::f64::consts::PI);
         let mut rows = Vec::new();
         let mut worst: f64 = 0.0;
@@ -110,11 +110,8 @@ impl Navigation {
             let i = (xr - 1) * 6 + (yr - 1);
             let m_t_target = Pose::from_parts(down, mockup.nominal[i].coords);
             let r_t_f = chain.flange_command(&m_t_target)?;
-            let (joints, reached) = cell.reach(&r_t_f, &q, p.robot.repeatability_mm, &mut rng)?;
-            q = joints;
-            let tip_w = cell
-                .w_t_r
-                .transform_point(&reached.transform_point(&Point3::new(
+            let (_, reached) = arm.reach(&r_t_f)?;
+            let tip_w = w_t_r.transform_point(&reached.transform_point(&Point3::new(
                     0.0,
                     0.0,
                     self.tool_length_mm,

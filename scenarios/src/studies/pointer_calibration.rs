@@ -187,7 +187,7 @@ impl PointerCalibration {
                     q[5] += span * k as f64 / (A6_STATIONS - 1) as f64;
                     live.move_robot(&MotionCommand::PtpJoints(q))?;
                     let rec = live.record(per_station)?;
-                    navtwin_lab::rerun_log::tracker_frames(&rec);
+                    navtwin_lab::observe::notify(|o| o.tracker_frames(&rec));
                     poses.extend(poses_of(&rec, POINTER_BODY));
                 }
                 poses

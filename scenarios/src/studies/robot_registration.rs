@@ -11,6 +11,7 @@ use nalgebra::Point3;
 use navtwin_lab::bench::Optics;
 use navtwin_lab::calibrated_tracker::CalibratedTracker;
 use navtwin_lab::grid::GridPoint;
+use navtwin_lab::observe::notify;
 use navtwin_lab::procedures::register_k_r;
 use navtwin_lab::procedures::robot_grid::RobotGrid;
 use navtwin_lab::robot_cell::CUBOID_CENTRE_R;
@@ -193,8 +194,10 @@ impl RobotRegistration {
         let run = self.grid.run_on(ctx, optics)?;
         let assumed: Vec<Point3<f64>> = run.visits.iter().map(|v| v.intended_r).collect();
         let reg = register_k_r(&run.measured_k, &assumed)?;
-        navtwin_lab::rerun_log::registration_grid(&run.measured_k, &reg.residuals);
-        navtwin_lab::rerun_log::scalar("robot/fre_mm", reg.fre_rms);
+        notify(|o| {
+            o.registration_grid(&run.measured_k, &reg.residuals);
+            o.scalar("robot/fre_mm", reg.fre_rms);
+        });
         let mut out = Outcome::default();
         out.metric("robot_fre_mm", reg.fre_rms);
         out.metric(

@@ -82,7 +82,7 @@ impl WandCalibration {
                 )
                 .map(|s| s.mean)
             })
-            .collect::<Result<Vec<_>>>()?;
+            .collect::<navtwin_lab::Result<Vec<_>>>()?;
         let reg = register(&measured, &truth)?;
         out.metric("calibration_volume_rms_mm", reg.fre_rms);
         out.metric(
