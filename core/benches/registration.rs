@@ -14,6 +14,8 @@ fn points(n: usize) -> Vec<Point3<f64>> {
         .collect()
 }
 
+/// `registration/svd/N` is [`navtwin_core::register`] (fit, residuals and FRE: what the
+/// Python peers of docs/performance.md compute); the id is kept from when it was an SVD.
 fn bench_registration(c: &mut Criterion) {
     let t = Isometry3::new(
         Vector3::new(10.0, -20.0, 30.0),
@@ -25,6 +27,10 @@ fn bench_registration(c: &mut Criterion) {
         let fixed: Vec<_> = moving.iter().map(|p| t * p).collect();
         group.bench_with_input(BenchmarkId::new("svd", n), &n, |b, _| {
             b.iter(|| navtwin_core::register(black_box(&fixed), black_box(&moving)).unwrap())
+        });
+        // The solver alone (Horn's quaternion, QCP's Newton step), without residuals.
+        group.bench_with_input(BenchmarkId::new("qcp_fit", n), &n, |b, _| {
+            b.iter(|| navtwin_core::fit_rigid(black_box(&fixed), black_box(&moving)).unwrap())
         });
         // The same minimiser by nalgebra's 3×3 SVD, without residuals: for comparison.
         group.bench_with_input(BenchmarkId::new("nalgebra_svd_fit", n), &n, |b, _| {

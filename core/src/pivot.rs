@@ -1,6 +1,9 @@
 //! Pivot calibration: the least-squares solution of [Rᵢ | −I]·[tip_I; pivot_K] = −tᵢ over
 //! poses K_T_I rocked about a fixed tip (as in SlicerIGT / PLUS; Ungi, Lasso, Fichtinger
-//! 2016), with iterated rejection of gross outliers and quality gates.
+//! 2016; the algebraic one-step method of Yaniv 2015, SPIE 9415), with iterated rejection
+//! of gross outliers and quality gates. The 3N × 6 system is never formed: its 6×6 normal
+//! equations are accumulated (three sums over the poses) and solved by eliminating the
+//! pivot, so an outlier's removal is a subtraction.
 
 use crate::error::{CoreError, Result, ensure_finite};
 use crate::pose::Pose;
@@ -59,51 +62,93 @@ pub struct PivotCalibration {
     pub spread_rad: f64,
 }
 
-/// Least squares on a subset: eliminating the pivot (p = mean(Rᵢ x + tᵢ)) leaves
-/// Σ(Rᵢ − R̄)ᵀ(Rᵢ − R̄)·x = −Σ(Rᵢ − R̄)ᵀ(tᵢ − t̄), the Schur complement of the full system.
-fn solve(
-    rs: &[Matrix3<f64>],
-    ts: &[Vector3<f64>],
-    keep: &[usize],
-) -> Result<(Vector3<f64>, Point3<f64>)> {
-    let n = keep.len() as f64;
-    let r_mean = keep.iter().fold(Matrix3::zeros(), |a, &i| a + rs[i]) / n;
-    let t_mean = keep.iter().fold(Vector3::zeros(), |a, &i| a + ts[i]) / n;
-    let mut m = Matrix3::zeros();
-    let mut b = Vector3::zeros();
-    for &i in keep {
-        let dr = rs[i] - r_mean;
-        m += dr.transpose() * dr;
-        b -= dr.transpose() * (ts[i] - t_mean);
-    }
-    let eig = m.symmetric_eigen();
-    let (min, max) = (eig.eigenvalues.min(), eig.eigenvalues.max());
-    if max.is_nan() || max <= 0.0 || min < 1e-9 * max {
-        return Err(CoreError::Degenerate(
-            "pivot poses do not determine the tip: rotations about one axis only (or none)".into(),
-        ));
-    }
-    let inv = eig.eigenvectors
-        * Matrix3::from_diagonal(&eig.eigenvalues.map(|l| 1.0 / l))
-        * eig.eigenvectors.transpose();
-    let x = inv * b;
-    let p = r_mean * x + t_mean;
-    Ok((x, Point3::from(p)))
+/// The accumulated normal equations of the kept poses.
+///
+/// Each pose K_T_Iᵢ = (Rᵢ, tᵢ) gives three rows [Rᵢ | −I]·[x; p] = −tᵢ (x the tip in I, p
+/// the pivot in K); the 6×6 normal equations AᵀA·[x; p] = Aᵀb of the 3N rows are
+///
+/// ```text
+/// ⎡ ΣRᵢᵀRᵢ  −ΣRᵢᵀ ⎤ ⎡x⎤   ⎡ −ΣRᵢᵀtᵢ ⎤
+/// ⎣ −ΣRᵢ     n·I  ⎦ ⎣p⎦ = ⎣   Σtᵢ   ⎦        (1)
+/// ```
+///
+/// so the sums ΣRᵢ, Σtᵢ and ΣRᵢᵀtᵢ (RᵢᵀRᵢ = I) are the whole system: adding or dropping a
+/// pose is O(1), and a refit after an outlier costs no pass over the poses. Eliminating p
+/// (the Schur complement of the n·I block) leaves the 3×3 system
+///
+/// ```text
+/// M·x = c,  M = n·(I − R̄ᵀR̄),  c = −(ΣRᵢᵀtᵢ − n·R̄ᵀt̄),  p = R̄·x + t̄    (2)
+/// ```
+///
+/// with R̄, t̄ the means: the same as Σ(Rᵢ − R̄)ᵀ(Rᵢ − R̄)·x = −Σ(Rᵢ − R̄)ᵀ(tᵢ − t̄).
+/// Translations are taken relative to a reference `t0` (one of the poses) so that the
+/// sums carry the spread of the poses, not their distance from the tracker (1 m and more),
+/// which keeps M and c free of cancellation.
+#[derive(Debug, Clone, Copy)]
+struct Normal {
+    n: f64,
+    t0: Vector3<f64>,
+    sum_r: Matrix3<f64>,
+    sum_t: Vector3<f64>,
+    sum_rt_t: Vector3<f64>,
 }
 
-fn distances(
-    rs: &[Matrix3<f64>],
-    ts: &[Vector3<f64>],
+impl Normal {
+    fn new(t0: Vector3<f64>) -> Self {
+        Self {
+            n: 0.0,
+            t0,
+            sum_r: Matrix3::zeros(),
+            sum_t: Vector3::zeros(),
+            sum_rt_t: Vector3::zeros(),
+        }
+    }
+
+    /// Adds (`sign` = 1) or removes (`sign` = −1) one pose's rows.
+    fn add(&mut self, r: &Matrix3<f64>, t: &Vector3<f64>, sign: f64) {
+        let t = t - self.t0;
+        self.n += sign;
+        self.sum_r += r * sign;
+        self.sum_t += t * sign;
+        self.sum_rt_t += r.tr_mul(&t) * sign;
+    }
+
+    /// Solves (2): the tip in I and the pivot in K.
+    fn solve(&self) -> Result<(Vector3<f64>, Point3<f64>)> {
+        let n = self.n;
+        let r_mean = self.sum_r / n;
+        let t_mean = self.sum_t / n;
+        let m = (Matrix3::identity() - r_mean.tr_mul(&r_mean)) * n;
+        // Symmetrise the rounding away: M is symmetric by construction.
+        let m = (m + m.transpose()) * 0.5;
+        let c = -(self.sum_rt_t - r_mean.tr_mul(&t_mean) * n);
+        let eig = m.symmetric_eigen();
+        let (min, max) = (eig.eigenvalues.min(), eig.eigenvalues.max());
+        if max.is_nan() || max <= 0.0 || min < 1e-9 * max {
+            return Err(CoreError::Degenerate(
+                "pivot poses do not determine the tip: rotations about one axis only (or none)"
+                    .into(),
+            ));
+        }
+        let v = eig.eigenvectors;
+        let x = v * (v.tr_mul(&c)).component_div(&eig.eigenvalues);
+        let p = r_mean * x + t_mean + self.t0;
+        Ok((x, Point3::from(p)))
+    }
+}
+
+/// ‖Rᵢ·x + tᵢ − p‖ for every pose, into `out` (cleared first).
+fn distances_into(
+    poses: &[(Matrix3<f64>, Vector3<f64>)],
     x: &Vector3<f64>,
     p: &Point3<f64>,
-) -> Vec<f64> {
-    rs.iter()
-        .zip(ts)
-        .map(|(r, t)| (r * x + t - p.coords).norm())
-        .collect()
+    out: &mut Vec<f64>,
+) {
+    out.clear();
+    out.extend(poses.iter().map(|(r, t)| (r * x + t - p.coords).norm()));
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
+fn median(v: &mut [f64]) -> f64 {
     let n = v.len();
     let (below, mid, _) = v.select_nth_unstable_by(n / 2, f64::total_cmp);
     let upper = *mid;
@@ -149,7 +194,9 @@ pub(crate) fn check_pose_set(k_t_i: &[Pose], needed: usize) -> Result<()> {
     )
 }
 
-/// Pivot calibration from tracked marker poses K_T_I with the tip resting in one divot.
+/// Pivot calibration from tracked marker poses K_T_I with the tip resting in one divot,
+/// solved from the accumulated 6×6 normal equations ((1), (2) at `Normal`): one pass over
+/// the poses builds them, a rejected pose is subtracted in O(1).
 ///
 /// Outliers: fit all poses, then repeatedly drop the single worst pose while its distance
 /// exceeds max(floor, factor × median distance) and refit (one at a time, so one gross
@@ -159,46 +206,59 @@ pub(crate) fn check_pose_set(k_t_i: &[Pose], needed: usize) -> Result<()> {
 pub fn calibrate_pivot(k_t_i: &[Pose], settings: &PivotSettings) -> Result<PivotCalibration> {
     let needed = settings.min_poses.max(2);
     check_pose_set(k_t_i, needed)?;
-    let rs: Vec<Matrix3<f64>> = k_t_i.iter().map(Pose::rotation_matrix).collect();
-    let ts: Vec<Vector3<f64>> = k_t_i.iter().map(Pose::translation).collect();
+    let poses: Vec<(Matrix3<f64>, Vector3<f64>)> = k_t_i
+        .iter()
+        .map(|p| (p.rotation_matrix(), p.translation()))
+        .collect();
+    let mut normal = Normal::new(poses[0].1);
+    for (r, t) in &poses {
+        normal.add(r, t, 1.0);
+    }
     let mut keep: Vec<usize> = (0..k_t_i.len()).collect();
     let max_rejected = (settings.max_outlier_fraction * k_t_i.len() as f64).floor() as usize;
-    let (mut x, mut p) = solve(&rs, &ts, &keep)?;
+    let (mut x, mut p) = normal.solve()?;
+    let mut d = Vec::with_capacity(poses.len());
+    let mut kept = Vec::with_capacity(poses.len());
     loop {
-        let d = distances(&rs, &ts, &x, &p);
-        let kept: Vec<f64> = keep.iter().map(|&i| d[i]).collect();
-        let threshold = (settings.outlier_factor * median(kept)).max(settings.outlier_floor_mm);
+        distances_into(&poses, &x, &p, &mut d);
         let worst = keep
             .iter()
             .enumerate()
             .max_by(|a, b| d[*a.1].total_cmp(&d[*b.1]))
             .map(|(k, &i)| (k, i, d[i]));
-        match worst {
-            Some((k, _, dist)) if dist > threshold => {
-                if k_t_i.len() - keep.len() + 1 > max_rejected {
-                    return Err(CoreError::Refused(format!(
-                        "more than {:.0} % of the pivot poses are outliers (> {threshold:.3} mm)",
-                        settings.max_outlier_fraction * 100.0
-                    )));
-                }
-                keep.remove(k);
-                if keep.len() < needed {
-                    return Err(CoreError::TooFew {
-                        what: "poses after outlier rejection",
-                        needed,
-                        got: keep.len(),
-                    });
-                }
-                (x, p) = solve(&rs, &ts, &keep)?;
-            }
-            _ => break,
+        // The threshold is never below the floor: below it no pose is an outlier, and
+        // the median is not needed.
+        let Some((k, i, dist)) = worst.filter(|w| w.2 > settings.outlier_floor_mm) else {
+            break;
+        };
+        kept.clear();
+        kept.extend(keep.iter().map(|&j| d[j]));
+        let threshold =
+            (settings.outlier_factor * median(&mut kept)).max(settings.outlier_floor_mm);
+        if dist <= threshold {
+            break;
         }
+        if k_t_i.len() - keep.len() + 1 > max_rejected {
+            return Err(CoreError::Refused(format!(
+                "more than {:.0} % of the pivot poses are outliers (> {threshold:.3} mm)",
+                settings.max_outlier_fraction * 100.0
+            )));
+        }
+        keep.remove(k);
+        if keep.len() < needed {
+            return Err(CoreError::TooFew {
+                what: "poses after outlier rejection",
+                needed,
+                got: keep.len(),
+            });
+        }
+        let (r, t) = &poses[i];
+        normal.add(r, t, -1.0);
+        (x, p) = normal.solve()?;
     }
-    let d = distances(&rs, &ts, &x, &p);
-    let kept: Vec<f64> = keep.iter().map(|&i| d[i]).collect();
-    let n = kept.len() as f64;
-    let rms_distance = (kept.iter().map(|v| v * v).sum::<f64>() / n).sqrt();
-    let mean_distance = kept.iter().sum::<f64>() / n;
+    let n = keep.len() as f64;
+    let rms_distance = (keep.iter().map(|&i| d[i] * d[i]).sum::<f64>() / n).sqrt();
+    let mean_distance = keep.iter().map(|&i| d[i]).sum::<f64>() / n;
     let spread_rad = orientation_spread(keep.iter().map(|&i| &k_t_i[i]));
     if spread_rad < settings.min_spread_rad {
         return Err(CoreError::Refused(format!(
@@ -257,6 +317,90 @@ mod tests {
                 ))
             })
             .collect()
+    }
+
+    /// The solver before the normal equations: Schur complement by a second pass over
+    /// centred rotations and translations (kept to check the new one against).
+    fn reference_solve(poses: &[Pose], keep: &[usize]) -> (Vector3<f64>, Point3<f64>) {
+        let rs: Vec<Matrix3<f64>> = poses.iter().map(Pose::rotation_matrix).collect();
+        let ts: Vec<Vector3<f64>> = poses.iter().map(Pose::translation).collect();
+        let n = keep.len() as f64;
+        let r_mean = keep.iter().fold(Matrix3::zeros(), |a, &i| a + rs[i]) / n;
+        let t_mean = keep.iter().fold(Vector3::zeros(), |a, &i| a + ts[i]) / n;
+        let mut m = Matrix3::zeros();
+        let mut b = Vector3::zeros();
+        for &i in keep {
+            let dr = rs[i] - r_mean;
+            m += dr.transpose() * dr;
+            b -= dr.transpose() * (ts[i] - t_mean);
+        }
+        let x = m.try_inverse().unwrap() * b;
+        (x, Point3::from(r_mean * x + t_mean))
+    }
+
+    /// The bench's 1000 poses: tip (2, −3, 140), pivot 1.2 m away, 0.05 mm wobble.
+    fn bench_poses() -> Vec<Pose> {
+        let tip = Vector3::new(2.0, -3.0, 140.0);
+        let pivot = Vector3::new(100.0, 50.0, -1200.0);
+        (0..1000)
+            .map(|i| {
+                let phi = i as f64 * 0.37;
+                let axis = Vector3::new(phi.cos(), phi.sin(), 0.0);
+                let rot = Rotation3::new(axis * (0.2 + 0.3 * ((i % 7) as f64 / 7.0)));
+                let t = pivot - rot * tip
+                    + Vector3::new((i as f64).sin(), (i as f64 * 1.3).cos(), 0.0) * 0.05;
+                Pose::from(Isometry3::from_parts(
+                    t.into(),
+                    UnitQuaternion::from_rotation_matrix(&rot),
+                ))
+            })
+            .collect()
+    }
+
+    #[test]
+    fn normal_equations_agree_with_the_two_pass_solver() {
+        let mut with_outliers = rocking(
+            Vector3::new(0.0, 10.0, 120.0),
+            Vector3::new(10.0, 20.0, 30.0),
+            40,
+            25.0,
+            0.3,
+        );
+        for i in [3, 17, 29] {
+            with_outliers[i] =
+                Pose::from_translation(Vector3::new(20.0, 0.0, 0.0)) * with_outliers[i];
+        }
+        let sets = [
+            rocking(
+                Vector3::new(5.0, -3.0, 150.0),
+                Vector3::new(100.0, 200.0, -1500.0),
+                40,
+                30.0,
+                0.3,
+            ),
+            with_outliers,
+            bench_poses(),
+        ];
+        for poses in &sets {
+            let cal = calibrate_pivot(poses, &PivotSettings::default()).unwrap();
+            let keep: Vec<usize> = (0..poses.len())
+                .filter(|i| !cal.outliers.contains(i))
+                .collect();
+            let (x, p) = reference_solve(poses, &keep);
+            assert!(
+                (cal.tip_in_marker - x).norm() < 1e-9,
+                "{}",
+                (cal.tip_in_marker - x).norm()
+            );
+            assert!((cal.pivot_in_tracker - p).norm() < 1e-9);
+            // Downdating after removals agrees with a fresh accumulation too.
+            let mut fresh = Normal::new(poses[keep[0]].translation());
+            for &i in &keep {
+                fresh.add(&poses[i].rotation_matrix(), &poses[i].translation(), 1.0);
+            }
+            let (x2, p2) = fresh.solve().unwrap();
+            assert!((x2 - x).norm() < 1e-9 && (p2 - p).norm() < 1e-9);
+        }
     }
 
     #[test]

@@ -85,35 +85,38 @@ fn moments(fixed: &[Point3<f64>], moving: &[Point3<f64>]) -> Result<Moments> {
     if fixed.len() != moving.len() || fixed.len() < 3 {
         check_pairs(fixed, moving, 3)?;
     }
-    let cf = centroid(fixed);
-    let cm = centroid(moving);
-    // One pass: the two centred scatters (upper triangles) and H = Σ m̃ f̃ᵀ.
-    let (mut sm, mut sf, mut h) = ([0.0; 6], [0.0; 6], [0.0; 9]);
+    // Both centroids in one pass (each sum in input order, as `centroid` forms it).
+    let mut sum = [0.0; 6];
+    for (f, m) in fixed.iter().zip(moving) {
+        let p = [f.x, f.y, f.z, m.x, m.y, m.z];
+        for (s, v) in sum.iter_mut().zip(p) {
+            *s += v;
+        }
+    }
+    let count = fixed.len() as f64;
+    let cf = Point3::new(sum[0] / count, sum[1] / count, sum[2] / count);
+    let cm = Point3::new(sum[3] / count, sum[4] / count, sum[5] / count);
+    // One pass: the two centred scatters (upper triangles) and H = Σ m̃ f̃ᵀ, as 21 products
+    // added lane by lane (laid out for the vector units).
+    let mut acc = [0.0; 22];
     for (f, m) in fixed.iter().zip(moving) {
         let (mx, my, mz) = (m.x - cm.x, m.y - cm.y, m.z - cm.z);
         let (fx, fy, fz) = (f.x - cf.x, f.y - cf.y, f.z - cf.z);
-        sm[0] += mx * mx;
-        sm[1] += my * my;
-        sm[2] += mz * mz;
-        sm[3] += mx * my;
-        sm[4] += mx * mz;
-        sm[5] += my * mz;
-        sf[0] += fx * fx;
-        sf[1] += fy * fy;
-        sf[2] += fz * fz;
-        sf[3] += fx * fy;
-        sf[4] += fx * fz;
-        sf[5] += fy * fz;
-        h[0] += mx * fx;
-        h[1] += mx * fy;
-        h[2] += mx * fz;
-        h[3] += my * fx;
-        h[4] += my * fy;
-        h[5] += my * fz;
-        h[6] += mz * fx;
-        h[7] += mz * fy;
-        h[8] += mz * fz;
+        let a = [
+            mx, my, mz, mx, mx, my, fx, fy, fz, fx, fx, fy, mx, mx, mx, my, my, my, mz, mz, mz, 0.0,
+        ];
+        let b = [
+            mx, my, mz, my, mz, mz, fx, fy, fz, fy, fz, fz, fx, fy, fz, fx, fy, fz, fx, fy, fz, 0.0,
+        ];
+        for ((s, x), y) in acc.iter_mut().zip(a).zip(b) {
+            *s += x * y;
+        }
     }
+    let sm: [f64; 6] = [acc[0], acc[1], acc[2], acc[3], acc[4], acc[5]];
+    let sf: [f64; 6] = [acc[6], acc[7], acc[8], acc[9], acc[10], acc[11]];
+    let h: [f64; 9] = [
+        acc[12], acc[13], acc[14], acc[15], acc[16], acc[17], acc[18], acc[19], acc[20],
+    ];
     // Every coordinate enters a sum of squares: a finite sum means finite input.
     if !sm.iter().chain(&sf).chain(&h).all(|v| v.is_finite()) {
         check_pairs(fixed, moving, 3)?;

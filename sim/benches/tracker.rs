@@ -1,6 +1,7 @@
 //! One full tracker frame: 3 cameras, 2 rigid bodies of 4 spheres, 1 stray marker —
 //! project, detect, match, triangulate, label, fit — with Brown–Conrady lenses only and with
-//! the lab's residual lens distortion (scenarios/params.toml `[lenses]`) on the true cameras.
+//! the lab's residual lens distortion (scenarios/params.toml `[lenses]`) on the true cameras;
+//! each also into a kept frame (`SimTracker::frame_into`, no allocation once warm).
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use navtwin_sim::lens_residual::LensResidualParams;
@@ -42,6 +43,14 @@ fn frame(c: &mut Criterion) {
         }
         group.bench_function(name, |bench| {
             bench.iter(|| black_box(tracker.frame().expect("no drops")))
+        });
+        // The same frame into a frame the caller keeps: no allocation once warm.
+        let mut out = tracker.frame().expect("no drops");
+        group.bench_function(format!("{name}_into"), |bench| {
+            bench.iter(|| {
+                tracker.frame_into(&mut out).expect("no drops");
+                black_box(&out);
+            })
         });
     }
     group.finish();

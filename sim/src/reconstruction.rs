@@ -62,6 +62,8 @@ struct Candidate {
     blob: [u16; MAX_CAMERAS],
     rays: usize,
     residual_mm: f64,
+    /// The linear least-squares point of the rays (the refinement's start).
+    linear: Point3<f64>,
 }
 
 /// Reconstructs 3-D markers from the blobs of every camera of a (calibrated) rig.
@@ -76,10 +78,9 @@ pub struct Reconstructor {
 }
 
 /// The closest approach of two rays: (distance, midpoint), or `None` if they are parallel
-/// or meet behind either camera.
-fn closest_approach(a: &Ray, b: &Ray) -> Option<(f64, Point3<f64>)> {
-    let w = a.origin - b.origin;
-    let (ab, ad, bd) = (a.dir.dot(&b.dir), a.dir.dot(&w), b.dir.dot(&w));
+/// or meet behind either camera. `w` is `a.origin − b.origin` (one per camera pair).
+fn closest_approach(a: &Ray, b: &Ray, w: &Vector3<f64>) -> Option<(f64, Point3<f64>)> {
+    let (ab, ad, bd) = (a.dir.dot(&b.dir), a.dir.dot(w), b.dir.dot(w));
     let den = 1.0 - ab * ab;
     if den < 1e-12 {
         return None;
@@ -105,6 +106,55 @@ fn ray_distance(ray: &Ray, p: &Point3<f64>) -> f64 {
         return f64::INFINITY;
     }
     (v - ray.dir * along).norm()
+}
+
+/// The point minimising the sum of squared distances to rays given as (origin, unit
+/// direction): Σ(I − dᵢdᵢᵀ)·p = Σ(I − dᵢdᵢᵀ)·oᵢ (Hartley & Zisserman §12.2's linear
+/// triangulation, on rays). `None` when the rays do not fix a point (fewer than two, or
+/// all parallel). Reconstruction and wand calibration both triangulate with it.
+pub fn triangulate_rays(
+    rays: impl IntoIterator<Item = (Point3<f64>, Vector3<f64>)>,
+) -> Option<Point3<f64>> {
+    let (mut a, mut rhs) = (Matrix3::zeros(), Vector3::zeros());
+    for (origin, dir) in rays {
+        let m = Matrix3::identity() - dir * dir.transpose();
+        a += m;
+        rhs += m * origin.coords;
+    }
+    a.try_inverse().map(|inv| Point3::from(inv * rhs))
+}
+
+/// The nearest of `rays` (one camera's, all from the camera centre; `v` is the point
+/// minus that centre) to the point: (index, distance), the first of equally near ones,
+/// as [`ray_distance`] and `min_by` pick it. Compares squared distances and takes a
+/// square root only when two are within rounding of each other (where the square roots
+/// might tie) and for the winner: the same choice and the same distance.
+fn nearest_ray(rays: &[Ray], v: &Vector3<f64>) -> Option<(usize, f64)> {
+    let mut best: Option<(usize, f64)> = None;
+    for (k, r) in rays.iter().enumerate() {
+        let along = v.dot(&r.dir);
+        let q = if along <= 0.0 {
+            f64::INFINITY
+        } else {
+            (v - r.dir * along).norm_squared()
+        };
+        let take = match best {
+            None => true,
+            Some((_, qb)) => {
+                if qb > 1e-200 && q < qb * (1.0 - 1e-14) {
+                    true
+                } else if qb > 1e-200 && q > qb * (1.0 + 1e-14) {
+                    false
+                } else {
+                    q.sqrt().total_cmp(&qb.sqrt()).is_lt()
+                }
+            }
+        };
+        if take {
+            best = Some((k, q));
+        }
+    }
+    best.map(|(k, q)| (k, q.sqrt()))
 }
 
 impl Reconstructor {
@@ -165,10 +215,11 @@ impl Reconstructor {
         let tol = self.params.max_residual_mm;
         for a in 0..n {
             for b in a + 1..n {
+                let w = self.views[a].centre - self.views[b].centre;
                 for i in 0..self.rays[a].len() {
                     for j in 0..self.rays[b].len() {
                         let (ra, rb) = (&self.rays[a][i], &self.rays[b][j]);
-                        let Some((d, mid)) = closest_approach(ra, rb) else {
+                        let Some((d, mid)) = closest_approach(ra, rb, &w) else {
                             continue;
                         };
                         if d > 2.0 * tol {
@@ -178,7 +229,12 @@ impl Reconstructor {
                         blob[a] = i as u16;
                         blob[b] = j as u16;
                         if let Some(c) = self.extend(&mut blob, a, b, &mid) {
-                            self.push_candidate(blob, c);
+                            // A set found again from another pair: the same rays give the
+                            // same point and residual, and the unique-blob rule would
+                            // reject the copy, so it is not triangulated twice.
+                            if !self.candidates.iter().any(|x| x.blob == blob) {
+                                self.push_candidate(blob, c);
+                            }
                         }
                     }
                 }
@@ -200,8 +256,7 @@ impl Reconstructor {
                     self.used[c][cand.blob[c] as usize] = true;
                 }
             }
-            let linear = self.triangulate_linear(&cand.blob);
-            let position = self.refine(&cand.blob, linear);
+            let position = self.refine(&cand.blob, cand.linear);
             let residual_mm = self.mean_ray_distance(&cand.blob, &position);
             if residual_mm <= tol {
                 out.push(Marker3 {
@@ -226,12 +281,8 @@ impl Reconstructor {
     ) -> Option<usize> {
         let mut count = 2;
         for c in (0..self.views.len()).filter(|&c| c != a && c != b) {
-            let best = self.rays[c]
-                .iter()
-                .enumerate()
-                .map(|(k, r)| (k, ray_distance(r, p)))
-                .min_by(|x, y| x.1.total_cmp(&y.1));
-            if let Some((k, d)) = best
+            let v = p - self.views[c].centre;
+            if let Some((k, d)) = nearest_ray(&self.rays[c], &v)
                 && d <= self.params.max_residual_mm
             {
                 blob[c] = k as u16;
@@ -249,6 +300,7 @@ impl Reconstructor {
                 blob,
                 rays,
                 residual_mm,
+                linear: p,
             });
         }
     }
@@ -263,15 +315,10 @@ impl Reconstructor {
     }
 
     /// The point minimising the sum of squared distances to the rays (linear least squares).
+    /// The origin when the rays fix no point (its residual then rejects it).
     fn triangulate_linear(&self, blob: &[u16; MAX_CAMERAS]) -> Point3<f64> {
-        let (mut a, mut rhs) = (Matrix3::zeros(), Vector3::zeros());
-        for (_, r) in self.rays_of(blob) {
-            let m = Matrix3::identity() - r.dir * r.dir.transpose();
-            a += m;
-            rhs += m * r.origin.coords;
-        }
-        a.try_inverse()
-            .map_or(Point3::origin(), |inv| Point3::from(inv * rhs))
+        triangulate_rays(self.rays_of(blob).map(|(_, r)| (r.origin, r.dir)))
+            .unwrap_or(Point3::origin())
     }
 
     /// Gauss–Newton on the squared reprojection error in undistorted normalised coordinates.

@@ -84,60 +84,90 @@ impl RigidBodyDef {
 }
 
 /// Labels reconstructed markers as rigid bodies and fits their poses, frame after frame.
+/// Keeps its scratch buffers between frames, so a warm frame allocates nothing.
 #[derive(Debug, Clone)]
 pub struct Labeller {
     bodies: Vec<RigidBodyDef>,
+    /// Per body, its defined inter-sphere distances ‖bₖ − bₗ‖ (row-major m × m).
+    body_dist: Vec<Vec<f64>>,
     last_pose: Vec<Pose>,
     params: LabelParams,
     dist: Vec<f64>,
     taken: Vec<bool>,
     fixed: Vec<Point3<f64>>,
     moving: Vec<Point3<f64>>,
+    search: SearchBuffers,
+}
+
+/// The search's reusable state: the partial and the best assignment, and which measured
+/// points the partial assignment holds.
+#[derive(Debug, Clone, Default)]
+struct SearchBuffers {
+    current: Vec<Option<usize>>,
+    best: Vec<Option<usize>>,
+    in_use: Vec<bool>,
 }
 
 /// A partial assignment of body spheres to measured points during the search.
 struct Search<'a> {
-    body: &'a [Point3<f64>],
+    /// The body's inter-sphere distances (m × m).
+    body_dist: &'a [f64],
+    m: usize,
     dist: &'a [f64],
     n: usize,
     taken: &'a [bool],
     tol: f64,
     min: usize,
-    current: Vec<Option<usize>>,
-    best: Vec<Option<usize>>,
+    buf: &'a mut SearchBuffers,
     best_score: (usize, f64),
 }
 
 impl Search<'_> {
+    /// Depth-first over the body's spheres k = 0, 1, …: each is given every free point
+    /// whose distances to the points given so far match the definition, or none.
+    /// Branch and bound: a branch stops once it can no longer beat the best assignment
+    /// (more spheres, or as many with a smaller error); since the error only grows along
+    /// a branch, this finds the same assignment as the exhaustive search, ties included.
     fn run(&mut self, k: usize, matched: usize, err: f64) {
-        let m = self.body.len();
+        let m = self.m;
         if k == m {
             if matched >= self.min
                 && (matched > self.best_score.0
                     || (matched == self.best_score.0 && err < self.best_score.1))
             {
                 self.best_score = (matched, err);
-                self.best.copy_from_slice(&self.current);
+                self.buf.best.copy_from_slice(&self.buf.current);
             }
             return;
         }
+        let reach = matched + (m - k);
+        if reach < self.best_score.0 || (reach == self.best_score.0 && err >= self.best_score.1) {
+            return;
+        }
+        let row = &self.body_dist[k * m..k * m + k];
         for i in 0..self.n {
-            if self.taken[i] || self.current[..k].contains(&Some(i)) {
+            if self.taken[i] || self.buf.in_use[i] {
                 continue;
             }
             let mut e = 0.0;
-            let fits = (0..k).all(|l| match self.current[l] {
-                None => true,
-                Some(j) => {
-                    let d = (self.body[k] - self.body[l]).norm() - self.dist[i * self.n + j];
-                    e += d * d;
-                    d.abs() <= self.tol
-                }
-            });
+            let d_i = &self.dist[i * self.n..(i + 1) * self.n];
+            let fits = row
+                .iter()
+                .zip(&self.buf.current[..k])
+                .all(|(&body_kl, current)| match *current {
+                    None => true,
+                    Some(j) => {
+                        let d = body_kl - d_i[j];
+                        e += d * d;
+                        d.abs() <= self.tol
+                    }
+                });
             if fits {
-                self.current[k] = Some(i);
+                self.buf.current[k] = Some(i);
+                self.buf.in_use[i] = true;
                 self.run(k + 1, matched + 1, err + e);
-                self.current[k] = None;
+                self.buf.in_use[i] = false;
+                self.buf.current[k] = None;
             }
         }
         if matched + (m - k - 1) >= self.min {
@@ -159,12 +189,14 @@ impl Labeller {
         }
         Ok(Self {
             bodies: Vec::new(),
+            body_dist: Vec::new(),
             last_pose: Vec::new(),
             params,
             dist: Vec::new(),
             taken: Vec::new(),
             fixed: Vec::new(),
             moving: Vec::new(),
+            search: SearchBuffers::default(),
         })
     }
 
@@ -177,6 +209,12 @@ impl Labeller {
                 got: def.markers_b.len(),
             });
         }
+        let b = &def.markers_b;
+        self.body_dist.push(
+            b.iter()
+                .flat_map(|p| b.iter().map(move |q| (p - q).norm()))
+                .collect(),
+        );
         self.bodies.push(def);
         self.last_pose.push(Pose::identity());
         Ok(())
@@ -188,39 +226,51 @@ impl Labeller {
     }
 
     /// Labels `markers` (K): one state per defined body into `bodies_out`, every marker in
-    /// no body into `unlabelled_out` (both cleared first). An unseen body keeps its last
-    /// pose with `tracking_valid = false` and no markers.
+    /// no body into `unlabelled_out` (both overwritten; their storage, and that of the
+    /// states' names and marker lists, is reused). An unseen body keeps its last pose
+    /// with `tracking_valid = false` and no markers.
     pub fn label(
         &mut self,
         markers: &[Marker3],
         bodies_out: &mut Vec<RigidBodyState>,
         unlabelled_out: &mut Vec<Point3<f64>>,
     ) {
-        bodies_out.clear();
+        bodies_out.truncate(self.bodies.len());
         unlabelled_out.clear();
         let n = markers.len();
+        // Symmetric: ‖a − b‖ and ‖b − a‖ are the same number (x − y = −(y − x) exactly).
         self.dist.clear();
-        for a in markers {
-            self.dist
-                .extend(markers.iter().map(|b| (a.position - b.position).norm()));
+        self.dist.resize(n * n, 0.0);
+        for (a, ma) in markers.iter().enumerate() {
+            for (b, mb) in markers.iter().enumerate().skip(a + 1) {
+                let d = (ma.position - mb.position).norm();
+                self.dist[a * n + b] = d;
+                self.dist[b * n + a] = d;
+            }
         }
         self.taken.clear();
         self.taken.resize(n, false);
+        self.search.in_use.clear();
+        self.search.in_use.resize(n, false);
         for (b, def) in self.bodies.iter().enumerate() {
             let m = def.markers_b.len();
+            self.search.current.clear();
+            self.search.current.resize(m, None);
+            self.search.best.clear();
+            self.search.best.resize(m, None);
             let mut search = Search {
-                body: &def.markers_b,
+                body_dist: &self.body_dist[b],
+                m,
                 dist: &self.dist,
                 n,
                 taken: &self.taken,
                 tol: self.params.distance_tolerance_mm,
                 min: self.params.min_markers,
-                current: vec![None; m],
-                best: vec![None; m],
+                buf: &mut self.search,
                 best_score: (0, f64::INFINITY),
             };
             search.run(0, 0, 0.0);
-            let best = search.best;
+            let best = &self.search.best;
             self.fixed.clear();
             self.moving.clear();
             for (k, i) in best.iter().enumerate() {
@@ -234,7 +284,7 @@ impl Labeller {
             } else {
                 None
             };
-            let state = match fitted {
+            let (mean_error_mm, tracking_valid) = match fitted {
                 Some(k_t_b) => {
                     let mean_error_mm = self
                         .fixed
@@ -250,29 +300,30 @@ impl Labeller {
                             self.taken[*i] = true;
                         }
                     }
-                    RigidBodyState {
-                        id: def.id,
-                        name: def.name.clone(),
-                        pose: self.last_pose[b],
-                        markers: if tracking_valid {
-                            self.fixed.clone()
-                        } else {
-                            Vec::new()
-                        },
-                        mean_error_mm,
-                        tracking_valid,
-                    }
+                    (mean_error_mm, tracking_valid)
                 }
-                None => RigidBodyState {
+                None => (0.0, false),
+            };
+            if bodies_out.len() == b {
+                bodies_out.push(RigidBodyState {
                     id: def.id,
-                    name: def.name.clone(),
-                    pose: self.last_pose[b],
+                    name: String::new(),
+                    pose: Pose::identity(),
                     markers: Vec::new(),
                     mean_error_mm: 0.0,
                     tracking_valid: false,
-                },
-            };
-            bodies_out.push(state);
+                });
+            }
+            let state = &mut bodies_out[b];
+            state.id = def.id;
+            state.name.clone_from(&def.name);
+            state.pose = self.last_pose[b];
+            state.markers.clear();
+            if tracking_valid {
+                state.markers.extend_from_slice(&self.fixed);
+            }
+            state.mean_error_mm = mean_error_mm;
+            state.tracking_valid = tracking_valid;
         }
         unlabelled_out.extend(
             markers

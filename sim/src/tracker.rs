@@ -177,6 +177,22 @@ impl<S: SphereScene> SimTracker<S> {
 
     /// Exposes, reconstructs and labels the next frame that survives the link.
     pub fn frame(&mut self) -> Result<TrackerFrame, TrackingError> {
+        let mut frame = TrackerFrame {
+            frame_number: 0,
+            timestamp_s: 0.0,
+            latency_ms: self.params.latency_ms,
+            rigid_bodies: Vec::with_capacity(self.labeller.bodies().len()),
+            unlabelled: Vec::new(),
+        };
+        self.frame_into(&mut frame)?;
+        Ok(frame)
+    }
+
+    /// [`SimTracker::frame`] into a frame the caller keeps: its body states, names and
+    /// marker lists are overwritten in place, so a warm loop allocates nothing per frame.
+    /// The same draws and the same numbers as [`SimTracker::frame`]. On an error `frame`
+    /// is left as it was.
+    pub fn frame_into(&mut self, frame: &mut TrackerFrame) -> Result<(), TrackingError> {
         let mut drops = 0;
         while self.params.drop_probability > 0.0
             && self.rng.random::<f64>() < self.params.drop_probability
@@ -203,19 +219,15 @@ impl<S: SphereScene> SimTracker<S> {
         }
         self.reconstructor
             .reconstruct(&self.blobs, &mut self.markers);
-        let mut frame = TrackerFrame {
-            frame_number: k,
-            timestamp_s: t_s,
-            latency_ms: self.params.latency_ms,
-            rigid_bodies: Vec::with_capacity(self.labeller.bodies().len()),
-            unlabelled: Vec::new(),
-        };
+        frame.frame_number = k;
+        frame.timestamp_s = t_s;
+        frame.latency_ms = self.params.latency_ms;
         self.labeller.label(
             &self.markers,
             &mut frame.rigid_bodies,
             &mut frame.unlabelled,
         );
-        Ok(frame)
+        Ok(())
     }
 }
 

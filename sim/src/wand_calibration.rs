@@ -20,14 +20,14 @@
 //!   Jacobian of thousands of columns), hence the compact Schur-complement LM here.
 //! - Jacobians by central differences (steps chosen per parameter type).
 
-use crate::camera::{BlobDetector, Camera, Intrinsics, SensorParams, sphere_image};
+use crate::camera::{BlobDetector, Camera, CameraView, Intrinsics, SensorParams, sphere_image};
 use crate::lens_residual::LensResidual;
+use crate::reconstruction::triangulate_rays;
 use crate::rig::Rig;
 use crate::scene::Sphere;
 use crate::tracking_error::{TrackingError, check_positive};
 use nalgebra::{
-    DMatrix, DVector, Matrix3, Matrix5, Point2, Point3, Rotation3, SMatrix, Vector2, Vector3,
-    Vector5,
+    DMatrix, DVector, Matrix5, Point2, Point3, Rotation3, SMatrix, Vector2, Vector3, Vector5,
 };
 use navtwin_core::Pose;
 use rand::rngs::StdRng;
@@ -386,17 +386,13 @@ fn step_wand(
     )
 }
 
-/// Triangulates one point from pixels in several cameras (linear, on undistorted rays).
-fn triangulate(rig: &Rig, rays: impl Iterator<Item = (usize, Point2<f64>)>) -> Option<Point3<f64>> {
-    let (mut a, mut rhs) = (Matrix3::zeros(), Vector3::zeros());
-    for (c, px) in rays {
-        let view = rig.cameras[c].view();
-        let dir = view.ray_direction(px);
-        let m = Matrix3::identity() - dir * dir.transpose();
-        a += m;
-        rhs += m * view.centre.coords;
-    }
-    a.try_inverse().map(|inv| Point3::from(inv * rhs))
+/// Triangulates one point from pixels in several cameras of a rig whose views are
+/// `views` (linear, on undistorted rays: the reconstruction's [`triangulate_rays`]).
+fn triangulate(
+    views: &[CameraView],
+    rays: impl Iterator<Item = (usize, Point2<f64>)>,
+) -> Option<Point3<f64>> {
+    triangulate_rays(rays.map(|(c, px)| (views[c].centre, views[c].ray_direction(px))))
 }
 
 struct Problem<'a> {
@@ -574,8 +570,9 @@ pub fn calibrate(
     for o in &recording.observations {
         by_sample[o.sample].push(o);
     }
+    let views = initial.views();
     for obs in &by_sample {
-        let end = |i: usize| triangulate(initial, obs.iter().map(|o| (o.camera, o.px[i])));
+        let end = |i: usize| triangulate(&views, obs.iter().map(|o| (o.camera, o.px[i])));
         let (Some(a), Some(b)) = (end(0), end(2)) else {
             return Err(TrackingError::Numerical(
                 "a wand sample could not be triangulated".into(),
@@ -654,8 +651,9 @@ fn report(
         count[o.camera] += 1;
         by_sample[o.sample].push(o);
     }
+    let views = rig.views();
     for obs in &by_sample {
-        let end = |i: usize| triangulate(rig, obs.iter().map(|o| (o.camera, o.px[i])));
+        let end = |i: usize| triangulate(&views, obs.iter().map(|o| (o.camera, o.px[i])));
         if let (Some(a), Some(b)) = (end(0), end(2)) {
             let err = ((b - a).norm() - wand.length_mm()).abs();
             for o in obs {
