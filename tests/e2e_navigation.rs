@@ -14,13 +14,13 @@ mod e2e_support;
 
 use e2e_support::*;
 use nalgebra::Point3;
+use navtwin_core::CalibrationSet;
 use navtwin_core::{Pose, SlicerLink};
 use navtwin_devices::openigtlink::{IgtlSlicerLink, names};
-use navtwin_lab::calibrated_tracker::{CalibrationState, CalibratedTracker};
-use navtwin_nav::config::LiveConfig;
-use navtwin_core::CalibrationSet;
-use navtwin_nav::service::{NavigationService};
+use navtwin_lab::calibrated_tracker::{CalibratedTracker, CalibrationState};
 use navtwin_lab::world::SimLab;
+use navtwin_nav::config::LiveConfig;
+use navtwin_nav::service::NavigationService;
 use navtwin_scenarios::schema::Scenario;
 use navtwin_scenarios::studies::{Context, Size, Study};
 use std::time::{Duration, Instant};
@@ -54,7 +54,7 @@ fn calibrate_lab(dir: &std::path::Path) -> Calibrated {
 
     // 1. Wanding (inside SimLab::new / Lab::new).
     let first = lab(&cfg);
-    let wand = first.lab.calibration.as_ref().expect("wanded");
+    let wand = first.tracker.calibration.as_ref().expect("wanded");
     eprintln!(
         "wand: reprojection RMS {:.3} px after {} iterations",
         wand.reprojection_rms_px, wand.iterations
@@ -65,7 +65,7 @@ fn calibrate_lab(dir: &std::path::Path) -> Calibrated {
     );
     let same = CalibratedTracker::new(&first.params, CalibrationState::Wand, seed).unwrap();
     assert_eq!(
-        same.k_t_w, first.lab.k_t_w,
+        same.k_t_w, first.tracker.k_t_w,
         "the studies' lab must be the navigation's lab"
     );
 
@@ -118,7 +118,7 @@ fn calibrate_lab(dir: &std::path::Path) -> Calibrated {
     let Study::ApparatusLength(study) = &s.file.study else {
         panic!("not an apparatus study")
     };
-    let (_, length) = study.calibrate(&ctx, &first.lab).unwrap();
+    let (_, length) = study.calibrate(&ctx, &first.tracker).unwrap();
     let truth = first.params.robot.apparatus_true_mm;
     eprintln!("apparatus: effective length {length:.3} mm (true {truth} mm)");
     // The sweep's fit sits within a few hundredths of the truth at CI size; 0.3 mm of rod
@@ -256,9 +256,7 @@ fn reference_jitter_mm(lab: &SimLab, target: &Pose) -> f64 {
     let points: Vec<Point3<f64>> = (0..300)
         .filter_map(|_| {
             let f = tracker.next_frame().ok()?;
-            let mi = f.body(
-                &navtwin_nav::config::NavigationConfig::default().reference_body,
-            )?;
+            let mi = f.body(&navtwin_nav::config::NavigationConfig::default().reference_body)?;
             mi.tracking_valid.then(|| mi.pose.transform_point(&p))
         })
         .collect();

@@ -11,12 +11,12 @@
 mod e2e_support;
 
 use e2e_support::*;
+use navtwin_core::CalibrationSet;
+use navtwin_core::{Verification, VerificationThresholds};
 use navtwin_devices::openigtlink::{Content, IgtlClient, IgtlSlicerLink, status_code};
 use navtwin_lab::calibrated_tracker::mockup_fiducials_m;
-use navtwin_core::CalibrationSet;
-use navtwin_nav::service::{Hold, NavigationService, STATUS_NOT_READY};
 use navtwin_lab::world::SimLab;
-use navtwin_core::{Verification, VerificationThresholds};
+use navtwin_nav::service::{Hold, NavigationService, STATUS_NOT_READY};
 use navtwin_scenarios::schema::Scenario;
 use navtwin_scenarios::studies::{Context, Size};
 use navtwin_sim::controller::{ControllerConfig, SimRobot, TrajectoryHandle};
@@ -35,8 +35,7 @@ use std::time::{Duration, Instant};
 
 /// The lab of `config/live-sim.toml` and its start-up calibration, made once.
 fn calibrated() -> &'static (SimLab, CalibrationSet, navtwin_nav::LiveConfig) {
-    static LAB: OnceLock<(SimLab, CalibrationSet, navtwin_nav::LiveConfig)> =
-        OnceLock::new();
+    static LAB: OnceLock<(SimLab, CalibrationSet, navtwin_nav::LiveConfig)> = OnceLock::new();
     LAB.get_or_init(|| {
         let dir = std::env::temp_dir();
         let cfg = sim_config(&dir);

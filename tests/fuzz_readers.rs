@@ -14,9 +14,9 @@ use navtwin_core::formats::{
     parse_points, parse_poses, parse_transform, write_points_3xn, write_points_csv,
     write_poses_csv, write_transform,
 };
-use navtwin_nav::config::LiveConfig;
 use navtwin_lab::device_set::DeviceSet;
 use navtwin_lab::params::ErrorParams;
+use navtwin_nav::config::LiveConfig;
 use navtwin_scenarios::schema::ScenarioFile;
 use proptest::prelude::*;
 use std::path::{Path, PathBuf};

@@ -5,9 +5,9 @@
 //! service uses `Mi_T_M` only with a passed [`Verification`], held with the three
 //! calibrations in a [`CalibrationSet`].
 
+use crate::CoreError;
 use crate::pose::Pose;
 use crate::registration::{random_half_study, register};
-use crate::CoreError;
 use nalgebra::Point3;
 use rand::Rng;
 use serde::{Deserialize, Serialize};

@@ -20,11 +20,10 @@ use crate::scenes::ToolScene;
 use nalgebra::{Point3, Rotation3};
 use navtwin_core::sampling::PointSample;
 use navtwin_core::{
-    CartesianTarget, MotionCommand, Pose, Robot, RobotState, Tracker,
-    TrackerFrame,
+    CartesianTarget, MotionCommand, Pose, Robot, RobotState, Tracker, TrackerFrame,
 };
-use navtwin_sim::rigid_body::RigidBodyDef;
 use navtwin_sim::controller::SimRobot;
+use navtwin_sim::rigid_body::RigidBodyDef;
 use std::io::BufRead;
 use std::sync::{Mutex, MutexGuard};
 use std::time::{Duration, Instant};
@@ -124,7 +123,6 @@ fn lock<T: ?Sized>(m: &Mutex<T>) -> MutexGuard<'_, T> {
     m.lock().unwrap_or_else(|p| p.into_inner())
 }
 
-
 /// The live devices of a run: the tracker, the robot (if any) and the operator.
 pub struct LiveDevices {
     tracker: Mutex<Box<dyn Tracker + Send>>,
@@ -195,7 +193,9 @@ impl LiveDevices {
         })?;
         let mut robot = lock(robot);
         robot.command(cmd).map_err(LabError::device("robot"))?;
-        robot.wait_idle(MOTION_TIMEOUT_S).map_err(LabError::device("robot"))
+        robot
+            .wait_idle(MOTION_TIMEOUT_S)
+            .map_err(LabError::device("robot"))
     }
 
     /// True when a robot is connected.

@@ -57,12 +57,10 @@ impl CalibratedTracker {
         let lenses: Vec<_> = (0..params.rig.cameras.len())
             .map(|i| lab_lenses()[i % 3])
             .collect();
-        let truth = Rig::from_layout(&params.rig, &lenses)
-            .and_then(|rig| {
-                let mut rng = crate::seeds::stage_rng(params.lenses.seed, "lenses/residual");
-                rig.with_lens_residuals(&params.lenses.residual, &mut rng)
-            })
-            ?;
+        let truth = Rig::from_layout(&params.rig, &lenses).and_then(|rig| {
+            let mut rng = crate::seeds::stage_rng(params.lenses.seed, "lenses/residual");
+            rig.with_lens_residuals(&params.lenses.residual, &mut rng)
+        })?;
         let (calibrated, k_t_w, report) = match state {
             CalibrationState::Perfect => (truth.clone(), Pose::identity(), None),
             CalibrationState::Wand | CalibrationState::WandThenBumped => {
@@ -70,16 +68,13 @@ impl CalibratedTracker {
                     sensor: params.tracker.sensor,
                     ..params.wand
                 };
-                let cal =
-                    wand_calibrate(&truth, &wanding, stage_seed(seed, "wand"))?;
+                let cal = wand_calibrate(&truth, &wanding, stage_seed(seed, "wand"))?;
                 (cal.rig.clone(), cal.k_t_w(&truth), Some(cal))
             }
         };
         let truth = if state == CalibrationState::WandThenBumped {
             let b = &params.broken_calibration;
-            truth
-                .bumped(b.camera, b.rotation_rad.into(), b.translation_mm.into())
-                ?
+            truth.bumped(b.camera, b.rotation_rad.into(), b.translation_mm.into())?
         } else {
             truth
         };
@@ -99,8 +94,7 @@ impl CalibratedTracker {
         let mut lab = self.clone();
         lab.truth = self
             .truth
-            .bumped(b.camera, b.rotation_rad.into(), b.translation_mm.into())
-            ?;
+            .bumped(b.camera, b.rotation_rad.into(), b.translation_mm.into())?;
         Ok(lab)
     }
 

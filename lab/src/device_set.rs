@@ -181,12 +181,29 @@ impl DeviceSet {
             }
         }
         let set: Self =
-            toml::Value::Table(own)
+            toml::Value::Table(own.clone())
                 .try_into()
                 .map_err(|e: toml::de::Error| LabError::Parse {
                     path: path.to_owned(),
                     message: e.to_string(),
                 })?;
+        // serde refuses unknown keys of the kinds with settings, not of a unit kind
+        // (`kind = "sim"`): every key given must come back when the set is written out.
+        let known = set.to_table()?;
+        for (section, given) in &own {
+            let (Some(given), Some(known)) = (given.as_table(), known.get(section)) else {
+                continue;
+            };
+            if let Some(key) = given
+                .keys()
+                .find(|k| !known.as_table().is_some_and(|t| t.contains_key(*k)))
+            {
+                return Err(LabError::Parse {
+                    path: path.to_owned(),
+                    message: format!("unknown key `{key}` in [{section}]"),
+                });
+            }
+        }
         set.validate()?;
         Ok(set)
     }
@@ -333,9 +350,9 @@ mod tests {
     use super::*;
 
     fn parse(text: &str) -> Result<(DeviceSet, toml::Table)> {
-        let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| {
-            LabError::invalid("test", e.to_string())
-        })?;
+        let mut table: toml::Table = text
+            .parse()
+            .map_err(|e: toml::de::Error| LabError::invalid("test", e.to_string()))?;
         let set = DeviceSet::take_from(&mut table, Path::new("test.toml"))?;
         Ok((set, table))
     }
@@ -360,7 +377,10 @@ mod tests {
         let TrackerConfig::Natnet(n) = &set.tracker else {
             panic!("not natnet: {:?}", set.tracker)
         };
-        assert_eq!((n.command_port, n.data_port, n.timeout_ms), (1510, 1511, 500));
+        assert_eq!(
+            (n.command_port, n.data_port, n.timeout_ms),
+            (1510, 1511, 500)
+        );
         let RobotConfig::Kukavarproxy(k) = &set.robot else {
             panic!("not kukavarproxy")
         };

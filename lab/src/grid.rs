@@ -2,7 +2,7 @@
 //! split into sub-volumes that are visited one after the other, the points of each in a
 //! seeded random order (short paths, no order bias).
 
-use crate::error::{Result, LabError};
+use crate::error::{LabError, Result};
 use nalgebra::{Point3, Vector3};
 use rand::Rng;
 use rand::seq::SliceRandom;

@@ -5,11 +5,11 @@
 //! computed. Keeping the recording behind this trait keeps the lab (and the navigation
 //! service built on it) free of the Rerun SDK.
 
+use nalgebra::Point3;
 use navtwin_core::{CoreError, Joints, PivotCalibration, Pose, TrackerFrame};
 use navtwin_sim::kr6::Kr6;
 use navtwin_sim::mockup::Mockup;
 use navtwin_sim::rig::Rig;
-use nalgebra::Point3;
 use std::cell::RefCell;
 use std::sync::Arc;
 

@@ -152,11 +152,10 @@ pub fn merge_tables(base: &mut toml::Table, over: &toml::Table) {
 /// Reads a TOML file into a table.
 pub fn read_table(path: &Path) -> Result<toml::Table> {
     let text = std::fs::read_to_string(path).map_err(|e| LabError::io(path, e))?;
-    text.parse::<toml::Table>()
-        .map_err(|e| LabError::Parse {
-            path: path.to_owned(),
-            message: e.to_string(),
-        })
+    text.parse::<toml::Table>().map_err(|e| LabError::Parse {
+        path: path.to_owned(),
+        message: e.to_string(),
+    })
 }
 
 impl ErrorParams {
@@ -226,10 +225,7 @@ impl ErrorParams {
             .chain(&self.broken_calibration.translation_mm)
             .all(|v| v.is_finite());
         if !finite {
-            return Err(LabError::invalid(
-                "broken_calibration",
-                "non-finite value",
-            ));
+            return Err(LabError::invalid("broken_calibration", "non-finite value"));
         }
         Ok(())
     }

@@ -26,15 +26,15 @@ use crate::params::ErrorParams;
 use crate::placement::{Mount, w_t_m};
 use crate::procedures::fiducials::{MockupStation, TouchSettings, touch_fiducials};
 use crate::procedures::pointer::{calibrate_pointer, define_pointer};
-use crate::procedures::robot_grid::RobotGrid;
 use crate::procedures::register_k_r;
+use crate::procedures::robot_grid::RobotGrid;
 use crate::robot_cell::{CUBOID_CENTRE_R, RobotCell};
 use crate::scenes::ToolScene;
 use crate::seeds::stage_seed;
 use nalgebra::Point3;
 use navtwin_core::{
-    CalibrationSet, DeviceError, Joints, MotionCommand, Pose, Robot, RobotState,
-    THESIS_HALVES, Tracker, TrackerFrame, Verification, VerificationThresholds, register,
+    CalibrationSet, DeviceError, Joints, MotionCommand, Pose, Robot, RobotState, THESIS_HALVES,
+    Tracker, TrackerFrame, Verification, VerificationThresholds, register,
 };
 use navtwin_devices::natnet::RigidBodyDescription;
 use navtwin_sim::controller::SimRobot;

@@ -173,12 +173,12 @@ impl Default for NavigationConfig {
 impl LiveConfig {
     /// Parses a configuration text; `base` resolves relative paths.
     pub fn parse(text: &str, base: &Path) -> Result<Self> {
-        let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| {
-            LiveError::Config {
-                path: base.to_owned(),
-                message: e.to_string(),
-            }
-        })?;
+        let mut table: toml::Table =
+            text.parse()
+                .map_err(|e: toml::de::Error| LiveError::Config {
+                    path: base.to_owned(),
+                    message: e.to_string(),
+                })?;
         Self::from_table(&mut table, base, base)
     }
 

@@ -5,11 +5,11 @@
 
 use crate::config::LiveConfig;
 use crate::error::{LiveError, Result};
-use navtwin_lab::world::{SimLab, WallClockRobot};
 use navtwin_devices::kukavarproxy::{
     EmulatorConfig as KvpEmulatorConfig, EmulatorHandle, KukaVarProxyEmulator,
 };
 use navtwin_devices::natnet::{EmulatorConfig, MotiveEmulator, run_motive_emulator};
+use navtwin_lab::world::{SimLab, WallClockRobot};
 use std::path::Path;
 use std::sync::atomic::AtomicBool;
 

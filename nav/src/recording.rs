@@ -9,8 +9,6 @@
 //! service used its inputs, which is what makes [`super::replay`] deterministic.
 
 use crate::error::{LiveError, Result};
-use navtwin_lab::device_set::{DeviceSet, KvpSection, NatNetSection, RobotConfig, TrackerConfig};
-use navtwin_lab::world::{SimLab, WallClockRobot};
 use nalgebra::Point3;
 use navtwin_core::{
     DeviceError, MotionCommand, Pose, Robot, RobotState, SlicerLink, SlicerMessage, Tracker,
@@ -21,6 +19,8 @@ use navtwin_devices::kukavarproxy::{
 };
 use navtwin_devices::natnet::{EmulatorConfig, MotiveEmulator};
 use navtwin_devices::record::{Channel, Device, Failure, Tap};
+use navtwin_lab::device_set::{DeviceSet, KvpSection, NatNetSection, RobotConfig, TrackerConfig};
+use navtwin_lab::world::{SimLab, WallClockRobot};
 use std::net::{Ipv4Addr, SocketAddrV4, UdpSocket};
 use std::time::Instant;
 

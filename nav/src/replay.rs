@@ -13,9 +13,7 @@
 //! [`IgtlSlicerLink`]: navtwin_devices::openigtlink::IgtlSlicerLink
 
 use crate::error::{LiveError, Result};
-use crate::service::{
-    IssuedCommand, Kr6Reach, NavigationService, ServiceSettings, StepReport,
-};
+use crate::service::{IssuedCommand, Kr6Reach, NavigationService, ServiceSettings, StepReport};
 use nalgebra::Point3;
 use navtwin_core::{
     DeviceError, MotionCommand, Pose, Robot, RobotState, SlicerLink, SlicerMessage, Tracker,

@@ -25,17 +25,17 @@
 
 use crate::config::{MotionKind, NavigationConfig, SafetyConfig};
 use crate::error::LiveError;
-use navtwin_core::{CalibrationSet, CoreError, Unverified};
-use navtwin_sim::ik::IkError;
-use thiserror::Error;
 use nalgebra::Vector3;
+use navtwin_core::{CalibrationSet, CoreError, Unverified};
 use navtwin_core::{
     CartesianTarget, DeviceError, Joints, MotionCommand, NavigationChain, Pose, Robot, RobotState,
     SlicerLink, SlicerMessage, Tracker,
 };
 use navtwin_devices::calibration_files::{ThesisCalibration, write_calibration};
 use navtwin_devices::openigtlink::{names, status_code};
+use navtwin_sim::ik::IkError;
 use std::path::PathBuf;
+use thiserror::Error;
 
 /// Checks that the robot can take a flange pose from its current joints.
 pub trait Reachability: Send {

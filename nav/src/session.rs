@@ -9,9 +9,9 @@ use crate::service::{Kr6Reach, NavigationService, ServiceSettings, StepReport};
 use navtwin_core::{CalibrationSet, Pose, Robot, SlicerLink, Tracker, Verification};
 use navtwin_devices::calibration_files::{read_calibration, write_calibration};
 use navtwin_devices::openigtlink::IgtlSlicerLink;
+use navtwin_devices::record::{Device, Recorder, SharedRecorder, Tap};
 use navtwin_lab::device_set::{DeviceSet, RobotConfig, SlicerConfig, TrackerConfig};
 use navtwin_lab::world::{SharedSimRobot, SimLab, StartupReport, WallClockRobot};
-use navtwin_devices::record::{Device, Recorder, SharedRecorder, Tap};
 use std::fs::File;
 use std::io::BufWriter;
 use std::net::{SocketAddr, SocketAddrV4};
@@ -184,18 +184,19 @@ impl Session {
                     open_robot(&devices, lab, tap.as_ref())?,
                 ),
             };
-        let (slicer, slicer_addr): (Option<Box<dyn SlicerLink + Send>>, _) = match &cfg.devices.slicer {
-            SlicerConfig::None => (None, None),
-            SlicerConfig::Openigtlink { bind, port } => {
-                let mut link = IgtlSlicerLink::serve(SocketAddrV4::new(*bind, *port).into())
-                    .map_err(|e| device("slicer")(e.into()))?;
-                if let Some(t) = &tap {
-                    link.set_tap(t.clone());
+        let (slicer, slicer_addr): (Option<Box<dyn SlicerLink + Send>>, _) =
+            match &cfg.devices.slicer {
+                SlicerConfig::None => (None, None),
+                SlicerConfig::Openigtlink { bind, port } => {
+                    let mut link = IgtlSlicerLink::serve(SocketAddrV4::new(*bind, *port).into())
+                        .map_err(|e| device("slicer")(e.into()))?;
+                    if let Some(t) = &tap {
+                        link.set_tap(t.clone());
+                    }
+                    let addr = link.local_addr();
+                    (Some(Box::new(link)), addr)
                 }
-                let addr = link.local_addr();
-                (Some(Box::new(link)), addr)
-            }
-        };
+            };
         let (tracker, robot, slicer) = match &tap {
             None => (tracker, robot, slicer),
             Some(t) => (

@@ -5,20 +5,18 @@
 //! calibration are refused; verification files round-trip; the shipped configurations parse.
 
 use nalgebra::{Point3, Rotation3, Vector3};
+use navtwin_core::CalibrationSet;
 use navtwin_core::{
     DeviceError, MotionCommand, Pose, Robot, RobotState, SlicerLink, SlicerMessage, Tracker,
     TrackerFrame,
 };
-use navtwin_lab::device_set::{RobotConfig, TrackerConfig};
-use navtwin_nav::config::LiveConfig;
-use navtwin_core::CalibrationSet;
-use navtwin_nav::service::{
-    Hold, Kr6Reach, NavigationService, STATUS_TIME_OUT, StepReport,
-};
-use navtwin_nav::session::{load_verification, save_verification, settings};
-use navtwin_lab::world::SimLab;
 use navtwin_core::{Verification, VerificationThresholds};
+use navtwin_lab::device_set::{RobotConfig, TrackerConfig};
 use navtwin_lab::robot_cell::RobotCell;
+use navtwin_lab::world::SimLab;
+use navtwin_nav::config::LiveConfig;
+use navtwin_nav::service::{Hold, Kr6Reach, NavigationService, STATUS_TIME_OUT, StepReport};
+use navtwin_nav::session::{load_verification, save_verification, settings};
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex, OnceLock};
 

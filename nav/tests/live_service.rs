@@ -1,7 +1,7 @@
 //! The navigation service in process on the simulated lab (config/live-sim.toml).
 
 use nalgebra::{Rotation3, Vector3};
-use navtwin_core::{MotionCommand, Pose, Robot};
+use navtwin_core::{MotionCommand, Pose};
 use navtwin_lab::device_set::SlicerConfig;
 use navtwin_nav::config::LiveConfig;
 use navtwin_nav::session::{Session, load_verification};

@@ -93,9 +93,7 @@ impl Recording {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(rayon::current_num_threads())
             .thread_name(|i| format!("navtwin-recorded-{i}"))
-            .start_handler(move |_| {
-                set_thread_observer(Some(Arc::clone(&me) as Arc<dyn Observer>))
-            })
+            .start_handler(move |_| set_thread_observer(Some(Arc::clone(&me) as Arc<dyn Observer>)))
             .build()
             .map_err(|e| ScenarioError::invalid("--rrd", format!("recording thread pool: {e}")))?;
         let out = pool.install(f);

@@ -5,9 +5,7 @@
 //! order, so the output does not depend on the number of threads (`RAYON_NUM_THREADS`)
 //! nor on how the trials are sharded.
 
-use navtwin_lab::bench::{LiveDevices, Optics, operator_of};
 use crate::error::{Result, ScenarioError};
-use navtwin_lab::LabError;
 use crate::outcome::Outcome;
 use crate::output::{
     DETAIL_DIR, RunMeta, Shard, TrialRecord, Trials, finalize, read_meta, read_trials, write_meta,
@@ -15,10 +13,12 @@ use crate::output::{
 };
 use crate::rerun_log::Recording;
 use crate::schema::Scenario;
-use navtwin_lab::seeds::trial_seed;
 use crate::studies::{Context, Size, Study};
 use crate::thesis::Figure;
 use indicatif::{ProgressBar, ProgressStyle};
+use navtwin_lab::LabError;
+use navtwin_lab::bench::{LiveDevices, Optics, operator_of};
+use navtwin_lab::seeds::trial_seed;
 use navtwin_viz::VizOptions;
 use rayon::prelude::*;
 use std::io::IsTerminal;

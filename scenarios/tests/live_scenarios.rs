@@ -17,15 +17,16 @@ use navtwin_devices::kukavarproxy::{EmulatorConfig as KvpConfig, KukaVarProxyEmu
 use navtwin_devices::natnet::{EmulatorConfig, MotiveEmulator, RigidBodyDescription};
 use navtwin_lab::bench::{Act, LiveDevices, Operator, Optics, Step};
 use navtwin_lab::calibrated_tracker::CalibratedTracker;
-use navtwin_lab::world::WallClockRobot;
-use navtwin_scenarios::outcome::Outcome;
+use navtwin_lab::procedures::pointer::define_pointer;
 use navtwin_lab::robot_cell::{APPARATUS_SPHERE_RADIUS_MM, RobotCell};
-use navtwin_scenarios::runner::run_trial_live;
 use navtwin_lab::scenes::ToolScene;
 use navtwin_lab::seeds::trial_seed;
-use navtwin_lab::procedures::pointer::define_pointer;
+use navtwin_lab::world::WallClockRobot;
+use navtwin_scenarios::outcome::Outcome;
+use navtwin_scenarios::runner::run_trial_live;
 use navtwin_scenarios::{RunOptions, Scenario, Size, run_scenario, run_trial};
 use navtwin_sim::controller::TrajectoryHandle;
+use navtwin_sim::kr6::Kr6;
 use navtwin_sim::scene::{Sphere, SphereScene};
 use navtwin_sim::tools::Pointer;
 use std::net::{Ipv4Addr, SocketAddrV4};
@@ -133,9 +134,8 @@ impl EmulatedLab {
         let world = World::default();
         let kvp = with_robot.then(|| {
             // The robot as the in-process study has it: the as-built KR6 of the parameters.
-            let cell =
-                RobotCell::lab_as_built(&params.robot.geometric, params.robot.as_built_seed)
-                    .unwrap();
+            let cell = RobotCell::lab_as_built(&params.robot.geometric, params.robot.as_built_seed)
+                .unwrap();
             let (kr6, w_t_r) = (cell.as_built().clone(), cell.w_t_r);
             let robot = cell
                 .controller(params.robot.repeatability_mm, seed)
@@ -224,12 +224,9 @@ fn both(study: &str, seed: u64, with_robot: bool) -> (Outcome, Outcome, f64) {
     let lab = EmulatedLab::start(&sim, seed, with_robot);
     let live_scenario = scenario(dir.path(), study, &lab.devices_toml());
     assert!(live_scenario.devices.tracker_is_live());
-    let live = LiveDevices::open(
-        &live_scenario.devices,
-        Box::new(StandIn(lab.world.clone())),
-    )
-    .unwrap()
-    .expect("a natnet tracker opens live devices");
+    let live = LiveDevices::open(&live_scenario.devices, Box::new(StandIn(lab.world.clone())))
+        .unwrap()
+        .expect("a natnet tracker opens live devices");
     let start = Instant::now();
     let outcome = run_trial_live(&live_scenario, seed, Size::Ci, &live).unwrap();
     let wall = start.elapsed().as_secs_f64();

@@ -219,7 +219,10 @@ fn live_devices_are_refused_with_a_typed_error() {
     // An unknown device key is refused with its name.
     let text = std::fs::read_to_string(scenario("fixed_mockup.toml"))
         .unwrap()
-        .replace("[study]", "[tracker]\nkind = \"sim\"\nserver = \"x\"\n\n[study]");
+        .replace(
+            "[study]",
+            "[tracker]\nkind = \"sim\"\nserver = \"x\"\n\n[study]",
+        );
     let path = tmp.path().join("unknown_key.toml");
     std::fs::write(&path, text).unwrap();
     let err = run_scenario(&path, &RunOptions::default()).unwrap_err();

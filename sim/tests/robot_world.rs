@@ -220,7 +220,10 @@ fn tracker_sees_the_apparatus_where_the_robot_is() {
     let p = spheres.last().unwrap();
     let nominal = w.kr6().fk(&goal) * Point3::new(0.0, 0.0, app.true_length_mm);
     let err = (p.center - nominal).norm();
-    assert!(err <= 0.03 + 1e-9 && err > 0.0, "repeatability error {err}");
+    // The repeatability is a 1σ Gaussian per axis (0.03 mm): the offset's length follows a
+    // χ with 3 degrees of freedom, beyond 5σ with probability 1.6e-5.
+    let five_sigma = 5.0 * ControllerConfig::default().repeatability_mm;
+    assert!(err <= five_sigma && err > 0.0, "repeatability error {err}");
     assert_eq!(p.radius_mm, app.sphere_radius_mm);
     // Half-way the sphere is somewhere between start and goal, not at either.
     spheres.clear();
@@ -233,7 +236,7 @@ fn tracker_sees_the_apparatus_where_the_robot_is() {
     assert_eq!(visuals.len(), w.kr6().visuals.len());
     let l6 = w.kr6().visuals.iter().position(|v| v.link == 6).unwrap();
     let l6_pose = w.kr6().link_poses(&goal)[6] * w.kr6().visuals[l6].origin;
-    assert!((visuals[l6].0.translation() - l6_pose.translation()).norm() <= 0.03 + 1e-9);
+    assert!((visuals[l6].0.translation() - l6_pose.translation()).norm() <= five_sigma);
     // Mi spheres sit at W_T_M · M_T_Mi.
     let m = w.mockup();
     let w_t_mi = w.state().w_t_m * m.m_t_mi;

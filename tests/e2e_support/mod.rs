@@ -5,6 +5,7 @@
 #![allow(dead_code)] // each test binary uses part of it
 
 use nalgebra::{Point3, Rotation3, Vector3};
+use navtwin_core::CalibrationSet;
 use navtwin_core::{DeviceError, MotionCommand, Pose, Robot, RobotState, Tracker, TrackerFrame};
 use navtwin_devices::kukavarproxy::{
     ClientConfig, EmulatorConfig as KvpEmulatorConfig, EmulatorHandle, KukaRobot, KukaRobotConfig,
@@ -12,11 +13,10 @@ use navtwin_devices::kukavarproxy::{
 };
 use navtwin_devices::natnet::{EmulatorConfig, MotiveEmulator, NatNetConfig, NatNetTracker};
 use navtwin_lab::device_set::SlicerConfig;
+use navtwin_lab::world::SimLab;
 use navtwin_nav::config::LiveConfig;
-use navtwin_core::CalibrationSet;
 use navtwin_nav::service::{Kr6Reach, NavigationService, ServiceSettings};
 use navtwin_nav::session::settings;
-use navtwin_lab::world::SimLab;
 use navtwin_sim::controller::SimRobot;
 use std::net::{Ipv4Addr, SocketAddrV4, UdpSocket};
 use std::path::{Path, PathBuf};

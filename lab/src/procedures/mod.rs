@@ -62,14 +62,13 @@ pub fn define_body(
     for _ in 0..100 {
         let f = tracker.frame()?;
         if f.unlabelled.len() == n {
-            return Ok(RigidBodyDef::from_markers(id, name, &f.unlabelled)
-                ?
-                .0);
+            return Ok(RigidBodyDef::from_markers(id, name, &f.unlabelled)?.0);
         }
     }
-    Err(LabError::procedure(name, format!(
-        "its {n} spheres were never all reconstructed at once"
-    )))
+    Err(LabError::procedure(
+        name,
+        format!("its {n} spheres were never all reconstructed at once"),
+    ))
 }
 
 /// Records `frames` tracker frames of a scene with the given bodies defined.
@@ -146,16 +145,19 @@ pub fn measure_tip(
             MeasuredIn::Tracker => String::new(),
             MeasuredIn::Body(name) => format!(", {name} valid in {}", valid(name)),
         };
-        return Err(LabError::procedure(pointer, format!(
-            "no usable frame of {}: {pointer} valid in {}{reference}, markers seen {}",
-            frames.len(),
-            valid(pointer),
-            frames.first().map_or(0, |f| f.unlabelled.len()
-                + f.rigid_bodies
-                    .iter()
-                    .map(|b| b.markers.len())
-                    .sum::<usize>())
-        )));
+        return Err(LabError::procedure(
+            pointer,
+            format!(
+                "no usable frame of {}: {pointer} valid in {}{reference}, markers seen {}",
+                frames.len(),
+                valid(pointer),
+                frames.first().map_or(0, |f| f.unlabelled.len()
+                    + f.rigid_bodies
+                        .iter()
+                        .map(|b| b.markers.len())
+                        .sum::<usize>())
+            ),
+        ));
     }
     Ok(summarize(&points)?)
 }

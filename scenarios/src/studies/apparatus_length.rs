@@ -8,15 +8,15 @@
 use super::Context;
 use super::robot_registration::{GRID_HEADER, GridSpec, grid_table, heatmaps};
 use crate::error::{Result, ScenarioError};
-use navtwin_lab::calibrated_tracker::CalibratedTracker;
 use crate::outcome::{Outcome, nums};
 use crate::plots::{Plot, Series, Style};
 use crate::polyfit::Polynomial;
-use navtwin_lab::robot_cell::RobotCell;
-use navtwin_lab::seeds::stage_rng;
 use nalgebra::{Point3, Rotation3, Vector3};
 use navtwin_core::registration::{residuals, rms};
 use navtwin_core::{Pose, fit_rigid, register};
+use navtwin_lab::calibrated_tracker::CalibratedTracker;
+use navtwin_lab::robot_cell::RobotCell;
+use navtwin_lab::seeds::stage_rng;
 use rand::RngExt;
 use serde::{Deserialize, Serialize};
 

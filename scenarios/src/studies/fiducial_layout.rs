@@ -8,15 +8,15 @@
 
 use super::Context;
 use crate::error::{Result, ScenarioError};
-use navtwin_lab::calibrated_tracker::mockup_fiducials_m;
 use crate::outcome::{Outcome, num};
 use crate::plots::{Plot, Series, Style};
-use navtwin_lab::seeds::stage_rng;
 use crate::stats::rms;
 use nalgebra::{Point3, Vector3};
 use navtwin_core::error_prediction::predict;
 use navtwin_core::fit_rigid;
 use navtwin_core::registration::residuals;
+use navtwin_lab::calibrated_tracker::mockup_fiducials_m;
+use navtwin_lab::seeds::stage_rng;
 use rand::seq::SliceRandom;
 use rand_distr::{Distribution, StandardNormal};
 use rayon::prelude::*;

@@ -11,15 +11,15 @@ use super::apparatus_length::ApparatusLength;
 use super::mockup_verification::{MockupVerification, Mount};
 use crate::error::{Result, ScenarioError};
 use crate::outcome::{Outcome, nums};
-use navtwin_lab::LabError;
-use navtwin_lab::placement::w_t_m;
-use navtwin_lab::procedures::{MOCKUP_BODY, poses_of, record, tool_scene};
-use navtwin_lab::scenes::Motion;
-use navtwin_lab::bench::SimArm;
-use navtwin_lab::seeds::stage_seed;
 use nalgebra::{Point3, Rotation3, Vector3};
 use navtwin_core::navigation::NavigationChain;
 use navtwin_core::{Pose, register};
+use navtwin_lab::LabError;
+use navtwin_lab::bench::SimArm;
+use navtwin_lab::placement::w_t_m;
+use navtwin_lab::procedures::{MOCKUP_BODY, poses_of, record, tool_scene};
+use navtwin_lab::scenes::Motion;
+use navtwin_lab::seeds::stage_seed;
 use serde::{Deserialize, Serialize};
 
 /// `kind = "navigation"`.
@@ -90,14 +90,19 @@ impl Navigation {
         let rec = record(
             &bench.lab,
             scene,
-            &bench.station.reference.clone().into_iter().collect::<Vec<_>>(),
+            &bench
+                .station
+                .reference
+                .clone()
+                .into_iter()
+                .collect::<Vec<_>>(),
             frames,
             ctx.seed,
             "navigation/mi",
         )?;
-        let k_t_mi = *poses_of(&rec, MOCKUP_BODY)
-            .first()
-            .ok_or_else(|| LabError::procedure("navigation", "the mock-up marker is not tracked"))?;
+        let k_t_mi = *poses_of(&rec, MOCKUP_BODY).first().ok_or_else(|| {
+            LabError::procedure("navigation", "the mock-up marker is not tracked")
+        })?;
         let f_t_tool = Pose::from_translation(Vector3::new(0.0, 0.0, self.tool_length_mm));
         let chain = NavigationChain::new(k_t_r, k_t_mi, mi_t_m, f_t_tool)?;
         let arm = SimArm::new(&p.robot, stage_seed(ctx.seed, "navigation/robot"))?;
@@ -112,10 +117,10 @@ impl Navigation {
             let r_t_f = chain.flange_command(&m_t_target)?;
             let (_, reached) = arm.reach(&r_t_f)?;
             let tip_w = w_t_r.transform_point(&reached.transform_point(&Point3::new(
-                    0.0,
-                    0.0,
-                    self.tool_length_mm,
-                )));
+                0.0,
+                0.0,
+                self.tool_length_mm,
+            )));
             let truth_w = w_t_m.transform_point(&mockup.fiducials[i]);
             let e = tip_w - truth_w;
             worst = worst.max(e.norm());

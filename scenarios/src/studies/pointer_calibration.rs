@@ -17,8 +17,8 @@ use navtwin_lab::bench::{Act, Optics, Step};
 use navtwin_lab::calibrated_tracker::CalibratedTracker;
 use navtwin_lab::placement::pointer_station as station;
 use navtwin_lab::procedures::pointer::{
-    CalibratedPointer, calibrate_pointer as calibrate_pointer_on, define_pointer,
-    pivot_by_hand, pointer_step, true_tip_in_body,
+    CalibratedPointer, calibrate_pointer as calibrate_pointer_on, define_pointer, pivot_by_hand,
+    pointer_step, true_tip_in_body,
 };
 use navtwin_lab::procedures::{POINTER_BODY, poses_of, record, tool_scene};
 use navtwin_lab::robot_cell::RobotCell;
@@ -63,7 +63,8 @@ pub fn calibrate_pointer(
     pointer: &Pointer,
 ) -> Result<CalibratedPointer> {
     let frames = ctx.size.pick(500, 100);
-    let mut cal = calibrate_pointer_on(optics, &ctx.scenario.params.hand, pointer, frames, ctx.seed)?;
+    let mut cal =
+        calibrate_pointer_on(optics, &ctx.scenario.params.hand, pointer, frames, ctx.seed)?;
     match (ctx.scenario.params.pointer.perfect_calibration, optics) {
         (false, _) => {}
         (true, Optics::Sim(lab)) => cal.tip_in_marker = true_tip_in_body(lab, pointer, &cal.body)?,

@@ -7,11 +7,11 @@
 use super::Context;
 use crate::error::{Result, ScenarioError};
 use crate::outcome::{Outcome, num};
-use navtwin_lab::params::{merge_tables, read_table};
 use crate::plots::{Plot, Series, Style};
 use crate::schema::Scenario;
-use navtwin_lab::seeds::stage_seed;
 use crate::stats::Summary;
+use navtwin_lab::params::{merge_tables, read_table};
+use navtwin_lab::seeds::stage_seed;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 

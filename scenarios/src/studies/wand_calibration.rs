@@ -6,14 +6,14 @@
 
 use super::Context;
 use crate::error::{Result, ScenarioError};
-use navtwin_lab::LabError;
-use navtwin_lab::grid::{at, visiting_order};
-use navtwin_lab::calibrated_tracker::CalibratedTracker;
 use crate::outcome::{Outcome, nums};
-use navtwin_lab::robot_cell::APPARATUS_SPHERE_RADIUS_MM;
-use navtwin_lab::seeds::stage_rng;
 use nalgebra::Point3;
 use navtwin_core::register;
+use navtwin_lab::LabError;
+use navtwin_lab::calibrated_tracker::CalibratedTracker;
+use navtwin_lab::grid::{at, visiting_order};
+use navtwin_lab::robot_cell::APPARATUS_SPHERE_RADIUS_MM;
+use navtwin_lab::seeds::stage_rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -45,10 +45,9 @@ impl WandCalibration {
     pub fn run(&self, ctx: &Context) -> Result<Outcome> {
         let p = &ctx.scenario.params;
         let lab = CalibratedTracker::new(p, p.calibration, ctx.seed)?;
-        let cal = lab
-            .calibration
-            .as_ref()
-            .ok_or_else(|| LabError::procedure("wand calibration", "wanding produced no calibration"))?;
+        let cal = lab.calibration.as_ref().ok_or_else(|| {
+            LabError::procedure("wand calibration", "wanding produced no calibration")
+        })?;
         let mut out = Outcome::default();
         out.metric("wand_reprojection_rms_px", cal.reprojection_rms_px);
         for (i, r) in cal.reports.iter().enumerate() {
