@@ -80,7 +80,7 @@ pub const FIGURES: [ThesisFigure; 12] = [
         label: "K_T_R with ±pi/36 orientation offsets and the 60 mm caliper length, FRE (§7.1: 1.945 mm, ±15 %)",
         band: single(1.945),
         note: Some(
-            "SPEC.md §Modelling notes: a 3.844 mm length error at ±pi/36 rad gives ~0.5–0.6 mm, not 1.945 mm; \
+            "docs/lab.md §Apparatus-length compensation: a 3.844 mm length error at ±pi/36 rad gives ~0.5–0.6 mm, not 1.945 mm; \
              see robot_angles_fre_geometric_mm and the angle-spread sweep in apparatus_length",
         ),
     },

@@ -124,7 +124,7 @@ fn apparatus_length_is_found_and_compensated() {
     // CI sweep at 0.1 mm on a 4x4x4 grid: the length within 0.5 mm of the true 56.156.
     assert!(metric(&r, "effective_length_error_mm") < 0.5);
     assert!(metric(&r, "joint_offset_error_mm") < 1.0);
-    // The length error alone at ±pi/36 gives ~0.5 mm (SPEC.md's modelling note).
+    // The length error alone at ±pi/36 gives ~0.5 mm (docs/lab.md's modelling notes).
     let g = metric(&r, "robot_angles_fre_geometric_mm");
     assert!((0.3..0.8).contains(&g), "{g}");
 }

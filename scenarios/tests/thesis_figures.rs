@@ -1,6 +1,6 @@
 //! The full thesis run (`thesis.toml`, full size, the main job's seed) against the thesis:
 //! the figures the twin reproduces must stay in the thesis' bands, and where the thesis is
-//! inconsistent (SPEC.md §7.1) the twin must give the physically expected value. The
+//! inconsistent (thesis §7.1, docs/lab.md) the twin must give the physically expected value. The
 //! figures still outside their bands (docs/fidelity.md) are not asserted here: those gaps
 //! are open, not hidden.
 

@@ -1,5 +1,5 @@
 //! `navtwin demo`: the built-in example on bundled data. The mock-up's 36 fiducials
-//! (SPEC.md) are moved by a seeded rigid transform K_T_M and perturbed by isotropic
+//! (docs/lab.md, Mock-up) are moved by a seeded rigid transform K_T_M and perturbed by isotropic
 //! Gaussian FLE; they are registered back, all 36 and as one random half, and the
 //! measured FRE and TRE are printed next to the Fitzpatrick–West–Maurer prediction.
 

@@ -1,4 +1,4 @@
-//! `navtwin marker check|design`: the rigid-body marker design rules of SPEC.md.
+//! `navtwin marker check|design`: the rigid-body marker design rules of docs/lab.md (Markers).
 
 use super::{CliError, VerbResult, point3, print_json};
 use crate::input;
@@ -19,7 +19,7 @@ pub struct Args {
     rules: Rules,
 }
 
-/// The design rules, defaults from SPEC.md.
+/// The design rules, defaults from docs/lab.md (Markers and pointer; thesis Table 6.3).
 #[derive(clap::Args)]
 struct Rules {
     /// Spheres per marker.
