@@ -1,6 +1,7 @@
 //! Repeated measurement of one point: N samples → mean and spread (the thesis averages 100
 //! samples per fiducial, §6; averaging removes white noise, not bias).
 
+use crate::device::TrackerFrame;
 use crate::error::{CoreError, Result, ensure_finite};
 use crate::registration::centroid;
 use nalgebra::{Point3, Vector3};
@@ -24,6 +25,25 @@ impl PointSample {
     pub fn standard_error(&self) -> Vector3<f64> {
         self.sd / (self.n as f64).sqrt()
     }
+}
+
+/// Thesis §7's one-marker rule: of a still sphere's tracker frames, a frame is kept only
+/// when exactly one unlabelled marker is seen (a stray reflection or a merged blob drops
+/// the frame); the kept positions are summarised. Needs ≥ 1 kept frame.
+pub fn single_marker(frames: &[TrackerFrame]) -> Result<PointSample> {
+    let kept: Vec<Point3<f64>> = frames
+        .iter()
+        .filter(|f| f.unlabelled.len() == 1)
+        .map(|f| f.unlabelled[0])
+        .collect();
+    if kept.is_empty() {
+        return Err(CoreError::TooFew {
+            what: "frames with exactly one unlabelled marker",
+            needed: 1,
+            got: 0,
+        });
+    }
+    summarize(&kept)
 }
 
 /// Summarises the samples of one point: needs ≥ 1 finite sample.

@@ -13,12 +13,12 @@
 use crate::calibrated_tracker::CalibratedTracker;
 use crate::device_set::{DeviceSet, OperatorConfig};
 use crate::error::{LabError, Result};
+use crate::measure;
 use crate::params::RobotParams;
-use crate::procedures;
 use crate::robot_cell::RobotCell;
 use crate::scenes::ToolScene;
 use nalgebra::{Point3, Rotation3};
-use navtwin_core::sampling::PointSample;
+use navtwin_core::sampling::{PointSample, single_marker};
 use navtwin_core::{
     CartesianTarget, MotionCommand, Pose, Robot, RobotState, Tracker, TrackerFrame,
 };
@@ -235,7 +235,7 @@ impl Optics<'_> {
 
     /// `frames` tracker frames while `step` is done, with `bodies` defined: simulated, a
     /// fresh tracker over the step's scene drawing from `label`'s stream
-    /// ([`procedures::record`]); live, the operator does the step, then the tracker is
+    /// ([`measure::record`]); live, the operator does the step, then the tracker is
     /// sampled (its bodies are Motive's).
     pub fn record(
         &self,
@@ -247,7 +247,7 @@ impl Optics<'_> {
     ) -> Result<Vec<TrackerFrame>> {
         match self {
             Optics::Sim(lab) => {
-                procedures::record(lab, hand_scene(step)?, bodies, frames, seed, label)
+                measure::record(lab, hand_scene(step)?, bodies, frames, seed, label)
             }
             Optics::Live(live) => {
                 live.perform(step)?;
@@ -259,7 +259,7 @@ impl Optics<'_> {
     }
 
     /// Defines a rigid body: simulated, from the first frame showing all of the step's
-    /// tool spheres ([`procedures::define_body`]); live, the body Motive streams under
+    /// tool spheres ([`measure::define_body`]); live, the body Motive streams under
     /// `name` (defined there by its user), its spheres taken into its own frame.
     pub fn define_body(
         &self,
@@ -270,9 +270,7 @@ impl Optics<'_> {
         seed: u64,
     ) -> Result<RigidBodyDef> {
         match self {
-            Optics::Sim(lab) => {
-                procedures::define_body(lab, hand_scene(step)?, known, id, name, seed)
-            }
+            Optics::Sim(lab) => measure::define_body(lab, hand_scene(step)?, known, id, name, seed),
             Optics::Live(live) => {
                 live.perform(step)?;
                 let frames = live.record(100)?;
@@ -301,7 +299,7 @@ impl Optics<'_> {
     }
 
     /// Measures the apparatus sphere where `placed` left it, by the one-marker rule
-    /// ([`crate::procedures::single_marker`]): simulated, a sphere standing at the true centre; live, the
+    /// (core's `sampling::single_marker`): simulated, a sphere standing at the true centre; live, the
     /// tracker's frames now.
     pub fn measure_single_marker(
         &self,
@@ -321,7 +319,10 @@ impl Optics<'_> {
             Optics::Live(live) => {
                 let rec = live.record(frames)?;
                 crate::observe::notify(|o| o.tracker_frames(&rec));
-                crate::procedures::single_marker(&rec, label)
+                single_marker(&rec).map_err(|source| LabError::Measure {
+                    step: label.to_owned(),
+                    source,
+                })
             }
         }
     }

@@ -1,11 +1,11 @@
 //! The simulated optical tracker of a trial: the true rig, the wand calibration the
 //! software believes (or a perfect or knocked one), and single-marker measurement (§7).
 
-use crate::error::Result;
+use crate::error::{LabError, Result};
 use crate::params::ErrorParams;
 use crate::seeds::stage_seed;
 use nalgebra::Point3;
-use navtwin_core::sampling::PointSample;
+use navtwin_core::sampling::{PointSample, single_marker};
 use navtwin_core::{Pose, TrackerFrame};
 use navtwin_sim::rig::{Rig, lab_lenses};
 use navtwin_sim::scene::{Sphere, SphereScene, StaticScene};
@@ -134,6 +134,9 @@ impl CalibratedTracker {
                 Ok(f)
             })
             .collect::<Result<Vec<_>>>()?;
-        crate::procedures::single_marker(&recorded, label)
+        single_marker(&recorded).map_err(|source| LabError::Measure {
+            step: label.to_owned(),
+            source,
+        })
     }
 }

@@ -258,15 +258,13 @@ impl DeviceSet {
     /// Refuses a live robot seen by the simulated tracker (the sim's cameras cannot see a
     /// real arm).
     pub fn refuse_live_robot_with_sim_tracker(&self) -> Result<()> {
-        match (&self.tracker, &self.robot) {
-            (TrackerConfig::Sim, RobotConfig::Kukavarproxy(_)) => {
-                Err(LabError::LiveDeviceUnavailable {
-                    device: "robot",
-                    kind: "kukavarproxy",
-                })
-            }
-            _ => Ok(()),
+        if !self.tracker_is_live() && !matches!(self.robot, RobotConfig::Sim) {
+            return Err(LabError::LiveDeviceUnavailable {
+                device: "robot",
+                kind: self.robot.kind(),
+            });
         }
+        Ok(())
     }
 
     /// Refuses any live device (studies that run on the simulated lab only).
@@ -274,7 +272,7 @@ impl DeviceSet {
         if self.tracker_is_live() {
             return Err(LabError::LiveDeviceUnavailable {
                 device: "tracker",
-                kind: "natnet",
+                kind: self.tracker.kind(),
             });
         }
         self.refuse_live_robot_with_sim_tracker()?;
@@ -294,6 +292,23 @@ impl DeviceSet {
 }
 
 impl TrackerConfig {
+    /// The kind's name as written in `kind = "…"`.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            TrackerConfig::Sim => "sim",
+            TrackerConfig::Natnet(_) => "natnet",
+        }
+    }
+
+    /// The frame rate the tracker is configured for (Hz); the simulated tracker's comes
+    /// from the parameter file, `None` here.
+    pub fn frame_rate_hz(&self) -> Option<f64> {
+        match self {
+            TrackerConfig::Sim => None,
+            TrackerConfig::Natnet(n) => Some(n.frame_rate_hz),
+        }
+    }
+
     /// Opens a live tracker (it connects at its first request); `None` for the simulated
     /// one, which the world provides. `tap` records what the wire delivers.
     pub fn open(&self, tap: Option<&Tap>) -> Option<Box<dyn Tracker + Send>> {
@@ -320,6 +335,14 @@ impl TrackerConfig {
 }
 
 impl RobotConfig {
+    /// The kind's name as written in `kind = "…"`.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            RobotConfig::Sim => "sim",
+            RobotConfig::Kukavarproxy(_) => "kukavarproxy",
+        }
+    }
+
     /// Opens a live robot (it connects at its first request); `None` for the simulated
     /// one, which the world provides. `tap` records the replies.
     pub fn open(&self, tap: Option<&Tap>) -> Option<Box<dyn Robot + Send>> {

@@ -82,6 +82,15 @@ pub enum LabError {
         /// What went wrong.
         message: String,
     },
+    /// A measurement of a step did not give what core needs (e.g. no frame under the
+    /// one-marker rule).
+    #[error("{step}: {source}")]
+    Measure {
+        /// The step (e.g. `grid/point/40`).
+        step: String,
+        /// Core's refusal.
+        source: CoreError,
+    },
     /// The operator could not be asked (standard input closed).
     #[error("operator: {0}")]
     Operator(String),

@@ -10,8 +10,9 @@
 //!   procedure runs on ([`bench::Optics`], [`bench::Arm`]): the simulated lab or the live
 //!   devices behind core's `Tracker` and `Robot` traits;
 //! - **the procedures** of the thesis written once against that bench
-//!   ([`procedures`]): defining a rigid body, pivoting the pointer, touching fiducials,
-//!   driving the robot-registration grid under the one-marker rule.
+//!   ([`procedures`]: pivoting the pointer, touching fiducials, driving the
+//!   robot-registration grid under the one-marker rule), on the tracker measurements of
+//!   [`measure`] (defining a rigid body, recording poses, the pointer's tip).
 //!
 //! ```no_run
 //! use navtwin_lab::world::{SimLab, SimLabConfig};
@@ -34,6 +35,7 @@ pub mod calibrated_tracker;
 pub mod device_set;
 pub mod error;
 pub mod grid;
+pub mod measure;
 pub mod observe;
 pub mod params;
 pub mod placement;

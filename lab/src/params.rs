@@ -30,11 +30,13 @@ pub struct BrokenCalibrationParams {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct HandParams {
-    /// Physiological tremor of a hand-held tool, per axis (mm, 1σ).
+    /// Physiological tremor of a hand-held tool at the marker, per axis (mm RMS: eight
+    /// sinusoids near `tremor_hz` with seeded phases and frequencies).
     pub tremor_mm: f64,
     /// Dominant tremor frequency (Hz).
     pub tremor_hz: f64,
-    /// Wobble of the shaft axis when spinning by hand (radians, 1σ).
+    /// Wobble of the shaft axis when spinning by hand (radians): the amplitude of two slow
+    /// sinusoids about the tip's x and y (RMS `spin_wobble_rad`/√2 per axis).
     pub spin_wobble_rad: f64,
     /// Half-angle of the cone swept when pivoting by hand (radians).
     pub pivot_cone_rad: f64,

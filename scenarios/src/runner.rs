@@ -133,7 +133,7 @@ pub fn run_trial_live(
         Study::MockupVerification(s) => s.run_live(&ctx, live),
         _ => Err(LabError::LiveDeviceUnavailable {
             device: "tracker",
-            kind: "natnet",
+            kind: scenario.devices.tracker.kind(),
         }
         .into()),
     }
@@ -158,7 +158,7 @@ fn open_live(scenario: &Scenario) -> Result<Option<LiveDevices>> {
     if !runs_live(&scenario.file.study) {
         return Err(LabError::LiveDeviceUnavailable {
             device: "tracker",
-            kind: "natnet",
+            kind: devices.tracker.kind(),
         }
         .into());
     }

@@ -27,10 +27,8 @@ pub struct Args {
 pub fn run(a: Args) -> VerbResult {
     let cfg = LiveConfig::load(&a.config)?;
     let calibration = load_calibration(&cfg)?;
-    let rate = match &cfg.devices.tracker {
-        navtwin_lab::device_set::TrackerConfig::Natnet(n) => n.frame_rate_hz,
-        navtwin_lab::device_set::TrackerConfig::Sim => 100.0,
-    };
+    // A recorded simulated tracker went over the wire at the sim's 100 fps.
+    let rate = cfg.devices.tracker.frame_rate_hz().unwrap_or(100.0);
     let feed = Feed::open(&a.file)?;
     if let Some(offset) = feed.cut_at() {
         eprintln!("navtwin replay: last record (byte {offset}) cut short, dropped");

@@ -1,6 +1,6 @@
 //! The robot ↔ tracker registration grid (thesis §7): the apparatus sphere on the flange
 //! visits a grid filling a cuboid, sub-volume by sub-volume in random order inside each;
-//! each point is measured under the one-marker rule ([`super::single_marker`]); K_T_R then
+//! each point is measured under the one-marker rule (core's `sampling::single_marker`); K_T_R then
 //! comes from registering the measured (K) onto the commanded (R) centres.
 
 use crate::bench::{Act, Arm, Optics, Placed, Step};
@@ -118,4 +118,13 @@ impl RobotGrid {
             kept_fraction,
         })
     }
+}
+
+/// `K_T_R` from measured (K) and assumed (R) sphere centres (§7: the measured centres are
+/// registered onto the commanded ones).
+pub fn register_k_r(
+    measured_k: &[Point3<f64>],
+    assumed_r: &[Point3<f64>],
+) -> Result<navtwin_core::Registration> {
+    Ok(navtwin_core::register(measured_k, assumed_r)?)
 }

@@ -15,12 +15,12 @@ use nalgebra::{Point3, Rotation3, Vector3};
 use navtwin_core::{CartesianTarget, MotionCommand, Pose, SpinSettings, calibrate_spin};
 use navtwin_lab::bench::{Act, Optics, Step};
 use navtwin_lab::calibrated_tracker::CalibratedTracker;
+use navtwin_lab::measure::{POINTER_BODY, poses_of, record, tool_scene};
 use navtwin_lab::placement::pointer_station as station;
 use navtwin_lab::procedures::pointer::{
     CalibratedPointer, calibrate_pointer as calibrate_pointer_on, define_pointer, pivot_by_hand,
     pointer_step, true_tip_in_body,
 };
-use navtwin_lab::procedures::{POINTER_BODY, poses_of, record, tool_scene};
 use navtwin_lab::robot_cell::RobotCell;
 use navtwin_lab::scenes::{Motion, Tremor};
 use navtwin_sim::rigid_body::RigidBodyDef;

@@ -12,8 +12,8 @@ use navtwin_lab::bench::Optics;
 use navtwin_lab::calibrated_tracker::CalibratedTracker;
 use navtwin_lab::grid::GridPoint;
 use navtwin_lab::observe::notify;
-use navtwin_lab::procedures::register_k_r;
 use navtwin_lab::procedures::robot_grid::RobotGrid;
+use navtwin_lab::procedures::robot_grid::register_k_r;
 use navtwin_lab::robot_cell::CUBOID_CENTRE_R;
 use serde::{Deserialize, Serialize};
 
