@@ -159,12 +159,12 @@ impl CentroidBias {
             (radius_px.max(R_MIN_PX), 1.0)
         };
         let fr = (r - R_MIN_PX) / R_STEP_PX;
-        let ir = (fr.floor() as usize).min(self.n_r - 2);
+        let ir = (floor(fr) as usize).min(self.n_r - 2);
         let wr = fr - ir as f64;
         // Subpixel position in table steps: sample k sits at k / N_SUB − 0.5 px.
-        let pos = |x: f64| (x - x.round() + 0.5) * N_SUB as f64;
+        let pos = |x: f64| (x - round(x) + 0.5) * N_SUB as f64;
         let (pu, pv) = (pos(centre.x), pos(centre.y));
-        let (iu, iv) = (pu.floor(), pv.floor());
+        let (iu, iv) = (floor(pu), floor(pv));
         let (wu, wv) = (pu - iu, pv - iv);
         let (iu, iv) = (iu as usize, iv as usize);
         let mut acc = Vector2::zeros();
@@ -184,6 +184,36 @@ impl CentroidBias {
             }
         }
         Some(acc * decay)
+    }
+}
+
+/// Below this magnitude an f64 may have a fractional part and fits an i64.
+const TWO_52: f64 = 4_503_599_627_370_496.0;
+
+/// `x.floor()` without the library call the baseline x86-64 target makes for it (no
+/// SSE4.1 `roundsd`): the same value for every finite x (−0.0 and 0.0 aside, which the
+/// callers do not tell apart).
+fn floor(x: f64) -> f64 {
+    if x.is_nan() || x.abs() >= TWO_52 {
+        return x.floor();
+    }
+    let t = x as i64 as f64;
+    if t > x { t - 1.0 } else { t }
+}
+
+/// `x.round()` (half away from zero) likewise: x − trunc(x) is exact below 2⁵².
+fn round(x: f64) -> f64 {
+    if x.is_nan() || x.abs() >= TWO_52 {
+        return x.round();
+    }
+    let t = x as i64 as f64;
+    let frac = x - t;
+    if frac >= 0.5 {
+        t + 1.0
+    } else if frac <= -0.5 {
+        t - 1.0
+    } else {
+        t
     }
 }
 
@@ -273,6 +303,33 @@ mod tests {
             }
         }
         (s / (n * n) as f64).sqrt()
+    }
+
+    #[test]
+    fn floor_and_round_are_the_library_ones() {
+        let mut x = -1e6_f64;
+        let mut values = vec![
+            0.5,
+            -0.5,
+            1.5,
+            -2.5,
+            0.499_999_999_999_999_94,
+            -0.499_999_999_999_999_94,
+            4_503_599_627_370_495.5,
+            -4_503_599_627_370_495.5,
+            1e300,
+            -1e300,
+            f64::INFINITY,
+        ];
+        while x < 1e6 {
+            values.push(x);
+            x += 0.123_456_789 * (1.0 + x.abs().sqrt());
+        }
+        for v in values {
+            assert_eq!(floor(v), v.floor(), "floor {v}");
+            assert_eq!(round(v), v.round(), "round {v}");
+        }
+        assert!(floor(f64::NAN).is_nan() && round(f64::NAN).is_nan());
     }
 
     #[test]

@@ -75,6 +75,7 @@ pub struct Reconstructor {
     rays: Vec<Vec<Ray>>,
     used: Vec<Vec<bool>>,
     candidates: Vec<Candidate>,
+    order: Vec<u32>,
 }
 
 /// The closest approach of two rays: (distance, midpoint), or `None` if they are parallel
@@ -96,6 +97,26 @@ fn closest_approach(a: &Ray, b: &Ray, w: &Vector3<f64>) -> Option<(f64, Point3<f
         (pa - pb).norm(),
         Point3::from((pa.coords + pb.coords) * 0.5),
     ))
+}
+
+/// True when the lines of two rays (unit directions; `e` = w × a.dir with w the baseline
+/// a.origin − b.origin of length `w_norm`) are certainly farther apart than `limit`: a
+/// test without division or square root, |e·db|² > (limit + margin)²·|da × db|², that
+/// passes only pairs whose [`closest_approach`] distance exceeds `limit` too (or that it
+/// refuses), so skipping them changes nothing. |da × db|² is bounded above by
+/// 1 − (da·db)² + 10⁻¹², and the margin (10⁻¹²·(|w| + 1)/(1 − (da·db)²)² + 10⁻⁹ mm) is
+/// over a thousand times the rounding of either distance; nearly parallel pairs
+/// (1 − (da·db)² < 10⁻⁴) are never skipped.
+fn lines_surely_apart(e: &Vector3<f64>, a: &Ray, b: &Ray, w_norm: f64, limit: f64) -> bool {
+    let ab = a.dir.dot(&b.dir);
+    let cross2 = 1.0 - ab * ab + 1e-12;
+    if cross2.is_nan() || cross2 < 1e-4 {
+        return false;
+    }
+    let margin = 1e-12 * (w_norm + 1.0) / (cross2 * cross2) + 1e-9;
+    let num = e.dot(&b.dir);
+    let lim = limit + margin;
+    num * num > lim * lim * cross2
 }
 
 /// Distance of a point from a ray (infinite if the point is behind its camera).
@@ -183,6 +204,7 @@ impl Reconstructor {
             rays: vec![Vec::new(); n],
             used: vec![Vec::new(); n],
             candidates: Vec::new(),
+            order: Vec::new(),
         })
     }
 
@@ -216,10 +238,18 @@ impl Reconstructor {
         for a in 0..n {
             for b in a + 1..n {
                 let w = self.views[a].centre - self.views[b].centre;
+                let w_norm = w.norm();
                 for i in 0..self.rays[a].len() {
+                    let ra = self.rays[a][i];
+                    // The epipolar plane of ray i: ray j's line passes at distance
+                    // |(w × da)·db| / |da × db| from ray i's line.
+                    let e = w.cross(&ra.dir);
                     for j in 0..self.rays[b].len() {
-                        let (ra, rb) = (&self.rays[a][i], &self.rays[b][j]);
-                        let Some((d, mid)) = closest_approach(ra, rb, &w) else {
+                        let rb = &self.rays[b][j];
+                        if lines_surely_apart(&e, &ra, rb, w_norm, 2.0 * tol) {
+                            continue;
+                        }
+                        let Some((d, mid)) = closest_approach(&ra, rb, &w) else {
                             continue;
                         };
                         if d > 2.0 * tol {
@@ -240,13 +270,19 @@ impl Reconstructor {
                 }
             }
         }
-        self.candidates.sort_by(|x, y| {
+        // Best-supported first, then smallest residual; a stable sort of indices (ties
+        // keep the order found), which moves four bytes per element instead of a candidate.
+        let mut order = std::mem::take(&mut self.order);
+        order.clear();
+        order.extend(0..self.candidates.len() as u32);
+        let candidates = std::mem::take(&mut self.candidates);
+        order.sort_by(|&i, &j| {
+            let (x, y) = (&candidates[i as usize], &candidates[j as usize]);
             y.rays
                 .cmp(&x.rays)
                 .then(x.residual_mm.total_cmp(&y.residual_mm))
         });
-        let candidates = std::mem::take(&mut self.candidates);
-        for cand in &candidates {
+        for cand in order.iter().map(|&i| &candidates[i as usize]) {
             let free = (0..n).all(|c| cand.blob[c] == NONE || !self.used[c][cand.blob[c] as usize]);
             if !free {
                 continue;
@@ -267,6 +303,7 @@ impl Reconstructor {
             }
         }
         self.candidates = candidates;
+        self.order = order;
     }
 
     /// Adds to a pair (cameras a, b) the nearest ray of every other camera within the

@@ -11,7 +11,7 @@ use navtwin_core::registration::centroid;
 use navtwin_core::{Pose, RigidBodyState, fit_rigid};
 use serde::{Deserialize, Serialize};
 
-/// SPEC.md's design rule: two segments of one marker differ by at least 5 mm, so a
+/// The design rule of docs/lab.md: two segments of one marker differ by at least 5 mm, so a
 /// labelling tolerance below half of it can never confuse two segments.
 pub const DELTA_D_MIN_MM: f64 = 5.0;
 
@@ -106,6 +106,11 @@ struct SearchBuffers {
     current: Vec<Option<usize>>,
     best: Vec<Option<usize>>,
     in_use: Vec<bool>,
+    /// For up to 64 measured points: per body edge (k, l < k) and point j, the bit set of
+    /// the points i whose distance to j matches the edge (`(k·m + l)·n + j`).
+    fits: Vec<u64>,
+    /// Per body edge, the bit set of the points j whose `fits` entry is filled.
+    fits_done: Vec<u64>,
 }
 
 /// A partial assignment of body spheres to measured points during the search.
@@ -119,10 +124,32 @@ struct Search<'a> {
     tol: f64,
     min: usize,
     buf: &'a mut SearchBuffers,
+    /// Whether `buf.fits` holds this body's bit sets (n ≤ 64).
+    masked: bool,
+    /// With the bit sets: the points taken by earlier bodies or by this assignment.
+    blocked: u64,
     best_score: (usize, f64),
 }
 
 impl Search<'_> {
+    /// The points i (a bit set) whose distance to point j matches body edge (k, l): the
+    /// same test, |‖bₖ − bₗ‖ − dᵢⱼ| ≤ tol, as the search's own. Row j of the symmetric
+    /// distance matrix holds dᵢⱼ for every i.
+    fn fits(&mut self, k: usize, l: usize, j: usize) -> u64 {
+        let (m, n) = (self.m, self.n);
+        let edge = k * m + l;
+        if self.buf.fits_done[edge] & (1u64 << j) == 0 {
+            let body_kl = self.body_dist[edge];
+            let row = &self.dist[j * n..(j + 1) * n];
+            let bits = row.iter().enumerate().fold(0u64, |bits, (i, &d_ij)| {
+                bits | (u64::from((body_kl - d_ij).abs() <= self.tol) << i)
+            });
+            self.buf.fits[edge * n + j] = bits;
+            self.buf.fits_done[edge] |= 1u64 << j;
+        }
+        self.buf.fits[edge * n + j]
+    }
+
     /// Depth-first over the body's spheres k = 0, 1, …: each is given every free point
     /// whose distances to the points given so far match the definition, or none.
     /// Branch and bound: a branch stops once it can no longer beat the best assignment
@@ -145,8 +172,26 @@ impl Search<'_> {
             return;
         }
         let row = &self.body_dist[k * m..k * m + k];
+        // With the bit sets, only the points that fit every assigned sphere are visited,
+        // in the same ascending order as the plain loop.
+        let mut candidates = u64::MAX;
+        if self.masked {
+            for l in 0..k {
+                if let Some(j) = self.buf.current[l] {
+                    candidates &= self.fits(k, l, j);
+                }
+            }
+            candidates &= !self.blocked;
+        }
         for i in 0..self.n {
-            if self.taken[i] || self.buf.in_use[i] {
+            if self.masked {
+                if candidates >> i == 0 {
+                    break;
+                }
+                if candidates & (1u64 << i) == 0 {
+                    continue;
+                }
+            } else if self.taken[i] || self.buf.in_use[i] {
                 continue;
             }
             let mut e = 0.0;
@@ -165,7 +210,13 @@ impl Search<'_> {
             if fits {
                 self.buf.current[k] = Some(i);
                 self.buf.in_use[i] = true;
+                if self.masked {
+                    self.blocked |= 1u64 << i;
+                }
                 self.run(k + 1, matched + 1, err + e);
+                if self.masked {
+                    self.blocked &= !(1u64 << i);
+                }
                 self.buf.in_use[i] = false;
                 self.buf.current[k] = None;
             }
@@ -258,13 +309,32 @@ impl Labeller {
             self.search.current.resize(m, None);
             self.search.best.clear();
             self.search.best.resize(m, None);
+            let masked = n <= 64;
+            let tol = self.params.distance_tolerance_mm;
+            if masked {
+                // Filled on first use (`fits_done`): most (edge, point) pairs are never asked.
+                self.search.fits.clear();
+                self.search.fits.resize(m * m * n, 0);
+                self.search.fits_done.clear();
+                self.search.fits_done.resize(m * m, 0);
+            }
+            let blocked = if masked {
+                self.taken
+                    .iter()
+                    .enumerate()
+                    .fold(0u64, |bits, (i, &t)| bits | (u64::from(t) << i))
+            } else {
+                0
+            };
             let mut search = Search {
+                masked,
+                blocked,
                 body_dist: &self.body_dist[b],
                 m,
                 dist: &self.dist,
                 n,
                 taken: &self.taken,
-                tol: self.params.distance_tolerance_mm,
+                tol,
                 min: self.params.min_markers,
                 buf: &mut self.search,
                 best_score: (0, f64::INFINITY),
@@ -385,6 +455,38 @@ mod tests {
         assert_eq!(unlabelled.len(), 2);
         let want = Pose::from(motion) * k_t_b0;
         assert!((want.to_matrix4() - b.pose.to_matrix4()).amax() < 1e-9);
+    }
+
+    #[test]
+    fn bit_set_and_plain_searches_label_alike() {
+        // Up to 64 points the search walks bit sets, beyond it the plain loop: the same
+        // body among distractors is labelled and posed identically either way.
+        let (def, _) = RigidBodyDef::from_markers(3, "tool", &design()).unwrap();
+        let motion = Isometry3::new(Vector3::new(5.0, 7.0, -3.0), Vector3::new(0.2, 0.1, -0.4));
+        let body: Vec<_> = design().iter().map(|p| marker(motion * p)).collect();
+        let distractor = |i: usize| {
+            let f = i as f64;
+            marker(Point3::new(
+                400.0 + (f * 37.1) % 300.0,
+                (f * 53.3) % 280.0,
+                (f * 71.9) % 260.0,
+            ))
+        };
+        let run = |extra: usize| {
+            let mut labeller = Labeller::new(LabelParams::default()).unwrap();
+            labeller.add(def.clone()).unwrap();
+            let mut seen: Vec<Marker3> = (0..extra).map(distractor).collect();
+            seen.splice(extra / 2..extra / 2, body.iter().copied());
+            let (mut bodies, mut unlabelled) = (Vec::new(), Vec::new());
+            labeller.label(&seen, &mut bodies, &mut unlabelled);
+            (bodies.remove(0), unlabelled.len())
+        };
+        let (few, left_few) = run(10);
+        let (many, left_many) = run(70);
+        assert!(few.tracking_valid && many.tracking_valid);
+        assert_eq!((left_few, left_many), (10, 70));
+        assert_eq!(few.pose, many.pose);
+        assert_eq!(few.markers, many.markers);
     }
 
     #[test]
