@@ -1,5 +1,6 @@
 //! navtwin-devices: the wire to the lab devices (NatNet, OpenIGTLink, KukaVarProxy), their
-//! emulators, calibration files and session recording. See DESIGN.md.
+//! emulators, calibration files, and session recording with its replay reader (the
+//! recorded bytes read back as the session's devices).
 
 #![warn(missing_docs)]
 
@@ -8,3 +9,4 @@ pub mod kukavarproxy;
 pub mod natnet;
 pub mod openigtlink;
 pub mod record;
+pub mod replay;

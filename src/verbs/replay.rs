@@ -5,8 +5,9 @@
 //! checks them against a saved list (the live session's stdout).
 
 use super::{CliError, VerbResult};
+use navtwin_devices::replay::Feed;
 use navtwin_nav::LiveConfig;
-use navtwin_nav::replay::{Feed, replay};
+use navtwin_nav::replay::replay;
 use navtwin_nav::session::{load_calibration, settings};
 use std::path::PathBuf;
 
@@ -29,7 +30,7 @@ pub fn run(a: Args) -> VerbResult {
     let calibration = load_calibration(&cfg)?;
     // A recorded simulated tracker went over the wire at the sim's 100 fps.
     let rate = cfg.devices.tracker.frame_rate_hz().unwrap_or(100.0);
-    let feed = Feed::open(&a.file)?;
+    let feed = Feed::open(&a.file).map_err(navtwin_nav::LiveError::from)?;
     if let Some(offset) = feed.cut_at() {
         eprintln!("navtwin replay: last record (byte {offset}) cut short, dropped");
     }
