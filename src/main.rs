@@ -47,7 +47,20 @@ enum Verb {
     Merge(verbs::merge::Args),
 }
 
+/// The libraries' warnings and errors (tracing) on stderr; `RUST_LOG` chooses more or less
+/// (`RUST_LOG=info`, `RUST_LOG=navtwin_nav=debug`), default `warn`.
+fn init_logs() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
+    // A subscriber set already (none is) would keep the first: nothing to report.
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .try_init();
+}
+
 fn main() -> ExitCode {
+    init_logs();
     let cli = Cli::parse();
     let result = match cli.verb {
         Verb::Register(a) => verbs::register::run(a),
