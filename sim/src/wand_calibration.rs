@@ -340,6 +340,46 @@ const CAM_STEPS: CamParams = [
     1e-7, 1e-7, 1e-7, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-7, 1e-7, 1e-7, 1e-8, 1e-8,
 ];
 
+/// One camera's parameters in the form the projection uses: `C_T_K`'s rotation and
+/// translation and the intrinsics. Building it costs a Rodrigues rotation (a sine and a
+/// cosine), so the adjustment builds it once per camera and parameter step, not once per
+/// observation.
+#[derive(Debug, Clone, Copy)]
+struct CamModel {
+    r: Rotation3<f64>,
+    t: Vector3<f64>,
+    k: Intrinsics,
+}
+
+impl CamModel {
+    fn of(p: &CamParams) -> Self {
+        Self {
+            r: Rotation3::new(Vector3::new(p[0], p[1], p[2])),
+            t: Vector3::new(p[3], p[4], p[5]),
+            k: intrinsics_of(p, &Intrinsics::v100r2()),
+        }
+    }
+
+    /// `base` (the model of `base_p`) with parameter `k` of `p` changed: only the part
+    /// that parameter enters is rebuilt, the same numbers as [`CamModel::of`]`(p)`.
+    fn stepped(base: &Self, p: &CamParams, k: usize) -> Self {
+        match k {
+            0..3 => Self {
+                r: Rotation3::new(Vector3::new(p[0], p[1], p[2])),
+                ..*base
+            },
+            3..6 => Self {
+                t: Vector3::new(p[3], p[4], p[5]),
+                ..*base
+            },
+            _ => Self {
+                k: intrinsics_of(p, &Intrinsics::v100r2()),
+                ..*base
+            },
+        }
+    }
+}
+
 /// Reprojection residuals (px) of the wand's three spheres in one camera.
 fn residual(
     p: &CamParams,
@@ -348,9 +388,18 @@ fn residual(
     d: &Vector3<f64>,
     obs: &[Point2<f64>; 3],
 ) -> SMatrix<f64, 6, 1> {
-    let r = Rotation3::new(Vector3::new(p[0], p[1], p[2]));
-    let t = Vector3::new(p[3], p[4], p[5]);
-    let k = intrinsics_of(p, &Intrinsics::v100r2());
+    residual_of(&CamModel::of(p), wand, x0, d, obs)
+}
+
+/// [`residual`] for a camera already in projection form.
+fn residual_of(
+    cam: &CamModel,
+    wand: &Wand,
+    x0: &Point3<f64>,
+    d: &Vector3<f64>,
+    obs: &[Point2<f64>; 3],
+) -> SMatrix<f64, 6, 1> {
+    let (r, t, k) = (&cam.r, &cam.t, &cam.k);
     let mut out = SMatrix::<f64, 6, 1>::zeros();
     for (i, x) in wand.points(x0, d).iter().enumerate() {
         let q = r * x.coords + t;
@@ -411,14 +460,36 @@ struct State {
 
 impl Problem<'_> {
     fn cost(&self, s: &State) -> f64 {
+        let models: Vec<CamModel> = s.cams.iter().map(CamModel::of).collect();
         self.recording
             .observations
             .iter()
             .map(|o| {
                 let (x0, d) = &s.wands[o.sample];
-                residual(&s.cams[o.camera], &self.wand, x0, d, &o.px).norm_squared()
+                residual_of(&models[o.camera], &self.wand, x0, d, &o.px).norm_squared()
             })
             .sum()
+    }
+
+    /// Per camera: its model, and for each free parameter k the models stepped by
+    /// ±`CAM_STEPS[k]` (the central differences' two sides), index `2k` and `2k + 1`.
+    fn stepped_models(&self, s: &State) -> Vec<(CamModel, Vec<CamModel>)> {
+        s.cams
+            .iter()
+            .zip(&self.free)
+            .map(|(cam, free)| {
+                let base = CamModel::of(cam);
+                let mut steps = vec![base; 2 * CAM_PARAMS];
+                for k in (0..CAM_PARAMS).filter(|&k| free[k].is_some()) {
+                    let (mut plus, mut minus) = (*cam, *cam);
+                    plus[k] += CAM_STEPS[k];
+                    minus[k] -= CAM_STEPS[k];
+                    steps[2 * k] = CamModel::stepped(&base, &plus, k);
+                    steps[2 * k + 1] = CamModel::stepped(&base, &minus, k);
+                }
+                (base, steps)
+            })
+            .collect()
     }
 
     /// One damped Gauss–Newton step by the Schur complement; `None` if singular.
@@ -430,18 +501,16 @@ impl Problem<'_> {
         let mut v = vec![Matrix5::<f64>::zeros(); ns];
         let mut gs = vec![Vector5::<f64>::zeros(); ns];
         let mut w = vec![DMatrix::<f64>::zeros(p, WAND_PARAMS); ns];
+        let models = self.stepped_models(s);
         for o in &self.recording.observations {
-            let cam = &s.cams[o.camera];
+            let (cam, steps) = &models[o.camera];
             let (x0, d) = &s.wands[o.sample];
-            let r = residual(cam, &self.wand, x0, d, &o.px);
+            let r = residual_of(cam, &self.wand, x0, d, &o.px);
             let free = &self.free[o.camera];
             let mut jc = SMatrix::<f64, 6, CAM_PARAMS>::zeros();
             for k in (0..CAM_PARAMS).filter(|&k| free[k].is_some()) {
-                let (mut plus, mut minus) = (*cam, *cam);
-                plus[k] += CAM_STEPS[k];
-                minus[k] -= CAM_STEPS[k];
-                let col = (residual(&plus, &self.wand, x0, d, &o.px)
-                    - residual(&minus, &self.wand, x0, d, &o.px))
+                let col = (residual_of(&steps[2 * k], &self.wand, x0, d, &o.px)
+                    - residual_of(&steps[2 * k + 1], &self.wand, x0, d, &o.px))
                     / (2.0 * CAM_STEPS[k]);
                 jc.set_column(k, &col);
             }
@@ -452,8 +521,8 @@ impl Problem<'_> {
                 delta[k] = h;
                 let (xp, dp) = step_wand(x0, d, &delta);
                 let (xm, dm) = step_wand(x0, d, &(-delta));
-                let col = (residual(cam, &self.wand, &xp, &dp, &o.px)
-                    - residual(cam, &self.wand, &xm, &dm, &o.px))
+                let col = (residual_of(cam, &self.wand, &xp, &dp, &o.px)
+                    - residual_of(cam, &self.wand, &xm, &dm, &o.px))
                     / (2.0 * h);
                 js.set_column(k, &col);
             }
