@@ -9,7 +9,9 @@
 //! `RefCalib` or `StyCalib` received replaces Mi_T_M or I_T_U and is saved to its file.
 //!
 //! Safety: a target goes to the robot only when (1) this step got a tracker frame and the
-//! reference pose used is at most `fresh_tracking_ms` older than it (tracker clock), (2) the
+//! reference pose used is at most `fresh_tracking_ms` older than it and not newer (tracker
+//! clock; a tracker whose frame number or clock goes back — Motive restarted — forgets every
+//! pose seen before, and says so in the log), (2) the
 //! calibration chain is complete and its `Mi_T_M` rests on a passed tracker-calibration
 //! [`navtwin_core::Verification`] (mock-up FRE/TRE within the band, thesis §6.5), (3) the KR6 model reaches
 //! the pose from the current joints, and (4) the robot and Slicer links answered this step.
@@ -174,6 +176,8 @@ pub struct NavigationService {
     f_t_tool: Pose,
     /// Last valid K_T_Mi and its tracker timestamp (s).
     reference: Option<(Pose, f64)>,
+    /// The last frame's number and timestamp (s), to notice the tracker's clock going back.
+    last_frame: Option<(u64, f64)>,
     pending: Option<Pose>,
     hold: Option<Hold>,
     robot_state: Option<RobotState>,
@@ -228,6 +232,7 @@ impl NavigationService {
             settings,
             f_t_tool,
             reference: None,
+            last_frame: None,
             pending: None,
             hold: None,
             robot_state: None,
@@ -384,6 +389,21 @@ impl NavigationService {
             }
         };
         report.frame_number = Some(frame.frame_number);
+        // A tracker whose frame number or clock goes back (Motive restarted, a replayed or
+        // forged stream) makes every pose seen before meaningless: forget the reference.
+        if let Some((n, t)) = self.last_frame
+            && (frame.frame_number < n || frame.timestamp_s < t)
+        {
+            tracing::warn!(
+                from_frame = n,
+                to_frame = frame.frame_number,
+                from_s = t,
+                to_s = frame.timestamp_s,
+                "tracker frame number or timestamp went back: reference pose forgotten"
+            );
+            self.reference = None;
+        }
+        self.last_frame = Some((frame.frame_number, frame.timestamp_s));
         let nav = &self.settings.navigation;
         let k_t_mi = frame
             .body(&nav.reference_body)
@@ -424,8 +444,10 @@ impl NavigationService {
         let age_ms = self
             .reference
             .map(|(_, t)| (frame.timestamp_s - t) * 1000.0);
-        // 1 µs of slack for the timestamps' floating-point steps.
-        let fresh = age_ms.is_some_and(|a| a <= self.settings.safety.fresh_tracking_ms + 1e-3);
+        // 1 µs of slack for the timestamps' floating-point steps; a pose from the future is
+        // not fresh.
+        let fresh = age_ms
+            .is_some_and(|a| a >= -1e-3 && a <= self.settings.safety.fresh_tracking_ms + 1e-3);
         if !fresh {
             self.enter_hold(Hold::TrackingStale(age_ms), report);
             return;
@@ -588,5 +610,134 @@ impl IssuedCommand {
             "refused": self.robot_refusal,
         })
         .to_string()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use navtwin_core::{RigidBodyState, TrackerFrame};
+    use std::collections::VecDeque;
+
+    /// Frames (number, timestamp s, reference seen) in order; then the stream ends.
+    struct Script(VecDeque<(u64, f64, bool)>);
+
+    impl Tracker for Script {
+        fn next_frame(&mut self) -> Result<TrackerFrame, DeviceError> {
+            let (frame_number, timestamp_s, seen) = self
+                .0
+                .pop_front()
+                .ok_or_else(|| DeviceError::Disconnected("end".into()))?;
+            let reference = RigidBodyState {
+                id: 2,
+                name: "Reference".into(),
+                pose: Pose::identity(),
+                markers: vec![],
+                mean_error_mm: 0.0,
+                tracking_valid: true,
+            };
+            Ok(TrackerFrame {
+                frame_number,
+                timestamp_s,
+                latency_ms: 10.0,
+                rigid_bodies: if seen { vec![reference] } else { vec![] },
+                unlabelled: vec![],
+            })
+        }
+        fn frame_rate_hz(&self) -> f64 {
+            100.0
+        }
+    }
+
+    /// A robot standing still that counts the commands it gets.
+    struct Still(usize);
+
+    impl Robot for Still {
+        fn command(&mut self, _: &MotionCommand) -> Result<(), DeviceError> {
+            self.0 += 1;
+            Ok(())
+        }
+        fn state(&mut self) -> Result<RobotState, DeviceError> {
+            Ok(RobotState {
+                joints: [0.0; 6],
+                r_t_f: Pose::identity(),
+                moving: false,
+                time_s: 0.0,
+            })
+        }
+        fn wait_idle(&mut self, _: f64) -> Result<RobotState, DeviceError> {
+            self.state()
+        }
+        fn stop(&mut self) -> Result<(), DeviceError> {
+            Ok(())
+        }
+    }
+
+    struct Reaches;
+
+    impl Reachability for Reaches {
+        fn check(&self, _: &CartesianTarget, _: &Joints) -> Result<(), IkError> {
+            Ok(())
+        }
+    }
+
+    fn service(frames: &[(u64, f64, bool)]) -> NavigationService {
+        let calibration = CalibrationSet {
+            r_t_k: Some(Pose::identity()),
+            mi_t_m: Some(Pose::identity()),
+            i_t_u: None,
+            verification: Some(navtwin_core::Verification::judge(
+                36,
+                0.2,
+                0.2,
+                navtwin_core::VerificationThresholds::default(),
+                0,
+            )),
+        };
+        NavigationService::new(
+            Box::new(Script(frames.iter().copied().collect())),
+            Box::new(Still(0)),
+            None,
+            Box::new(Reaches),
+            calibration,
+            ServiceSettings {
+                navigation: NavigationConfig::default(),
+                safety: SafetyConfig::default(),
+                reference_file: None,
+                stylus_file: None,
+            },
+        )
+    }
+
+    #[test]
+    fn a_fresh_reference_lets_a_target_go() {
+        let mut s = service(&[(1, 0.00, true), (2, 0.01, true)]);
+        s.step();
+        s.set_target(Pose::identity());
+        let r = s.step();
+        assert!(r.command.is_some() && r.hold.is_none(), "{r:?}");
+    }
+
+    #[test]
+    fn a_tracker_clock_going_back_forgets_the_reference() {
+        // Frame 2 is stamped 4 s before frame 1 and does not see Mi: frame 1's reference
+        // would be −4 s old, which is not fresh; the regression also forgets it.
+        let mut s = service(&[(1, 5.0, true), (2, 1.0, false)]);
+        s.step();
+        s.set_target(Pose::identity());
+        let r = s.step();
+        assert!(r.command.is_none(), "{r:?}");
+        assert!(matches!(r.hold, Some(Hold::TrackingStale(None))), "{r:?}");
+    }
+
+    #[test]
+    fn a_frame_number_going_back_forgets_the_reference() {
+        // Motive restarted: the frame number falls back while its clock runs on.
+        let mut s = service(&[(500, 5.00, true), (3, 5.01, false)]);
+        s.step();
+        s.set_target(Pose::identity());
+        let r = s.step();
+        assert!(r.command.is_none(), "{r:?}");
+        assert!(matches!(r.hold, Some(Hold::TrackingStale(None))), "{r:?}");
     }
 }
