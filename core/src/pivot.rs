@@ -5,7 +5,7 @@
 //! equations are accumulated (three sums over the poses) and solved by eliminating the
 //! pivot, so an outlier's removal is a subtraction.
 
-use crate::error::{CoreError, Result, ensure_finite};
+use crate::error::{CoreError, Result};
 use crate::pose::Pose;
 use nalgebra::{Matrix3, Point3, Vector3};
 
@@ -167,9 +167,14 @@ pub fn orientation_spread<'a>(mut poses: impl Iterator<Item = &'a Pose>) -> f64 
         return 0.0;
     };
     let q0 = first.iso.rotation.coords;
-    let min_dot = poses
-        .map(|p| q0.dot(&p.iso.rotation.coords).abs())
-        .fold(1.0, f64::min);
+    // The minimum in four running lanes (min is exact, so the order does not matter):
+    // one dependent chain of `minsd` would bound the loop by its latency.
+    let mut lanes = [1.0f64; 4];
+    for (k, p) in poses.enumerate() {
+        let d = q0.dot(&p.iso.rotation.coords).abs();
+        lanes[k % 4] = lanes[k % 4].min(d);
+    }
+    let min_dot = lanes.iter().copied().fold(1.0, f64::min);
     2.0 * min_dot.clamp(0.0, 1.0).acos()
 }
 
@@ -182,16 +187,19 @@ pub(crate) fn check_pose_set(k_t_i: &[Pose], needed: usize) -> Result<()> {
             got: k_t_i.len(),
         });
     }
-    ensure_finite(
-        "poses",
-        k_t_i.iter().flat_map(|p| {
-            p.iso
-                .rotation
-                .coords
-                .iter()
-                .chain(p.iso.translation.vector.iter())
-        }),
-    )
+    // v·0 is 0 for a finite v and NaN otherwise: one sum per pose tells them apart, where
+    // a chained iterator over its seven values costs a quarter of a calibration.
+    let finite = k_t_i.iter().all(|p| {
+        let (q, t) = (&p.iso.rotation.coords, &p.iso.translation.vector);
+        let zero =
+            (q.x * 0.0 + q.y * 0.0) + (q.z * 0.0 + q.w * 0.0) + (t.x * 0.0 + t.y * 0.0 + t.z * 0.0);
+        zero == 0.0
+    });
+    if finite {
+        Ok(())
+    } else {
+        Err(CoreError::NonFinite { what: "poses" })
+    }
 }
 
 /// Pivot calibration from tracked marker poses K_T_I with the tip resting in one divot,
