@@ -1,5 +1,14 @@
-//! Paired-point rigid registration by SVD of the cross-covariance with the reflection
-//! guard (Arun, Huang, Blostein 1987, IEEE PAMI 9(5); guard as in Umeyama 1991).
+//! Paired-point rigid registration: the least-squares rotation and translation of Arun,
+//! Huang, Blostein 1987 (IEEE PAMI 9(5)), always a proper rotation (the reflection guard
+//! of Umeyama 1991 is implicit in a unit quaternion). [`fit_rigid`] solves it by Horn's
+//! quaternion method (Horn 1987, JOSA A 4(4): the optimal rotation is the eigenvector of
+//! the largest eigenvalue of the symmetric 4×4 matrix N built from the cross-covariance)
+//! with the largest eigenvalue found as Theobald's quaternion characteristic polynomial
+//! (QCP) does it (Theobald 2005, Acta Cryst. A61:478–480: Newton's method on
+//! det(N − λI) = λ⁴ + c₂λ² + c₁λ + c₀, with c₂ = −2‖H‖², c₁ = −8 det H, c₀ = det N,
+//! started at the upper bound (G_A + G_B)/2), and the eigenvector from the adjugate of
+//! N − λI; nearly repeated top eigenvalues go to a full 4×4 symmetric eigensolver.
+//! [`fit_rigid_svd`] keeps the SVD solution for comparison.
 
 use crate::error::{CoreError, Result, ensure_finite};
 use crate::pose::Pose;
