@@ -6,29 +6,238 @@
 //! The links deliver what they receive to a [`Tap`] before decoding it; a
 //! [`SharedRecorder`] hands one tap to every link of a session. See `docs/recording.md`.
 //!
-//! Format (little-endian): the 8-byte magic `NAVTWREC`, a `u16` version (2), then records
-//! `channel: u8, t_ns: u64, length: u32, bytes`. Records are in the order the session
-//! consumed them; `t_ns` is the receive time in ns since the recording started (an
-//! OpenIGTLink message, received by a reader thread and consumed at the next poll, may be
-//! stamped before the record preceding it). Lengths are at most [`MAX_RECORD_BYTES`]. The
-//! reader checks every field, never trusts a length for an allocation, and stops at the
-//! first corrupt record with an error naming its offset.
+//! Format (little-endian), version 3: the 8-byte magic `NAVTWREC`, a `u16` version (3);
+//! the [`Header`] — `header_len: u32` (at most [`MAX_HEADER_BYTES`]), that many bytes
+//! (navtwin's version, the wall-clock start, the SHA-256 of the configuration and
+//! calibration files), a CRC-32 over length and bytes; then records
+//! `channel: u8, t_ns: u64, length: u32, bytes, crc: u32`, the CRC-32 (ISO-HDLC, the zlib
+//! one) over channel, time, length and bytes. Records are in the order the session consumed
+//! them; `t_ns` is the receive time in ns since the recording started (an OpenIGTLink
+//! message, received by a reader thread and consumed at the next poll, may be stamped
+//! before the record preceding it). Lengths are at most [`MAX_RECORD_BYTES`].
+//!
+//! The reader checks every field, never trusts a length for an allocation, and stops at the
+//! first bad record: a record whose CRC does not match is [`RecordError::Damaged`] (its
+//! index, counting the records after the header from 0, and offset), a CRC-valid record
+//! with a field no valid record has is [`RecordError::Corrupt`], a file ending inside a
+//! record (a session killed while writing) is [`RecordError::Truncated`]. Versions 1 and 2
+//! (no CRCs, no header) are refused as [`RecordError::Version`]. The recorder flushes and
+//! `fsync`s a file when it finishes or is dropped.
 
+use crc::{CRC_32_ISO_HDLC, Crc};
 use navtwin_core::DeviceError;
+use sha2::{Digest, Sha256};
 use std::io::{BufReader, BufWriter, ErrorKind, Read, Write};
 use std::path::Path;
 use std::sync::{Arc, Mutex, MutexGuard};
-use std::time::Instant;
+use std::time::{Instant, SystemTime, UNIX_EPOCH};
 use thiserror::Error;
 
 /// File magic.
 pub const MAGIC: [u8; 8] = *b"NAVTWREC";
 /// Format version written and read.
-pub const VERSION: u16 = 2;
+pub const VERSION: u16 = 3;
 /// Largest record payload (bytes): above any NatNet packet or OpenIGTLink message we take.
 pub const MAX_RECORD_BYTES: u32 = 16 << 20;
-const RECORD_HEADER_LEN: u64 = 1 + 8 + 4;
-const FILE_HEADER_LEN: u64 = 10;
+/// Largest header (bytes, without its length and CRC).
+pub const MAX_HEADER_BYTES: u32 = 1 << 20;
+/// Largest text field of the header (bytes of UTF-8): the version, a role, a path.
+pub const MAX_HEADER_TEXT: usize = 4096;
+/// Most files the header names.
+pub const MAX_HEADER_FILES: usize = 64;
+/// Bytes of a record before its payload: channel, time, length.
+const RECORD_HEAD_LEN: u64 = 1 + 8 + 4;
+/// Bytes of a record's CRC, after its payload.
+const RECORD_CRC_LEN: u64 = 4;
+/// Bytes of magic and version.
+const PREAMBLE_LEN: u64 = 10;
+/// The CRC of records and header: CRC-32/ISO-HDLC (zlib's, PNG's).
+const CRC32: Crc<u32> = Crc::<u32>::new(&CRC_32_ISO_HDLC);
+
+/// A file the recorded session started from, by its SHA-256.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct FileDigest {
+    /// What the file is to the session: `config`, `environment`, `reference`, `stylus`,
+    /// `verification`.
+    pub role: String,
+    /// The path the session read it from (as configured, lossy UTF-8).
+    pub path: String,
+    /// SHA-256 of its bytes when the recording started.
+    pub sha256: [u8; 32],
+}
+
+impl FileDigest {
+    /// The digest of a file, `None` if it does not exist.
+    pub fn of_file(role: &str, path: &Path) -> Result<Option<Self>, RecordError> {
+        let mut file = match std::fs::File::open(path) {
+            Ok(f) => f,
+            Err(e) if e.kind() == ErrorKind::NotFound => return Ok(None),
+            Err(e) => return Err(RecordError::Io(format!("{}: {e}", path.display()))),
+        };
+        let mut hasher = Sha256::new();
+        let mut buf = [0u8; 8192];
+        loop {
+            match file.read(&mut buf) {
+                Ok(0) => break,
+                Ok(n) => hasher.update(&buf[..n]),
+                Err(e) if e.kind() == ErrorKind::Interrupted => {}
+                Err(e) => return Err(RecordError::Io(format!("{}: {e}", path.display()))),
+            }
+        }
+        Ok(Some(Self {
+            role: role.to_owned(),
+            path: path.to_string_lossy().into_owned(),
+            sha256: hasher.finalize().into(),
+        }))
+    }
+
+    /// The SHA-256 of bytes.
+    pub fn of_bytes(role: &str, path: &str, bytes: &[u8]) -> Self {
+        Self {
+            role: role.to_owned(),
+            path: path.to_owned(),
+            sha256: Sha256::digest(bytes).into(),
+        }
+    }
+
+    /// The SHA-256 in lower-case hex (as `sha256sum` prints it).
+    pub fn sha256_hex(&self) -> String {
+        self.sha256.iter().map(|b| format!("{b:02x}")).collect()
+    }
+}
+
+/// What a recording says about the session it is of: the first thing in the file.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Header {
+    /// navtwin's version (the recording program's `CARGO_PKG_VERSION`).
+    pub navtwin_version: String,
+    /// Wall-clock start: ns since the Unix epoch (0 if the clock is before it).
+    pub started_unix_ns: u64,
+    /// The configuration and calibration files that existed at the start.
+    pub files: Vec<FileDigest>,
+}
+
+impl Header {
+    /// A header stamped with the wall clock now.
+    pub fn new(navtwin_version: &str, files: Vec<FileDigest>) -> Self {
+        let started_unix_ns = SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .map(|d| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX))
+            .unwrap_or(0);
+        Self {
+            navtwin_version: navtwin_version.to_owned(),
+            started_unix_ns,
+            files,
+        }
+    }
+
+    /// The digest of the file of a role, if the header has one.
+    pub fn file(&self, role: &str) -> Option<&FileDigest> {
+        self.files.iter().find(|f| f.role == role)
+    }
+
+    /// The header's bytes (without length and CRC); refused if a field exceeds its bound.
+    pub fn encode(&self) -> Result<Vec<u8>, RecordError> {
+        fn text(out: &mut Vec<u8>, what: &str, s: &str) -> Result<(), RecordError> {
+            let len = u16::try_from(s.len())
+                .ok()
+                .filter(|l| usize::from(*l) <= MAX_HEADER_TEXT)
+                .ok_or_else(|| {
+                    RecordError::BadHeader(format!(
+                        "{what} of {} bytes exceeds {MAX_HEADER_TEXT}",
+                        s.len()
+                    ))
+                })?;
+            out.extend_from_slice(&len.to_le_bytes());
+            out.extend_from_slice(s.as_bytes());
+            Ok(())
+        }
+        let count = u16::try_from(self.files.len())
+            .ok()
+            .filter(|n| usize::from(*n) <= MAX_HEADER_FILES)
+            .ok_or_else(|| {
+                RecordError::BadHeader(format!(
+                    "{} files exceed {MAX_HEADER_FILES}",
+                    self.files.len()
+                ))
+            })?;
+        let mut out = Vec::new();
+        text(&mut out, "version", &self.navtwin_version)?;
+        out.extend_from_slice(&self.started_unix_ns.to_le_bytes());
+        out.extend_from_slice(&count.to_le_bytes());
+        for f in &self.files {
+            text(&mut out, "role", &f.role)?;
+            text(&mut out, "path", &f.path)?;
+            out.extend_from_slice(&f.sha256);
+        }
+        Ok(out)
+    }
+
+    /// Decodes the header's bytes: every field within its bound, nothing left over.
+    pub fn decode(bytes: &[u8]) -> Result<Self, RecordError> {
+        let mut c = Cursor(bytes);
+        let navtwin_version = c.text("version")?;
+        let started_unix_ns = u64::from_le_bytes(c.array("start time")?);
+        let count = usize::from(u16::from_le_bytes(c.array("file count")?));
+        if count > MAX_HEADER_FILES {
+            return Err(RecordError::BadHeader(format!(
+                "{count} files above {MAX_HEADER_FILES}"
+            )));
+        }
+        let mut files = Vec::with_capacity(count);
+        for _ in 0..count {
+            let role = c.text("role")?;
+            let path = c.text("path")?;
+            let sha256 = c.array("SHA-256")?;
+            files.push(FileDigest { role, path, sha256 });
+        }
+        if !c.0.is_empty() {
+            return Err(RecordError::BadHeader(format!(
+                "{} bytes after the last field",
+                c.0.len()
+            )));
+        }
+        Ok(Self {
+            navtwin_version,
+            started_unix_ns,
+            files,
+        })
+    }
+}
+
+/// The unread part of a header.
+struct Cursor<'a>(&'a [u8]);
+
+impl<'a> Cursor<'a> {
+    fn take(&mut self, n: usize, what: &str) -> Result<&'a [u8], RecordError> {
+        if self.0.len() < n {
+            return Err(RecordError::BadHeader(format!(
+                "{what} runs past the header"
+            )));
+        }
+        let (head, tail) = self.0.split_at(n);
+        self.0 = tail;
+        Ok(head)
+    }
+
+    fn array<const N: usize>(&mut self, what: &str) -> Result<[u8; N], RecordError> {
+        let mut a = [0u8; N];
+        a.copy_from_slice(self.take(N, what)?);
+        Ok(a)
+    }
+
+    fn text(&mut self, what: &str) -> Result<String, RecordError> {
+        let len = usize::from(u16::from_le_bytes(self.array(what)?));
+        if len > MAX_HEADER_TEXT {
+            return Err(RecordError::BadHeader(format!(
+                "{what} of {len} bytes above {MAX_HEADER_TEXT}"
+            )));
+        }
+        std::str::from_utf8(self.take(len, what)?)
+            .map(str::to_owned)
+            .map_err(|_| RecordError::BadHeader(format!("{what} is not UTF-8")))
+    }
+}
 
 /// What a record holds: bytes received on one link, or a failed device call.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -164,18 +373,34 @@ pub enum RecordError {
     /// Not a navtwin recording.
     #[error("not a navtwin recording (bad magic)")]
     BadMagic,
-    /// A version this reader does not know.
-    #[error("recording version {0}, this reader knows {VERSION}")]
+    /// A version this reader does not read (1 and 2 have no CRCs: record again).
+    #[error("recording format version {0}, this reader reads version {VERSION} only")]
     Version(u16),
-    /// The file ends inside a record.
+    /// The header's CRC does not match: the file is damaged.
+    #[error("damaged header (CRC mismatch)")]
+    HeaderDamaged,
+    /// A header field out of its bounds (read or written).
+    #[error("bad header: {0}")]
+    BadHeader(String),
+    /// The file ends inside the header or a record: a torn end.
     #[error("truncated record at byte {offset}")]
     Truncated {
+        /// File offset of the record (of the header: 10).
+        offset: u64,
+    },
+    /// A record whose CRC does not match its bytes: the file is damaged.
+    #[error("damaged record {index} at byte {offset} (CRC mismatch)")]
+    Damaged {
+        /// Index of the record (the first after the header is 0).
+        index: u64,
         /// File offset of the record.
         offset: u64,
     },
     /// A field that no valid record has.
-    #[error("corrupt record at byte {offset}: {detail}")]
+    #[error("corrupt record {index} at byte {offset}: {detail}")]
     Corrupt {
+        /// Index of the record (the first after the header is 0).
+        index: u64,
         /// File offset of the record.
         offset: u64,
         /// What is wrong.
@@ -192,28 +417,62 @@ impl From<std::io::Error> for RecordError {
     }
 }
 
-/// Writes a recording.
+/// Makes what a writer holds durable (`fsync`).
+type SyncFn<W> = fn(&mut W) -> std::io::Result<()>;
+
+/// Writes a recording. Finishing or dropping it flushes, and `fsync`s a file.
 pub struct Recorder<W: Write> {
-    out: W,
+    /// `None` only once finished.
+    out: Option<W>,
+    sync: Option<SyncFn<W>>,
     start: Instant,
 }
 
 impl Recorder<BufWriter<std::fs::File>> {
-    /// Creates (truncates) a recording file.
-    pub fn create(path: &Path) -> Result<Self, RecordError> {
-        Self::new(BufWriter::new(std::fs::File::create(path)?))
+    /// Creates (truncates) a recording file with a header.
+    pub fn create(path: &Path, header: &Header) -> Result<Self, RecordError> {
+        let mut r = Self::with_header(BufWriter::new(std::fs::File::create(path)?), header)?;
+        r.sync = Some(|w| w.get_ref().sync_all());
+        Ok(r)
     }
 }
 
 impl<W: Write> Recorder<W> {
-    /// Starts a recording on a writer (writes the header); the session clock starts now.
-    pub fn new(mut out: W) -> Result<Self, RecordError> {
+    /// Starts a recording on a writer with a header of this crate's version, no files and
+    /// the wall clock now (tests, fuzzing); the session clock starts now.
+    pub fn new(out: W) -> Result<Self, RecordError> {
+        Self::with_header(out, &Header::new(env!("CARGO_PKG_VERSION"), Vec::new()))
+    }
+
+    /// Starts a recording on a writer (writes magic, version and header); the session clock
+    /// starts now.
+    pub fn with_header(mut out: W, header: &Header) -> Result<Self, RecordError> {
+        let bytes = header.encode()?;
+        let len = u32::try_from(bytes.len())
+            .ok()
+            .filter(|l| *l <= MAX_HEADER_BYTES)
+            .ok_or_else(|| {
+                RecordError::BadHeader(format!("{} bytes exceed {MAX_HEADER_BYTES}", bytes.len()))
+            })?;
+        let mut crc = CRC32.digest();
+        crc.update(&len.to_le_bytes());
+        crc.update(&bytes);
         out.write_all(&MAGIC)?;
         out.write_all(&VERSION.to_le_bytes())?;
+        out.write_all(&len.to_le_bytes())?;
+        out.write_all(&bytes)?;
+        out.write_all(&crc.finalize().to_le_bytes())?;
         Ok(Self {
-            out,
+            out: Some(out),
+            sync: None,
             start: Instant::now(),
         })
+    }
+
+    fn out(&mut self) -> Result<&mut W, RecordError> {
+        self.out
+            .as_mut()
+            .ok_or_else(|| RecordError::Io("recording already finished".into()))
     }
 
     /// Records bytes received at `at` (an instant before the start counts as 0).
@@ -239,22 +498,52 @@ impl<W: Write> Recorder<W> {
             .ok()
             .filter(|l| *l <= MAX_RECORD_BYTES)
             .ok_or(RecordError::TooLong(bytes.len()))?;
-        self.out.write_all(&[channel.tag()])?;
-        self.out.write_all(&t_ns.to_le_bytes())?;
-        self.out.write_all(&len.to_le_bytes())?;
-        self.out.write_all(bytes)?;
+        let mut head = [0u8; RECORD_HEAD_LEN as usize];
+        head[0] = channel.tag();
+        head[1..9].copy_from_slice(&t_ns.to_le_bytes());
+        head[9..].copy_from_slice(&len.to_le_bytes());
+        let mut crc = CRC32.digest();
+        crc.update(&head);
+        crc.update(bytes);
+        let out = self.out()?;
+        out.write_all(&head)?;
+        out.write_all(bytes)?;
+        out.write_all(&crc.finalize().to_le_bytes())?;
         Ok(())
     }
 
-    /// Flushes buffered records.
+    /// Flushes buffered records (to the operating system; see [`Recorder::sync`]).
     pub fn flush(&mut self) -> Result<(), RecordError> {
-        Ok(self.out.flush()?)
+        Ok(self.out()?.flush()?)
     }
 
-    /// Flushes and returns the writer.
+    /// Flushes buffered records and, for a file, `fsync`s it.
+    pub fn sync(&mut self) -> Result<(), RecordError> {
+        let sync = self.sync;
+        let out = self.out()?;
+        out.flush()?;
+        if let Some(sync) = sync {
+            sync(out)?;
+        }
+        Ok(())
+    }
+
+    /// Flushes, `fsync`s a file, and returns the writer.
     pub fn finish(mut self) -> Result<W, RecordError> {
-        self.out.flush()?;
-        Ok(self.out)
+        self.sync()?;
+        self.out
+            .take()
+            .ok_or_else(|| RecordError::Io("recording already finished".into()))
+    }
+}
+
+impl<W: Write> Drop for Recorder<W> {
+    fn drop(&mut self) {
+        if self.out.is_some()
+            && let Err(e) = self.sync()
+        {
+            tracing::warn!("recording not saved on close: {e}");
+        }
     }
 }
 
@@ -312,6 +601,11 @@ impl<W: Write + Send + 'static> SharedRecorder<W> {
         self.lock().0.flush()
     }
 
+    /// Flushes buffered records and, for a file, `fsync`s it.
+    pub fn sync(&self) -> Result<(), RecordError> {
+        self.lock().0.sync()
+    }
+
     /// The recorder back, once every other handle and tap is dropped (else `None`).
     pub fn into_recorder(self) -> Option<Recorder<W>> {
         let mutex = Arc::into_inner(self.inner)?;
@@ -322,12 +616,14 @@ impl<W: Write + Send + 'static> SharedRecorder<W> {
 /// Iterates the records of a recording; stops after the first error.
 pub struct RecordReader<R: Read> {
     input: R,
+    header: Header,
     offset: u64,
+    index: u64,
     done: bool,
 }
 
 impl RecordReader<BufReader<std::fs::File>> {
-    /// Opens a recording file and checks its header.
+    /// Opens a recording file and reads its header.
     pub fn open(path: &Path) -> Result<Self, RecordError> {
         Self::new(BufReader::new(std::fs::File::open(path)?))
     }
@@ -348,53 +644,106 @@ fn read_full<R: Read>(input: &mut R, buf: &mut [u8], offset: u64) -> Result<bool
     Ok(true)
 }
 
+/// Reads exactly `n` bytes, allocating only as they arrive (so a length cannot allocate).
+fn read_exact_grown<R: Read>(input: &mut R, n: u32, offset: u64) -> Result<Vec<u8>, RecordError> {
+    let mut bytes = Vec::new();
+    input.take(u64::from(n)).read_to_end(&mut bytes)?;
+    if bytes.len() as u64 != u64::from(n) {
+        return Err(RecordError::Truncated { offset });
+    }
+    Ok(bytes)
+}
+
 impl<R: Read> RecordReader<R> {
-    /// Reads and checks the header.
+    /// Reads and checks magic, version and header.
     pub fn new(mut input: R) -> Result<Self, RecordError> {
-        let mut header = [0u8; FILE_HEADER_LEN as usize];
-        match read_full(&mut input, &mut header, 0) {
-            Ok(true) if header[..8] == MAGIC => {}
+        let mut preamble = [0u8; PREAMBLE_LEN as usize];
+        match read_full(&mut input, &mut preamble, 0) {
+            Ok(true) if preamble[..8] == MAGIC => {}
             Ok(_) | Err(RecordError::Truncated { .. }) => return Err(RecordError::BadMagic),
             Err(e) => return Err(e),
         }
-        let version = u16::from_le_bytes([header[8], header[9]]);
+        let version = u16::from_le_bytes([preamble[8], preamble[9]]);
         if version != VERSION {
             return Err(RecordError::Version(version));
         }
+        let truncated = RecordError::Truncated {
+            offset: PREAMBLE_LEN,
+        };
+        let mut len = [0u8; 4];
+        if !read_full(&mut input, &mut len, PREAMBLE_LEN)? {
+            return Err(truncated);
+        }
+        let n = u32::from_le_bytes(len);
+        if n > MAX_HEADER_BYTES {
+            return Err(RecordError::BadHeader(format!(
+                "length {n} above {MAX_HEADER_BYTES}"
+            )));
+        }
+        let bytes = read_exact_grown(&mut input, n, PREAMBLE_LEN)?;
+        let mut crc = [0u8; 4];
+        if !read_full(&mut input, &mut crc, PREAMBLE_LEN)? {
+            return Err(truncated);
+        }
+        let mut digest = CRC32.digest();
+        digest.update(&len);
+        digest.update(&bytes);
+        if digest.finalize() != u32::from_le_bytes(crc) {
+            return Err(RecordError::HeaderDamaged);
+        }
+        let header = Header::decode(&bytes)?;
         Ok(Self {
             input,
-            offset: FILE_HEADER_LEN,
+            header,
+            offset: PREAMBLE_LEN + 4 + u64::from(n) + 4,
+            index: 0,
             done: false,
         })
     }
 
+    /// The recording's header.
+    pub fn header(&self) -> &Header {
+        &self.header
+    }
+
     fn next_record(&mut self) -> Result<Option<Record>, RecordError> {
-        let offset = self.offset;
-        let mut head = [0u8; RECORD_HEADER_LEN as usize];
+        let (offset, index) = (self.offset, self.index);
+        let mut head = [0u8; RECORD_HEAD_LEN as usize];
         if !read_full(&mut self.input, &mut head, offset)? {
             return Ok(None);
         }
-        let corrupt = |detail: String| RecordError::Corrupt { offset, detail };
+        let corrupt = |detail: String| RecordError::Corrupt {
+            index,
+            offset,
+            detail,
+        };
         let [tag, rest @ ..] = head;
-        let channel =
-            Channel::from_tag(tag).ok_or_else(|| corrupt(format!("channel tag {tag}")))?;
-        let t_ns = u64::from_le_bytes(rest[..8].try_into().unwrap_or_default());
-        let len = u32::from_le_bytes(rest[8..12].try_into().unwrap_or_default());
+        let mut t = [0u8; 8];
+        t.copy_from_slice(&rest[..8]);
+        let mut l = [0u8; 4];
+        l.copy_from_slice(&rest[8..]);
+        let (t_ns, len) = (u64::from_le_bytes(t), u32::from_le_bytes(l));
         if len > MAX_RECORD_BYTES {
             return Err(corrupt(format!("length {len} above {MAX_RECORD_BYTES}")));
         }
-        // Grows with the bytes actually present, so a corrupt length cannot allocate.
-        let mut bytes = Vec::new();
-        (&mut self.input)
-            .take(u64::from(len))
-            .read_to_end(&mut bytes)?;
-        if bytes.len() as u64 != u64::from(len) {
+        let bytes = read_exact_grown(&mut self.input, len, offset)?;
+        let mut crc = [0u8; 4];
+        if !read_full(&mut self.input, &mut crc, offset)? {
             return Err(RecordError::Truncated { offset });
         }
+        let mut digest = CRC32.digest();
+        digest.update(&head);
+        digest.update(&bytes);
+        if digest.finalize() != u32::from_le_bytes(crc) {
+            return Err(RecordError::Damaged { index, offset });
+        }
+        let channel =
+            Channel::from_tag(tag).ok_or_else(|| corrupt(format!("channel tag {tag}")))?;
         if channel == Channel::Failure && Failure::decode(&bytes).is_none() {
             return Err(corrupt("malformed failure record".into()));
         }
-        self.offset += RECORD_HEADER_LEN + u64::from(len);
+        self.offset += RECORD_HEAD_LEN + u64::from(len) + RECORD_CRC_LEN;
+        self.index += 1;
         Ok(Some(Record {
             channel,
             t_ns,
@@ -431,8 +780,21 @@ mod tests {
         .encode()
     }
 
+    fn header() -> Header {
+        Header {
+            navtwin_version: "0.1.0".into(),
+            started_unix_ns: 1_700_000_000_123_456_789,
+            files: vec![
+                FileDigest::of_bytes("config", "live.toml", b"[devices]\n"),
+                FileDigest::of_bytes("stylus", "cal/stylus_calib_trans.csv", b"1,0,0,0\n"),
+            ],
+        }
+    }
+
+    const PAYLOADS: [usize; 4] = [3, 0, 70, 6];
+
     fn sample() -> Vec<u8> {
-        let mut rec = Recorder::new(Vec::new()).unwrap();
+        let mut rec = Recorder::with_header(Vec::new(), &header()).unwrap();
         rec.record_at(Channel::NatNetData, 10, &[1, 2, 3]).unwrap();
         rec.record_at(Channel::KukaVarProxy, 20, b"").unwrap();
         rec.record_at(Channel::OpenIgtLink, 5, &[9; 70]).unwrap();
@@ -440,17 +802,23 @@ mod tests {
         rec.finish().unwrap()
     }
 
-    /// Offsets of the record boundaries of `sample()`.
-    fn boundaries(file: &[u8]) -> Vec<usize> {
-        vec![10, 26, 39, 122, file.len()]
+    /// Offsets of the record boundaries of `sample()` (the first is the end of the header).
+    fn boundaries() -> Vec<usize> {
+        let first = PREAMBLE_LEN as usize + 4 + header().encode().unwrap().len() + 4;
+        let mut b = vec![first];
+        for p in PAYLOADS {
+            b.push(b[b.len() - 1] + 13 + p + 4);
+        }
+        b
     }
 
     #[test]
-    fn round_trips_in_order_with_receive_times() {
-        let records: Vec<Record> = RecordReader::new(sample().as_slice())
-            .unwrap()
-            .collect::<Result<_, _>>()
-            .unwrap();
+    fn round_trips_in_order_with_receive_times_and_the_header() {
+        let file = sample();
+        assert_eq!(boundaries().last(), Some(&file.len()));
+        let reader = RecordReader::new(file.as_slice()).unwrap();
+        assert_eq!(reader.header(), &header());
+        let records: Vec<Record> = reader.collect::<Result<_, _>>().unwrap();
         assert_eq!(records.len(), 4);
         assert_eq!(records[0].bytes, [1, 2, 3]);
         assert_eq!(records[1].channel, Channel::KukaVarProxy);
@@ -468,6 +836,40 @@ mod tests {
     }
 
     #[test]
+    fn the_record_crc_is_crc32_iso_hdlc_of_channel_time_length_and_bytes() {
+        let file = sample();
+        let b = boundaries();
+        let first = &file[b[0]..b[1]];
+        assert_eq!(
+            u32::from_le_bytes(first[first.len() - 4..].try_into().unwrap()),
+            crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC).checksum(&first[..first.len() - 4])
+        );
+        // The zlib CRC-32 check value.
+        assert_eq!(CRC32.checksum(b"123456789"), 0xCBF4_3926);
+    }
+
+    #[test]
+    fn header_digests_hash_files_and_skip_missing_ones() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("a.csv");
+        std::fs::write(&path, b"abc").unwrap();
+        let d = FileDigest::of_file("reference", &path).unwrap().unwrap();
+        assert_eq!(
+            d.sha256_hex(),
+            "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad"
+        );
+        assert_eq!(d, FileDigest::of_bytes("reference", &d.path, b"abc"));
+        assert_eq!(
+            FileDigest::of_file("stylus", &dir.path().join("none")).unwrap(),
+            None
+        );
+        let h = Header::new("9.9.9", vec![d.clone()]);
+        assert!(h.started_unix_ns > 1_600_000_000_000_000_000);
+        assert_eq!(h.file("reference"), Some(&d));
+        assert_eq!(Header::decode(&h.encode().unwrap()), Ok(h));
+    }
+
+    #[test]
     fn shared_taps_interleave_into_one_file_on_one_clock() {
         let shared = SharedRecorder::new(Recorder::new(Vec::new()).unwrap());
         let natnet = shared.tap();
@@ -478,16 +880,16 @@ mod tests {
         (0..50u8).for_each(|i| kvp(Channel::KukaVarProxy, Instant::now(), &[i, i]));
         t.join().unwrap();
         assert!(shared.take_error().is_none());
+        assert!(shared.sync().is_ok());
         assert!(
             shared.clone().into_recorder().is_none(),
             "a tap is still alive"
         );
         drop(kvp);
         let bytes = shared.into_recorder().unwrap().finish().unwrap();
-        let records: Vec<Record> = RecordReader::new(bytes.as_slice())
-            .unwrap()
-            .collect::<Result<_, _>>()
-            .unwrap();
+        let reader = RecordReader::new(bytes.as_slice()).unwrap();
+        assert_eq!(reader.header().navtwin_version, env!("CARGO_PKG_VERSION"));
+        let records: Vec<Record> = reader.collect::<Result<_, _>>().unwrap();
         let count = |c: Channel| records.iter().filter(|r| r.channel == c).count();
         assert_eq!(
             (count(Channel::NatNetData), count(Channel::KukaVarProxy)),
@@ -505,49 +907,147 @@ mod tests {
     }
 
     #[test]
-    fn every_truncation_is_an_error_not_a_short_record() {
+    fn every_truncation_is_truncated_and_every_flipped_bit_refused() {
         let full = sample();
-        let cuts = boundaries(&full);
-        for cut in 10..full.len() {
-            let results: Vec<_> = RecordReader::new(&full[..cut]).unwrap().collect();
-            assert_eq!(
-                results.iter().any(Result::is_err),
-                !cuts.contains(&cut),
-                "cut {cut}"
-            );
+        let cuts = boundaries();
+        for cut in 0..full.len() {
+            let reader = RecordReader::new(&full[..cut]);
+            if cut < PREAMBLE_LEN as usize {
+                assert_eq!(reader.err(), Some(RecordError::BadMagic), "cut {cut}");
+                continue;
+            }
+            if cut < cuts[0] {
+                assert_eq!(
+                    reader.err(),
+                    Some(RecordError::Truncated { offset: 10 }),
+                    "cut {cut}"
+                );
+                continue;
+            }
+            let results: Vec<_> = reader.unwrap().collect();
+            let whole = cuts.iter().filter(|&&b| b <= cut).count() - 1;
+            assert!(results[..whole].iter().all(Result::is_ok), "cut {cut}");
+            if cuts.contains(&cut) {
+                assert_eq!(results.len(), whole, "cut {cut}");
+            } else {
+                let offset = cuts[whole] as u64;
+                assert_eq!(
+                    results[whole..],
+                    [Err(RecordError::Truncated { offset })],
+                    "cut {cut}"
+                );
+            }
         }
-        assert_eq!(
-            RecordReader::new(&full[..5]).err(),
-            Some(RecordError::BadMagic)
-        );
+        // A flipped bit anywhere after the version refuses the header or a record; never
+        // a torn end, never a record read differently.
+        for byte in PREAMBLE_LEN as usize..full.len() {
+            for bit in 0..8 {
+                let mut v = full.clone();
+                v[byte] ^= 1 << bit;
+                let Ok(reader) = RecordReader::new(v.as_slice()) else {
+                    assert!(byte < cuts[0], "byte {byte} bit {bit}");
+                    continue;
+                };
+                let k = cuts.iter().rposition(|&b| b <= byte).unwrap();
+                let results: Vec<_> = reader.collect();
+                assert!(results[..k].iter().all(Result::is_ok));
+                match &results[k] {
+                    Err(RecordError::Damaged { index, offset }) => {
+                        assert_eq!((*index, *offset), (k as u64, cuts[k] as u64));
+                    }
+                    // A length flipped above the limit, or far enough to end past the file.
+                    Err(RecordError::Corrupt { index, .. }) => assert_eq!(*index, k as u64),
+                    Err(RecordError::Truncated { offset }) => {
+                        assert_eq!(*offset, cuts[k] as u64);
+                        assert!((9..13).contains(&(byte - cuts[k])), "byte {byte}");
+                    }
+                    other => panic!("byte {byte} bit {bit}: {other:?}"),
+                }
+            }
+        }
     }
 
     #[test]
     fn refuses_bad_headers_tags_lengths_and_failures() {
         let mut v = sample();
-        v[8] = 1;
+        v[8] = 2;
         assert_eq!(
             RecordReader::new(v.as_slice()).err(),
-            Some(RecordError::Version(1))
+            Some(RecordError::Version(2))
         );
         let mut v = sample();
-        v[10] = 7;
+        v[20] ^= 0x40;
+        assert_eq!(
+            RecordReader::new(v.as_slice()).err(),
+            Some(RecordError::HeaderDamaged)
+        );
+        let mut v = sample();
+        v[10..14].copy_from_slice(&u32::MAX.to_le_bytes());
+        assert!(matches!(
+            RecordReader::new(v.as_slice()),
+            Err(RecordError::BadHeader(_))
+        ));
+        let b = boundaries();
+        // A CRC-valid record with an unknown tag (a newer writer) is corrupt, not damaged.
+        let mut w = Recorder::with_header(Vec::new(), &header()).unwrap();
+        w.record_at(Channel::NatNetData, 1, &[1]).unwrap();
+        let mut v = w.finish().unwrap();
+        v[b[0]] = 7;
+        let crc = CRC32.checksum(&v[b[0]..v.len() - 4]);
+        let n = v.len();
+        v[n - 4..].copy_from_slice(&crc.to_le_bytes());
         let first = RecordReader::new(v.as_slice()).unwrap().next().unwrap();
         assert!(matches!(
             first,
-            Err(RecordError::Corrupt { offset: 10, .. })
+            Err(RecordError::Corrupt { index: 0, offset, .. }) if offset == b[0] as u64
         ));
         let mut v = sample();
-        v[19..23].copy_from_slice(&u32::MAX.to_le_bytes());
-        let first = RecordReader::new(v.as_slice()).unwrap().next().unwrap();
-        assert!(matches!(first, Err(RecordError::Corrupt { .. })));
-        let mut v = sample();
-        v[122 + 13 + 1] = 9; // failure kind 9 does not exist
-        let last = RecordReader::new(v.as_slice()).unwrap().nth(3).unwrap();
+        v[b[1] + 9..b[1] + 13].copy_from_slice(&u32::MAX.to_le_bytes());
+        let second = RecordReader::new(v.as_slice()).unwrap().nth(1).unwrap();
+        assert!(matches!(second, Err(RecordError::Corrupt { index: 1, .. })));
+        // A malformed failure payload written with a valid CRC.
+        let mut w = Recorder::with_header(Vec::new(), &header()).unwrap();
+        w.record_at(Channel::Failure, 1, &[2, 9]).unwrap();
+        let v = w.finish().unwrap();
         assert!(matches!(
-            last,
-            Err(RecordError::Corrupt { offset: 122, .. })
+            RecordReader::new(v.as_slice()).unwrap().next(),
+            Some(Err(RecordError::Corrupt { index: 0, .. }))
         ));
+    }
+
+    #[test]
+    fn header_fields_out_of_bounds_are_refused_both_ways() {
+        let mut h = header();
+        h.navtwin_version = "x".repeat(MAX_HEADER_TEXT + 1);
+        assert!(matches!(
+            Recorder::with_header(Vec::new(), &h),
+            Err(RecordError::BadHeader(_))
+        ));
+        let mut h = header();
+        h.files = vec![h.files[0].clone(); MAX_HEADER_FILES + 1];
+        assert!(matches!(h.encode(), Err(RecordError::BadHeader(_))));
+        let bytes = header().encode().unwrap();
+        for cut in 0..bytes.len() {
+            assert!(Header::decode(&bytes[..cut]).is_err(), "cut {cut}");
+        }
+        let mut long = bytes.clone();
+        long.push(0);
+        assert!(Header::decode(&long).is_err());
+        let mut not_utf8 = bytes;
+        not_utf8[2] = 0xff;
+        assert!(Header::decode(&not_utf8).is_err());
+    }
+
+    #[test]
+    fn a_finished_file_recorder_is_on_disk() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("r.navtwrec");
+        let mut w = Recorder::create(&path, &header()).unwrap();
+        w.record_at(Channel::NatNetData, 1, &[1, 2]).unwrap();
+        drop(w); // dropped, not finished: flushed and synced all the same
+        let reader = RecordReader::open(&path).unwrap();
+        assert_eq!(reader.header(), &header());
+        assert_eq!(reader.count(), 1);
     }
 
     #[test]
@@ -576,14 +1076,27 @@ mod tests {
         #![proptest_config(ProptestConfig { cases: 256, ..ProptestConfig::default() })]
 
         #[test]
-        fn arbitrary_bytes_never_panic(tail in proptest::collection::vec(any::<u8>(), 0..512)) {
-            let mut file = MAGIC.to_vec();
-            file.extend_from_slice(&VERSION.to_le_bytes());
+        fn arbitrary_bytes_never_panic(
+            tail in proptest::collection::vec(any::<u8>(), 0..512),
+            valid_header in any::<bool>(),
+        ) {
+            let mut file = if valid_header {
+                Recorder::new(Vec::new()).unwrap().finish().unwrap()
+            } else {
+                let mut f = MAGIC.to_vec();
+                f.extend_from_slice(&VERSION.to_le_bytes());
+                f
+            };
             file.extend_from_slice(&tail);
-            let mut consumed = FILE_HEADER_LEN;
-            for r in RecordReader::new(file.as_slice()).unwrap() {
+            let Ok(reader) = RecordReader::new(file.as_slice()) else {
+                return Ok(());
+            };
+            let mut consumed = reader.offset;
+            for r in reader {
                 match r {
-                    Ok(rec) => consumed += RECORD_HEADER_LEN + rec.bytes.len() as u64,
+                    Ok(rec) => {
+                        consumed += RECORD_HEAD_LEN + rec.bytes.len() as u64 + RECORD_CRC_LEN;
+                    }
                     Err(_) => break,
                 }
             }

@@ -18,7 +18,7 @@ use crate::natnet::{
     MODELS_CHANGED, NatNetConfig, Packet, Version, body_names, decode_packet, to_tracker_frame,
 };
 use crate::openigtlink::received_slicer_message;
-use crate::record::{Channel, Device, Failure, Record, RecordError, RecordReader};
+use crate::record::{Channel, Device, Failure, Header, Record, RecordError, RecordReader};
 use nalgebra::Point3;
 use navtwin_core::{
     DeviceError, MotionCommand, Pose, Robot, RobotState, SlicerLink, SlicerMessage, Tracker,
@@ -29,6 +29,8 @@ use std::path::Path;
 use std::sync::{Arc, Mutex, MutexGuard};
 
 struct FeedState {
+    /// The recording's header (`None` for a feed of records).
+    header: Option<Header>,
     records: VecDeque<Record>,
     /// Offset of a last record cut short, dropped.
     cut_at: Option<u64>,
@@ -41,19 +43,23 @@ struct FeedState {
 pub struct Feed(Arc<Mutex<FeedState>>);
 
 impl Feed {
-    /// Reads a whole recording, refusing a corrupt one; a last record cut short (a session
+    /// Reads a whole recording, refusing a damaged or corrupt one
+    /// ([`RecordError::Damaged`] names the record); a last record cut short (a session
     /// killed while writing) is dropped, the records before it kept.
     pub fn open(path: &Path) -> Result<Self, RecordError> {
         let mut records = VecDeque::new();
         let mut cut_at = None;
-        for r in RecordReader::open(path)? {
+        let mut reader = RecordReader::open(path)?;
+        let header = reader.header().clone();
+        for r in &mut reader {
             match r {
                 Ok(r) => records.push_back(r),
                 Err(RecordError::Truncated { offset }) => cut_at = Some(offset),
-                Err(e) => return Err(e.into()),
+                Err(e) => return Err(e),
             }
         }
         Ok(Self(Arc::new(Mutex::new(FeedState {
+            header: Some(header),
             records,
             cut_at,
             desync: None,
@@ -63,6 +69,7 @@ impl Feed {
     /// A feed of records.
     pub fn new(records: VecDeque<Record>) -> Self {
         Self(Arc::new(Mutex::new(FeedState {
+            header: None,
             records,
             cut_at: None,
             desync: None,
@@ -74,6 +81,12 @@ impl Feed {
         self.lock().cut_at
     }
 
+    /// The header of the recording [`Feed::open`] read (navtwin's version, the start, the
+    /// digests of the configuration and calibration files); `None` for [`Feed::new`].
+    pub fn header(&self) -> Option<Header> {
+        self.lock().header.clone()
+    }
+
     fn lock(&self) -> MutexGuard<'_, FeedState> {
         self.0.lock().unwrap_or_else(|p| p.into_inner())
     }
@@ -81,6 +94,11 @@ impl Feed {
     /// Records not yet consumed.
     pub fn remaining(&self) -> usize {
         self.lock().records.len()
+    }
+
+    /// True when a record on `channel` is still to come.
+    pub fn holds(&self, channel: Channel) -> bool {
+        self.lock().records.iter().any(|r| r.channel == channel)
     }
 
     /// Takes the next record if it is on `channel`.
@@ -302,10 +320,11 @@ mod tests {
     use crate::record::Recorder;
 
     #[test]
-    fn a_cut_last_record_is_dropped_and_a_corrupt_one_refused() {
+    fn a_cut_last_record_is_dropped_and_a_damaged_one_refused() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("r.navtwrec");
-        let mut w = Recorder::create(&path).unwrap();
+        let header = Header::new("0.1.0", vec![]);
+        let mut w = Recorder::create(&path, &header).unwrap();
         w.record_at(Channel::NatNetData, 1, &[1, 2, 3]).unwrap();
         w.record_at(Channel::OpenIgtLink, 2, &[4; 10]).unwrap();
         w.finish().unwrap();
@@ -320,16 +339,21 @@ mod tests {
         let feed = Feed::open(&path).unwrap();
         assert_eq!(feed.remaining(), 2);
         assert_eq!(feed.cut_at(), Some(whole.len() as u64));
+        assert_eq!(feed.header(), Some(header));
         std::fs::write(&path, &whole).unwrap();
         assert_eq!(Feed::open(&path).unwrap().cut_at(), None);
-        // A bad channel tag is corruption, not a cut.
+        // A flipped byte in the second record's payload is damage, not a cut.
+        let second = whole.len() - 4 - 10 - 13;
         let mut bad = whole;
-        bad[10] = 9;
+        bad[second + 13 + 4] ^= 0x10;
         std::fs::write(&path, &bad).unwrap();
-        assert!(matches!(
-            Feed::open(&path),
-            Err(RecordError::Corrupt { offset: 10, .. })
-        ));
+        assert_eq!(
+            Feed::open(&path).err(),
+            Some(RecordError::Damaged {
+                index: 1,
+                offset: second as u64
+            })
+        );
     }
 
     #[test]

@@ -9,7 +9,7 @@ use crate::service::{Kr6Reach, NavigationService, ServiceSettings, StepReport};
 use navtwin_core::{CalibrationSet, Pose, Robot, SlicerLink, Tracker, Verification};
 use navtwin_devices::calibration_files::{read_calibration, write_calibration};
 use navtwin_devices::openigtlink::IgtlSlicerLink;
-use navtwin_devices::record::{Device, Recorder, SharedRecorder, Tap};
+use navtwin_devices::record::{Device, FileDigest, Header, Recorder, SharedRecorder, Tap};
 use navtwin_lab::device_set::{DeviceSet, RobotConfig, SlicerConfig, TrackerConfig};
 use navtwin_lab::world::{SharedSimRobot, SimLab, StartupReport, WallClockRobot};
 use std::fs::File;
@@ -134,8 +134,20 @@ pub fn settings(cfg: &LiveConfig) -> ServiceSettings {
 }
 
 impl Session {
-    /// Opens the devices, calibrates, and builds the service; `record` starts a recording.
+    /// Opens the devices, calibrates, and builds the service; `record` starts a recording
+    /// (its header without the configuration file's digest: see
+    /// [`Session::from_config_file`]).
     pub fn from_config(cfg: &LiveConfig, record: Option<&Path>) -> Result<Self> {
+        Self::from_config_file(cfg, None, record)
+    }
+
+    /// [`Session::from_config`] of the configuration read from `config_file`, whose SHA-256
+    /// a recording's header keeps beside the calibration files'.
+    pub fn from_config_file(
+        cfg: &LiveConfig,
+        config_file: Option<&Path>,
+        record: Option<&Path>,
+    ) -> Result<Self> {
         let sim = match &cfg.sim {
             Some(s) if cfg.uses_sim() => Some(SimLab::new(s)?),
             _ => None,
@@ -159,8 +171,11 @@ impl Session {
                 (Some(report), c)
             }
         };
+        // After the start-up calibration: the header has the files the session starts from.
         let recorder = record
-            .map(|p| Recorder::create(p).map(SharedRecorder::new))
+            .map(|p| {
+                Recorder::create(p, &recording_header(cfg, config_file)?).map(SharedRecorder::new)
+            })
             .transpose()?;
         let tap = recorder.as_ref().map(SharedRecorder::tap);
         // A recording holds what the wires delivered: simulated devices go on loopback.
@@ -268,14 +283,35 @@ impl Session {
         self.flush()
     }
 
-    /// Flushes the recording.
+    /// Flushes the recording and `fsync`s it (also done when the session is dropped).
     pub fn flush(&self) -> Result<()> {
         if let Some(r) = &self.recorder {
-            r.flush()?;
+            r.sync()?;
         }
         Ok(())
     }
 }
+
+/// A recording's header: navtwin's version, the wall clock now, and the SHA-256 of the
+/// configuration file and of each calibration file that exists.
+fn recording_header(
+    cfg: &LiveConfig,
+    config_file: Option<&Path>,
+) -> std::result::Result<Header, navtwin_devices::record::RecordError> {
+    let c = &cfg.calibration;
+    let verification = c.verification_file();
+    let mut files = Vec::new();
+    for (role, path) in config_file.map(|p| ("config", p)).into_iter().chain([
+        ("environment", c.environment.as_path()),
+        ("reference", c.reference.as_path()),
+        ("stylus", c.stylus.as_path()),
+        ("verification", verification.as_path()),
+    ]) {
+        files.extend(FileDigest::of_file(role, path)?);
+    }
+    Ok(Header::new(env!("CARGO_PKG_VERSION"), files))
+}
+
 
 /// The tracker of `devices`: the live one it names, or the simulated world's.
 fn open_tracker(
