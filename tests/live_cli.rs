@@ -54,10 +54,10 @@ fn wait_for(rx: &mpsc::Receiver<String>, needle: &str, timeout: Duration) -> Str
     }
 }
 
-#[test]
-fn live_session_with_a_slicer_peer_then_replay_gives_the_same_commands() {
-    let d = dir("replay");
-    let text = std::fs::read_to_string(workspace().join("config/live-sim.toml"))
+/// The shipped live-sim configuration with its files in `d`, the Slicer server on a free
+/// port and a small start-up calibration.
+fn live_sim_text(d: &Path) -> String {
+    std::fs::read_to_string(workspace().join("config/live-sim.toml"))
         .unwrap()
         .replace("port = 18944", "port = 0")
         .replace("\"../target/live-sim/", &format!("\"{}/", d.display()))
@@ -66,7 +66,23 @@ fn live_session_with_a_slicer_peer_then_replay_gives_the_same_commands() {
             &format!("{:?}", workspace().join("scenarios/params.toml")),
         )
         .replace("frames_per_point = 20", "frames_per_point = 8")
-        .replace("fiducials = 36", "fiducials = 12");
+        .replace("fiducials = 36", "fiducials = 12")
+}
+
+/// The tool 10 mm over corner fiducial `i`, pointing down: a `Target` as Slicer sends it.
+fn over_corner(i: usize) -> Message {
+    let corner = navtwin_core::mockup::fiducials()[i];
+    let target = Pose::from_parts(
+        Rotation3::from_axis_angle(&Vector3::y_axis(), std::f64::consts::PI),
+        corner.coords + Vector3::new(0.0, 0.0, 10.0),
+    );
+    Message::new("Target", Content::Transform(Transform::from_pose(&target)))
+}
+
+#[test]
+fn live_session_with_a_slicer_peer_then_replay_gives_the_same_commands() {
+    let d = dir("replay");
+    let text = live_sim_text(&d);
     let cfg = d.join("live.toml");
     std::fs::write(&cfg, text).unwrap();
     let rec = d.join("session.navtwrec");
@@ -85,19 +101,16 @@ fn live_session_with_a_slicer_peer_then_replay_gives_the_same_commands() {
     );
     let addr = wait_for(&rx, "OpenIGTLink server on", Duration::from_secs(300));
     let peer = IgtlClient::connect(addr.parse().unwrap(), Duration::from_secs(2)).unwrap();
-    let corner = navtwin_core::mockup::fiducials()[0];
-    let target = Pose::from_parts(
-        Rotation3::from_axis_angle(&Vector3::y_axis(), std::f64::consts::PI),
-        corner.coords + Vector3::new(0.0, 0.0, 10.0),
-    );
     std::thread::sleep(Duration::from_millis(300));
-    peer.send(&Message::new(
-        "Target",
-        Content::Transform(Transform::from_pose(&target)),
-    ))
-    .unwrap();
+    peer.send(&over_corner(0)).unwrap();
     let status = child.wait().unwrap();
     assert!(status.success());
+    // The session's end stopped the robot and said so.
+    wait_for(
+        &rx,
+        "session over: robot stop acknowledged",
+        Duration::from_secs(10),
+    );
     let live = std::fs::read_to_string(&commands).unwrap();
     assert_eq!(live.lines().count(), 1, "one target, one command: {live}");
     // `navtwin replay` of the recording, checked against the commands file.
@@ -114,16 +127,140 @@ fn live_session_with_a_slicer_peer_then_replay_gives_the_same_commands() {
             .unwrap()
     };
     let replay = replay_expecting();
-    assert!(
-        replay.status.success(),
-        "{}",
-        String::from_utf8_lossy(&replay.stderr)
-    );
+    let said = String::from_utf8_lossy(&replay.stderr).into_owned();
+    assert!(replay.status.success(), "{said}");
+    assert!(!said.contains("is not the one"), "{said}");
     assert_eq!(String::from_utf8_lossy(&replay.stdout), live);
+    // The recording's header knows the files the session ran with: an edited configuration
+    // is named.
+    std::fs::write(&cfg, std::fs::read_to_string(&cfg).unwrap() + "\n# edited\n").unwrap();
+    let edited = replay_expecting();
+    let said = String::from_utf8_lossy(&edited.stderr).into_owned();
+    assert!(said.contains("the config file"), "{said}");
     // A corrupted expectation is caught.
     std::fs::write(&commands, live.replace("\"ptp\"", "\"lin\"")).unwrap();
     let bad = replay_expecting();
     assert_eq!(bad.status.code(), Some(1));
+}
+
+/// Where the emulated robot's flange stands (KUKA X, Y, Z in mm).
+fn flange_xyz(client: &mut KukaVarProxyClient) -> Vector3<f64> {
+    let pos: E6Pos = client.read_value("$POS_ACT").unwrap();
+    Vector3::new(pos.pose.x, pos.pose.y, pos.pose.z)
+}
+
+#[test]
+fn sigterm_mid_motion_stops_the_robot_short_of_its_target() {
+    let d = dir("sigterm");
+    let text = live_sim_text(&d);
+    // A short simulated session writes the calibration files of the world.
+    let sim = d.join("sim.toml");
+    std::fs::write(&sim, &text).unwrap();
+    let (mut first, _rx) = spawn(
+        &["live", sim.to_str().unwrap(), "--duration", "0.1"],
+        Stdio::null(),
+    );
+    assert!(first.wait().unwrap().success());
+    // The same world's KR6 behind the KukaVarProxy emulator, the service on it.
+    let (mut kvp, kvp_rx) = spawn(
+        &[
+            "emulate",
+            "kukavarproxy",
+            "--config",
+            sim.to_str().unwrap(),
+            "--port",
+            "0",
+            "--duration",
+            "120",
+        ],
+        Stdio::null(),
+    );
+    let kvp_addr: std::net::SocketAddr = wait_for(&kvp_rx, "serving on", Duration::from_secs(60))
+        .parse()
+        .unwrap();
+    let wire = text
+        .replace(
+            "[robot]\nkind = \"sim\"",
+            &format!(
+                "[robot]\nkind = \"kukavarproxy\"\nhost = \"127.0.0.1\"\nport = {}",
+                kvp_addr.port()
+            ),
+        )
+        .replace("startup = \"sim\"", "startup = \"files\"");
+    assert_ne!(wire, text, "the robot section was replaced");
+    let cfg = d.join("wire.toml");
+    std::fs::write(&cfg, wire).unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_navtwin"))
+        .args(["live", cfg.to_str().unwrap()])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let (tx, rx) = mpsc::channel();
+    let err = child.stderr.take().unwrap();
+    std::thread::spawn(move || {
+        for line in BufReader::new(err).lines().map_while(Result::ok) {
+            let _ = tx.send(line);
+        }
+    });
+    let (out_tx, out_rx) = mpsc::channel();
+    let out = child.stdout.take().unwrap();
+    std::thread::spawn(move || {
+        for line in BufReader::new(out).lines().map_while(Result::ok) {
+            let _ = out_tx.send(line);
+        }
+    });
+    let addr = wait_for(&rx, "OpenIGTLink server on", Duration::from_secs(60));
+    let peer = IgtlClient::connect(addr.parse().unwrap(), Duration::from_secs(2)).unwrap();
+    let mut robot = KukaVarProxyClient::new(ClientConfig {
+        host: "127.0.0.1".into(),
+        port: kvp_addr.port(),
+        ..ClientConfig::default()
+    });
+    let home = flange_xyz(&mut robot);
+    std::thread::sleep(Duration::from_millis(300));
+    peer.send(&over_corner(35)).unwrap();
+    let command: serde_json::Value = serde_json::from_str(
+        &out_rx
+            .recv_timeout(Duration::from_secs(30))
+            .expect("a command to the robot"),
+    )
+    .unwrap();
+    let goal = Vector3::new(
+        command["x"].as_f64().unwrap(),
+        command["y"].as_f64().unwrap(),
+        command["z"].as_f64().unwrap(),
+    );
+    let sent = std::time::Instant::now();
+    let killed = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(killed.success());
+    let said = wait_for(&rx, "signal received: robot stop", Duration::from_secs(10));
+    assert!(said.starts_with("acknowledged"), "{said}");
+    assert!(child.wait().unwrap().success());
+    let exited_s = sent.elapsed().as_secs_f64();
+    // The robot stands still, short of the goal it was sent to.
+    let stopped = flange_xyz(&mut robot);
+    std::thread::sleep(Duration::from_millis(500));
+    let later = flange_xyz(&mut robot);
+    eprintln!(
+        "SIGTERM {exited_s:.3} s after the command: {said}; flange {:.1} mm from home, {:.1} mm short of the goal ({:.1} mm away)",
+        (stopped - home).norm(),
+        (goal - stopped).norm(),
+        (goal - home).norm()
+    );
+    assert!(
+        (later - stopped).norm() < 1e-6,
+        "still moving: {stopped} → {later}"
+    );
+    assert!(
+        (goal - stopped).norm() > 1.0,
+        "the robot reached its goal: the stop came too late"
+    );
+    kvp.kill().unwrap();
+    kvp.wait().unwrap();
 }
 
 #[test]

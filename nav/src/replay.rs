@@ -6,6 +6,7 @@
 
 use crate::error::{LiveError, Result};
 use crate::service::{IssuedCommand, Kr6Reach, NavigationService, ServiceSettings, StepReport};
+use navtwin_devices::record::Channel;
 use navtwin_devices::replay::{Feed, ReplayRobot, ReplaySlicer, ReplayTracker};
 
 /// What a replay produced.
@@ -41,6 +42,18 @@ pub fn replay(
     );
     let mut steps = Vec::new();
     loop {
+        // `navtwin live` stops the robot when the session ends (`Session::halt`), after its
+        // last frame: once no tracker or Slicer record is left, what remains is that stop,
+        // and the replay stops its robot too (each try consumes the replies of one).
+        while feed.remaining() > 0
+            && !feed.holds(Channel::NatNetData)
+            && !feed.holds(Channel::OpenIgtLink)
+        {
+            let before = feed.remaining();
+            if service.stop_robot().is_ok() || feed.remaining() == before {
+                break;
+            }
+        }
         let report = service.step();
         if let Some(why) = feed.desync() {
             return Err(LiveError::Replay(why));

@@ -285,6 +285,16 @@ impl NavigationService {
         report.statuses.push((code, message));
     }
 
+    /// Stops the robot now (the session ends): a pending target is dropped and the motion
+    /// under way is not resumed. `Err` when the robot did not acknowledge.
+    pub fn stop_robot(&mut self) -> Result<(), DeviceError> {
+        self.pending = None;
+        self.robot.stop()?;
+        self.in_motion = None;
+        self.stop_owed = None;
+        Ok(())
+    }
+
     /// True while a stop is owed to the robot (tried every step until acknowledged).
     pub fn stop_pending(&self) -> bool {
         self.stop_owed.is_some()

@@ -6,7 +6,7 @@ use crate::config::{LiveConfig, StartupCalibration};
 use crate::error::{LiveError, Result};
 use crate::recording::{LoopbackSim, Recorded};
 use crate::service::{Kr6Reach, NavigationService, ServiceSettings, StepReport};
-use navtwin_core::{CalibrationSet, Pose, Robot, SlicerLink, Tracker, Verification};
+use navtwin_core::{CalibrationSet, DeviceError, Pose, Robot, SlicerLink, Tracker, Verification};
 use navtwin_devices::calibration_files::{read_calibration, write_calibration};
 use navtwin_devices::openigtlink::IgtlSlicerLink;
 use navtwin_devices::record::{Device, FileDigest, Header, Recorder, SharedRecorder, Tap};
@@ -17,6 +17,9 @@ use std::io::BufWriter;
 use std::net::{SocketAddr, SocketAddrV4};
 use std::path::Path;
 use std::time::{Duration, Instant};
+
+/// Longest a session's end waits for the robot to acknowledge its stop.
+pub const HALT_TIMEOUT: Duration = Duration::from_secs(2);
 
 /// A running session.
 pub struct Session {
@@ -249,9 +252,43 @@ impl Session {
         })
     }
 
-    /// Steps until `duration_s` has passed (forever when `None`) or `keep_going` says stop;
-    /// an in-process simulated tracker is paced at its frame rate in wall-clock time.
+    /// Steps until `duration_s` has passed (forever when `None`) or `on_step` says stop;
+    /// an in-process simulated tracker is paced at its frame rate in wall-clock time. A
+    /// session that fails (its recording cannot be written) stops the robot before it
+    /// returns the error; the caller stops it at a normal end ([`Session::halt`]).
     pub fn run(
+        &mut self,
+        duration_s: Option<f64>,
+        on_step: impl FnMut(&StepReport) -> bool,
+    ) -> Result<()> {
+        let result = self.steps(duration_s, on_step);
+        if let Err(e) = &result {
+            match self.halt(HALT_TIMEOUT) {
+                Ok(after) => tracing::error!(error = %e, ?after, "session failed: robot stopped"),
+                Err(stop) => {
+                    tracing::error!(error = %e, %stop, "session failed: robot stop NOT acknowledged")
+                }
+            }
+        }
+        result
+    }
+
+    /// Stops the robot at the session's end (its duration over, a signal, an error) and
+    /// waits, at most `timeout`, for the robot to acknowledge, asking again every 20 ms: a
+    /// motion must not go on once nobody watches the tracking. How long the acknowledgement
+    /// took, or the robot's last answer when none came in time.
+    pub fn halt(&mut self, timeout: Duration) -> std::result::Result<Duration, DeviceError> {
+        let start = Instant::now();
+        loop {
+            match self.service.stop_robot() {
+                Ok(()) => return Ok(start.elapsed()),
+                Err(e) if start.elapsed() >= timeout => return Err(e),
+                Err(_) => std::thread::sleep(Duration::from_millis(20)),
+            }
+        }
+    }
+
+    fn steps(
         &mut self,
         duration_s: Option<f64>,
         mut on_step: impl FnMut(&StepReport) -> bool,
@@ -293,8 +330,9 @@ impl Session {
 }
 
 /// A recording's header: navtwin's version, the wall clock now, and the SHA-256 of the
-/// configuration file and of each calibration file that exists.
-fn recording_header(
+/// configuration file and of each calibration file that exists (roles `config`,
+/// `environment`, `reference`, `stylus`, `verification`).
+pub fn recording_header(
     cfg: &LiveConfig,
     config_file: Option<&Path>,
 ) -> std::result::Result<Header, navtwin_devices::record::RecordError> {
@@ -311,7 +349,6 @@ fn recording_header(
     }
     Ok(Header::new(env!("CARGO_PKG_VERSION"), files))
 }
-
 
 /// The tracker of `devices`: the live one it names, or the simulated world's.
 fn open_tracker(

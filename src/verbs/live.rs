@@ -1,11 +1,16 @@
 //! `navtwin live CONFIG [--duration S] [--record FILE]`: the navigation service on the
 //! devices the configuration names (docs/live.md). Each command sent to the robot is one
 //! JSON line on stdout; start-up figures and the STATUS messages sent to Slicer go to stderr.
+//! However the session ends — its duration over, SIGINT or SIGTERM, an error — the robot is
+//! stopped and the acknowledgement awaited (at most 2 s) before the process exits, and
+//! stderr says so.
 
 use super::VerbResult;
 use navtwin_nav::LiveConfig;
-use navtwin_nav::session::Session;
+use navtwin_nav::session::{HALT_TIMEOUT, Session};
 use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 /// Arguments of `navtwin live`.
 #[derive(clap::Args)]
@@ -23,7 +28,17 @@ pub struct Args {
 /// Runs the verb.
 pub fn run(a: Args) -> VerbResult {
     let cfg = LiveConfig::load(&a.config)?;
-    let mut session = Session::from_config(&cfg, a.record.as_deref())?;
+    // SIGINT and SIGTERM end the step loop; the robot is stopped below. (SIGKILL cannot be
+    // caught: the motion program's heartbeat is what stops the robot then, issue 16.)
+    let signalled = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        if let Err(e) = signal_hook::flag::register(signal, Arc::clone(&signalled)) {
+            eprintln!(
+                "navtwin live: no handler for signal {signal} ({e}): it will not stop the robot"
+            );
+        }
+    }
+    let mut session = Session::from_config_file(&cfg, Some(&a.config), a.record.as_deref())?;
     if let Some(r) = &session.startup {
         eprintln!(
             "navtwin live: start-up calibration: pivot mean {:.3} mm, mock-up FRE {:.3} mm, robot FRE {:.3} mm",
@@ -33,14 +48,32 @@ pub fn run(a: Args) -> VerbResult {
     if let Some(addr) = session.slicer_addr {
         eprintln!("navtwin live: OpenIGTLink server on {addr}");
     }
-    session.run(a.duration, |report| {
+    let ran = session.run(a.duration, |report| {
         for (code, message) in &report.statuses {
             eprintln!("navtwin live: STATUS {code}: {message}");
         }
         if let Some(c) = &report.command {
             println!("{}", c.to_json_line());
         }
-        true
-    })?;
+        !signalled.load(Ordering::SeqCst)
+    });
+    if ran.is_ok() {
+        let why = if signalled.load(Ordering::SeqCst) {
+            "signal received"
+        } else {
+            "session over"
+        };
+        match session.halt(HALT_TIMEOUT) {
+            Ok(after) => eprintln!(
+                "navtwin live: {why}: robot stop acknowledged after {} ms",
+                after.as_millis()
+            ),
+            Err(e) => eprintln!(
+                "navtwin live: {why}: robot stop NOT acknowledged within {} s: {e}",
+                HALT_TIMEOUT.as_secs()
+            ),
+        }
+    }
+    ran?;
     Ok(())
 }

@@ -8,8 +8,8 @@ use super::{CliError, VerbResult};
 use navtwin_devices::replay::Feed;
 use navtwin_nav::LiveConfig;
 use navtwin_nav::replay::replay;
-use navtwin_nav::session::{load_calibration, settings};
-use std::path::PathBuf;
+use navtwin_nav::session::{load_calibration, recording_header, settings};
+use std::path::{Path, PathBuf};
 
 /// Arguments of `navtwin replay`.
 #[derive(clap::Args)]
@@ -31,6 +31,7 @@ pub fn run(a: Args) -> VerbResult {
     // A recorded simulated tracker went over the wire at the sim's 100 fps.
     let rate = cfg.devices.tracker.frame_rate_hz().unwrap_or(100.0);
     let feed = Feed::open(&a.file).map_err(navtwin_nav::LiveError::from)?;
+    warn_of_changed_files(&feed, &cfg, &a.config)?;
     if let Some(offset) = feed.cut_at() {
         eprintln!("navtwin replay: last record (byte {offset}) cut short, dropped");
     }
@@ -59,6 +60,30 @@ pub fn run(a: Args) -> VerbResult {
             )));
         }
         eprintln!("navtwin replay: {} commands identical", lines.len());
+    }
+    Ok(())
+}
+
+/// Says on stderr which of the configuration and calibration files differ from the ones the
+/// recorded session ran with (their SHA-256 in the recording's header): a replay with other
+/// calibrations gives other commands.
+fn warn_of_changed_files(feed: &Feed, cfg: &LiveConfig, config: &Path) -> VerbResult {
+    let Some(recorded) = feed.header() else {
+        return Ok(());
+    };
+    let now = recording_header(cfg, Some(config)).map_err(navtwin_nav::LiveError::from)?;
+    for role in [
+        "config",
+        "environment",
+        "reference",
+        "stylus",
+        "verification",
+    ] {
+        let (was, is) = (recorded.file(role), now.file(role));
+        if was.map(|f| f.sha256_hex()) != is.map(|f| f.sha256_hex()) {
+            let path = is.or(was).map_or("(none)", |f| f.path.as_str());
+            eprintln!("navtwin replay: the {role} file {path} is not the one the session recorded");
+        }
     }
     Ok(())
 }
