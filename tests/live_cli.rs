@@ -133,7 +133,11 @@ fn live_session_with_a_slicer_peer_then_replay_gives_the_same_commands() {
     assert_eq!(String::from_utf8_lossy(&replay.stdout), live);
     // The recording's header knows the files the session ran with: an edited configuration
     // is named.
-    std::fs::write(&cfg, std::fs::read_to_string(&cfg).unwrap() + "\n# edited\n").unwrap();
+    std::fs::write(
+        &cfg,
+        std::fs::read_to_string(&cfg).unwrap() + "\n# edited\n",
+    )
+    .unwrap();
     let edited = replay_expecting();
     let said = String::from_utf8_lossy(&edited.stderr).into_owned();
     assert!(said.contains("the config file"), "{said}");
