@@ -5,7 +5,7 @@
 //!
 //! A procedure asks [`Optics`] for tracker frames of a [`Step`] and [`Arm`] to place the
 //! robot's flange. Simulated, a step is acted by the simulated hand (a fresh tracker over
-//! the step's scene, seeded by its label, as before) and points run in parallel. Live, the
+//! the step's scene, seeded by its label) and points run in parallel. Live, the
 //! operator is told what to do (a prompt or a timed dwell), frames queued while the operator
 //! or the robot moved are dropped, and the tracker is sampled; points run one after
 //! another, in the procedure's order.

@@ -1,6 +1,6 @@
 //! The one device set: which tracker, robot, Slicer link and operator a run uses, written the
 //! same way in a scenario file and in a live configuration, and the one factory that opens
-//! the live ones ([`DeviceSet::open_tracker`], [`DeviceSet::open_robot`]).
+//! the live ones ([`TrackerConfig::open`], [`RobotConfig::open`]).
 //!
 //! ```toml
 //! [tracker]
@@ -22,7 +22,8 @@
 //!
 //! Every section may be left out: the simulated tracker and robot, no Slicer, a prompting
 //! operator. Unknown keys are refused with their name. A new device kind is a variant here
-//! and its arm in `open_tracker` / `open_robot`; nothing else reads the kinds' settings.
+//! and its arm in `TrackerConfig::open` / `RobotConfig::open`; nothing else reads the
+//! kinds' settings.
 
 use crate::error::{LabError, Result};
 use navtwin_core::{Robot, Tracker};
