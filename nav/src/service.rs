@@ -719,35 +719,32 @@ mod tests {
         )
     }
 
-    #[test]
-    fn a_fresh_reference_lets_a_target_go() {
-        let mut s = service(&[(1, 0.00, true), (2, 0.01, true)]);
+    /// The report of the second of two frames, a target set after the first.
+    fn second_step_with_a_target(frames: &[(u64, f64, bool)]) -> StepReport {
+        let mut s = service(frames);
         s.step();
         s.set_target(Pose::identity());
-        let r = s.step();
+        s.step()
+    }
+
+    #[test]
+    fn a_fresh_reference_lets_a_target_go() {
+        let r = second_step_with_a_target(&[(1, 0.00, true), (2, 0.01, true)]);
         assert!(r.command.is_some() && r.hold.is_none(), "{r:?}");
     }
 
     #[test]
-    fn a_tracker_clock_going_back_forgets_the_reference() {
-        // Frame 2 is stamped 4 s before frame 1 and does not see Mi: frame 1's reference
-        // would be −4 s old, which is not fresh; the regression also forgets it.
-        let mut s = service(&[(1, 5.0, true), (2, 1.0, false)]);
-        s.step();
-        s.set_target(Pose::identity());
-        let r = s.step();
-        assert!(r.command.is_none(), "{r:?}");
-        assert!(matches!(r.hold, Some(Hold::TrackingStale(None))), "{r:?}");
-    }
-
-    #[test]
-    fn a_frame_number_going_back_forgets_the_reference() {
-        // Motive restarted: the frame number falls back while its clock runs on.
-        let mut s = service(&[(500, 5.00, true), (3, 5.01, false)]);
-        s.step();
-        s.set_target(Pose::identity());
-        let r = s.step();
-        assert!(r.command.is_none(), "{r:?}");
-        assert!(matches!(r.hold, Some(Hold::TrackingStale(None))), "{r:?}");
+    fn a_tracker_clock_or_frame_number_going_back_forgets_the_reference() {
+        // Frame 2 does not see Mi. Stamped 4 s before frame 1, frame 1's reference would be
+        // −4 s old (not fresh); with its number falling back (Motive restarted) while the
+        // clock runs on, it would be 10 ms old (fresh, were it not forgotten).
+        for frames in [
+            [(1, 5.0, true), (2, 1.0, false)],
+            [(500, 5.00, true), (3, 5.01, false)],
+        ] {
+            let r = second_step_with_a_target(&frames);
+            assert!(r.command.is_none(), "{frames:?}: {r:?}");
+            assert!(matches!(r.hold, Some(Hold::TrackingStale(None))), "{r:?}");
+        }
     }
 }
