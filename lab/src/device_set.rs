@@ -181,13 +181,7 @@ impl DeviceSet {
                 own.insert(key.to_owned(), v);
             }
         }
-        let set: Self =
-            toml::Value::Table(own.clone())
-                .try_into()
-                .map_err(|e: toml::de::Error| LabError::Parse {
-                    path: path.to_owned(),
-                    message: e.to_string(),
-                })?;
+        let set: Self = crate::params::from_table(own.clone(), path)?;
         // serde refuses unknown keys of the kinds with settings, not of a unit kind
         // (`kind = "sim"`): every key given must come back when the set is written out.
         let known = set.to_table()?;
@@ -199,10 +193,10 @@ impl DeviceSet {
                 .keys()
                 .find(|k| !known.as_table().is_some_and(|t| t.contains_key(*k)))
             {
-                return Err(LabError::Parse {
-                    path: path.to_owned(),
-                    message: format!("unknown key `{key}` in [{section}]"),
-                });
+                return Err(LabError::parse(
+                    path,
+                    format!("unknown key `{key}` in [{section}]"),
+                ));
             }
         }
         set.validate()?;

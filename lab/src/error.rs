@@ -113,6 +113,14 @@ impl LabError {
         }
     }
 
+    /// A [`LabError::Parse`] refusal of the file `path`.
+    pub fn parse(path: impl Into<PathBuf>, message: impl Into<String>) -> Self {
+        Self::Parse {
+            path: path.into(),
+            message: message.into(),
+        }
+    }
+
     /// A [`LabError::Procedure`] failure of `step`.
     pub fn procedure(step: impl Into<String>, message: impl Into<String>) -> Self {
         Self::Procedure {

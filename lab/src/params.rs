@@ -160,18 +160,20 @@ pub fn read_table(path: &Path) -> Result<toml::Table> {
     })
 }
 
+/// A configuration type from a table read from `path`; what does not fit (a wrong value, an
+/// unknown key) is refused with the reader's message naming the key.
+pub fn from_table<T: serde::de::DeserializeOwned>(table: toml::Table, path: &Path) -> Result<T> {
+    toml::Value::Table(table)
+        .try_into()
+        .map_err(|e: toml::de::Error| LabError::parse(path, e.to_string()))
+}
+
 impl ErrorParams {
     /// The parameter file `path` with `overrides` applied, checked for range.
     pub fn load(path: &Path, overrides: &toml::Table) -> Result<Self> {
         let mut table = read_table(path)?;
         merge_tables(&mut table, overrides);
-        let params: ErrorParams =
-            toml::Value::Table(table)
-                .try_into()
-                .map_err(|e: toml::de::Error| LabError::Parse {
-                    path: path.to_owned(),
-                    message: e.to_string(),
-                })?;
+        let params: ErrorParams = from_table(table, path)?;
         params.validate()?;
         Ok(params)
     }

@@ -8,34 +8,12 @@ use thiserror::Error;
 /// What can go wrong with a scenario.
 #[derive(Debug, Error)]
 pub enum ScenarioError {
-    /// A file could not be read or written.
-    #[error("{path}: {source}")]
-    Io {
-        /// The file.
-        path: PathBuf,
-        /// The operating-system error.
-        source: std::io::Error,
-    },
-    /// A scenario, parameter or output file does not parse or has a wrong field.
-    #[error("{path}: {message}")]
-    Parse {
-        /// The file.
-        path: PathBuf,
-        /// What is wrong.
-        message: String,
-    },
-    /// A parameter or option out of its valid range.
-    #[error("invalid {what}: {message}")]
-    Invalid {
-        /// The parameter or option.
-        what: String,
-        /// Why it is refused.
-        message: String,
-    },
     /// The navigation core refused a computation.
     #[error("core: {0}")]
     Core(#[from] CoreError),
-    /// The lab failed: its parameters, a device (sim or live), a procedure, the operator.
+    /// A file could not be read, written or parsed, a setting is out of range (the lab's
+    /// file and setting errors serve the scenario's too), or the lab failed: a device (sim or
+    /// live), a procedure, the operator.
     #[error(transparent)]
     Lab(#[from] LabError),
     /// The Rerun recording (`--rrd`, `--viewer`, `--connect`) failed.
@@ -55,20 +33,19 @@ pub enum ScenarioError {
 }
 
 impl ScenarioError {
-    /// An [`ScenarioError::Invalid`] for `what`.
+    /// A [`LabError::Invalid`] for `what`.
     pub fn invalid(what: impl Into<String>, message: impl Into<String>) -> Self {
-        Self::Invalid {
-            what: what.into(),
-            message: message.into(),
-        }
+        Self::Lab(LabError::invalid(what, message))
     }
 
-    /// Wraps an I/O error with the file it concerns.
+    /// A [`LabError::Io`] of the file it concerns.
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
-        Self::Io {
-            path: path.into(),
-            source,
-        }
+        Self::Lab(LabError::io(path, source))
+    }
+
+    /// A [`LabError::Parse`] refusal of the file `path`.
+    pub fn parse(path: impl Into<PathBuf>, message: impl Into<String>) -> Self {
+        Self::Lab(LabError::parse(path, message))
     }
 }
 

@@ -130,20 +130,15 @@ fn read(path: &Path) -> Result<String> {
 
 /// Writes `run.json`.
 pub fn write_meta(dir: &Path, meta: &RunMeta) -> Result<()> {
-    let text = serde_json::to_string_pretty(meta).map_err(|e| ScenarioError::Parse {
-        path: dir.join("run.json"),
-        message: e.to_string(),
-    })?;
+    let text = serde_json::to_string_pretty(meta)
+        .map_err(|e| ScenarioError::parse(dir.join("run.json"), e.to_string()))?;
     write(&dir.join("run.json"), &(text + "\n"))
 }
 
 /// Reads `run.json`.
 pub fn read_meta(dir: &Path) -> Result<RunMeta> {
     let path = dir.join("run.json");
-    serde_json::from_str(&read(&path)?).map_err(|e| ScenarioError::Parse {
-        path,
-        message: e.to_string(),
-    })
+    serde_json::from_str(&read(&path)?).map_err(|e| ScenarioError::parse(path, e.to_string()))
 }
 
 /// Writes `trials.csv`.
@@ -168,10 +163,7 @@ pub fn write_trials(dir: &Path, trials: &Trials) -> Result<()> {
 pub fn read_trials(dir: &Path) -> Result<Trials> {
     let path = dir.join("trials.csv");
     let text = read(&path)?;
-    let bad = |m: String| ScenarioError::Parse {
-        path: path.clone(),
-        message: m,
-    };
+    let bad = |m: String| ScenarioError::parse(path.clone(), m);
     let mut lines = text.lines();
     let header: Vec<&str> = lines
         .next()

@@ -17,9 +17,9 @@
 //! mount = "fixed"
 //! ```
 
-use crate::error::{Result, ScenarioError};
+use crate::error::Result;
 use navtwin_lab::device_set::DeviceSet;
-use navtwin_lab::params::{ErrorParams, read_table};
+use navtwin_lab::params::{ErrorParams, from_table, read_table};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -72,13 +72,7 @@ impl Scenario {
     /// found relative to it).
     pub fn from_table(mut table: toml::Table, path: &Path) -> Result<Self> {
         let devices = DeviceSet::take_from(&mut table, path)?;
-        let file: ScenarioFile =
-            toml::Value::Table(table)
-                .try_into()
-                .map_err(|e: toml::de::Error| ScenarioError::Parse {
-                    path: path.to_owned(),
-                    message: e.to_string(),
-                })?;
+        let file: ScenarioFile = from_table(table, path)?;
         let params_path = path
             .parent()
             .unwrap_or(Path::new("."))
