@@ -12,6 +12,7 @@ mod e2e_support;
 
 use e2e_support::*;
 use navtwin_core::CalibrationSet;
+use navtwin_core::seeded::SeededRng;
 use navtwin_core::{Verification, VerificationThresholds};
 use navtwin_devices::openigtlink::{Content, IgtlClient, IgtlSlicerLink, status_code};
 use navtwin_lab::calibrated_tracker::mockup_fiducials_m;
@@ -24,7 +25,6 @@ use navtwin_sim::ik::Kr6Ik;
 use navtwin_sim::kr6::Kr6;
 use navtwin_sim::tools::{FlangeTool, NavigationTip};
 use navtwin_sim::world::{World, WorldConfig};
-use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
 use std::io::{Read, Write};
 use std::net::{Ipv4Addr, Shutdown, TcpListener, TcpStream, UdpSocket};
@@ -260,7 +260,7 @@ impl UdpRelay {
                 last_forward.clone(),
             );
             std::thread::spawn(move || {
-                let mut rng = StdRng::seed_from_u64(seed);
+                let mut rng = SeededRng::seed_from_u64(seed);
                 let mut buf = vec![0u8; 65_536];
                 while !stop.load(Ordering::Relaxed) {
                     let Ok(n) = socket.recv(&mut buf) else {

@@ -2,7 +2,8 @@
 //!
 //! No I/O, no clocks, no randomness of its own: poses and frames, registration,
 //! calibration, error prediction, navigation, the tracker-calibration verification that gates
-//! motion, and the device traits. Units: mm, radians.
+//! motion, and the device traits. Units: mm, radians. [`seeded::SeededRng`] names the one
+//! seeded generator every crate of the workspace draws from (ChaCha12, a pinned stream).
 
 #![warn(missing_docs)]
 
@@ -19,6 +20,7 @@ pub mod pivot;
 pub mod pose;
 pub mod registration;
 pub mod sampling;
+pub mod seeded;
 pub mod spin;
 pub mod verification;
 

@@ -355,10 +355,10 @@ mod tests {
             ..DesignSearch::default()
         };
         let a = r
-            .design(&search, &mut rand::rngs::StdRng::seed_from_u64(11))
+            .design(&search, &mut crate::seeded::SeededRng::seed_from_u64(11))
             .unwrap();
         let b = r
-            .design(&search, &mut rand::rngs::StdRng::seed_from_u64(11))
+            .design(&search, &mut crate::seeded::SeededRng::seed_from_u64(11))
             .unwrap();
         assert_eq!(a, b);
         for (i, m) in a.iter().enumerate() {
@@ -374,7 +374,7 @@ mod tests {
             ..search
         };
         assert!(matches!(
-            r.design(&impossible, &mut rand::rngs::StdRng::seed_from_u64(1)),
+            r.design(&impossible, &mut crate::seeded::SeededRng::seed_from_u64(1)),
             Err(CoreError::Refused(_))
         ));
     }

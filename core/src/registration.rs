@@ -537,7 +537,7 @@ mod tests {
             tre(&reg.fixed_t_moving, &fixed, &moving[..3]),
             Err(CoreError::CountMismatch { .. })
         ));
-        let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+        let mut rng = crate::seeded::SeededRng::seed_from_u64(7);
         let h = random_half_study(&moving, &moving, &mut rng).unwrap();
         assert_eq!(h.registered.len(), 5);
         assert_eq!(h.held_out.len(), 5);
@@ -545,7 +545,7 @@ mod tests {
         all.sort_unstable();
         assert_eq!(all, (0..10).collect::<Vec<_>>());
         assert!(h.registration.fre_rms < 1e-9 && h.tre_held_out_rms < 1e-9);
-        let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+        let mut rng = crate::seeded::SeededRng::seed_from_u64(7);
         let again = random_half_study(&moving, &moving, &mut rng).unwrap();
         assert_eq!(again.registered, h.registered);
         assert!(matches!(

@@ -224,8 +224,8 @@ impl CalibrationSet {
 mod tests {
     use super::*;
     use crate::mockup::fiducials;
+    use crate::seeded::SeededRng;
     use nalgebra::Vector3;
-    use rand::rngs::StdRng;
     use rand::{RngExt, SeedableRng};
 
     #[test]
@@ -272,7 +272,7 @@ mod tests {
     fn measured_fiducials_with_noise_pass_and_a_distortion_fails() {
         let design = fiducials();
         let k_t_m = Pose::from_translation(Vector3::new(10.0, -20.0, 30.0));
-        let mut rng = StdRng::seed_from_u64(7);
+        let mut rng = SeededRng::seed_from_u64(7);
         // ±0.1 mm measurement noise: FRE and TRE of that order.
         let noisy: Vec<Point3<f64>> = design
             .iter()

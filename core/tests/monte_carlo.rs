@@ -1,8 +1,8 @@
 //! Seeded Monte Carlo check of the Fitzpatrick–West–Maurer prediction on the mock-up layout.
 use nalgebra::{Isometry3, Point3, Vector3};
+use navtwin_core::seeded::SeededRng;
 use navtwin_core::{mockup, predict, register, registration::residuals};
 use rand::SeedableRng;
-use rand::rngs::StdRng;
 use rand_distr::{Distribution, Normal};
 
 #[test]
@@ -22,7 +22,7 @@ fn fwm_agrees_with_monte_carlo_within_5_percent() {
     ];
     let fle_rms = 0.3;
     let per_axis = Normal::new(0.0, fle_rms / 3f64.sqrt()).unwrap();
-    let mut rng = StdRng::seed_from_u64(2021);
+    let mut rng = SeededRng::seed_from_u64(2021);
     let trials = 2000;
     let mut tre_sq = [0.0; 3];
     let mut fre_sq = 0.0;
@@ -64,7 +64,7 @@ fn anisotropic_prediction_agrees_with_monte_carlo() {
         Point3::new(0.0, 100.0, 70.0),
     ];
     let normal = Normal::new(0.0, 1.0).unwrap();
-    let mut rng = StdRng::seed_from_u64(7);
+    let mut rng = SeededRng::seed_from_u64(7);
     let trials = 2000;
     let mut tre_sq = [0.0; 2];
     for _ in 0..trials {

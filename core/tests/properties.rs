@@ -1,9 +1,9 @@
 //! Property tests of the invariants users rely on.
 use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, UnitQuaternion, Vector3};
+use navtwin_core::seeded::SeededRng;
 use navtwin_core::{PivotSettings, Pose, calibrate_pivot, fit_rigid, predict, register};
 use proptest::prelude::*;
 use rand::SeedableRng;
-use rand::rngs::StdRng;
 use rand_distr::{Distribution, Normal};
 
 fn point() -> impl Strategy<Value = Point3<f64>> {
@@ -47,7 +47,7 @@ proptest! {
     #[test]
     fn point_order_does_not_matter(moving in layout(), t in rigid(), seed in any::<u64>()) {
         use rand::seq::SliceRandom;
-        let mut rng = StdRng::seed_from_u64(seed);
+        let mut rng = SeededRng::seed_from_u64(seed);
         let noise = Normal::new(0.0, 0.5).unwrap();
         let fixed: Vec<_> = moving
             .iter()
@@ -84,7 +84,7 @@ proptest! {
     ) {
         let tip = Vector3::new(tip.0, tip.1, tip.2);
         let pivot = Vector3::new(300.0, -200.0, -1500.0);
-        let mut rng = StdRng::seed_from_u64(seed);
+        let mut rng = SeededRng::seed_from_u64(seed);
         let tilt = Normal::new(0.0, 0.35).unwrap();
         let noise = Normal::new(0.0, 1.0).unwrap();
         let rots: Vec<Rotation3<f64>> = (0..60)

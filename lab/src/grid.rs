@@ -108,12 +108,12 @@ pub fn at(centre: &Point3<f64>, p: &GridPoint) -> Point3<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use navtwin_core::seeded::SeededRng;
     use rand::SeedableRng;
-    use rand::rngs::StdRng;
 
     #[test]
     fn thesis_grid_visits_every_point_once_by_subvolume() {
-        let mut rng = StdRng::seed_from_u64(1);
+        let mut rng = SeededRng::seed_from_u64(1);
         let g = visiting_order([12, 12, 12], [219.2, 144.8, 232.0], [3, 3, 4], &mut rng).unwrap();
         assert_eq!(g.len(), 1728);
         let mut seen = std::collections::HashSet::new();

@@ -6,8 +6,8 @@
 //! * A stage named `label` inside a trial with seed `t` (e.g. `"wand"`, `"point/17"`) gets
 //!   `mix(t ^ fnv1a64(label))`, so adding a stage never shifts the draws of another one.
 
+use navtwin_core::seeded::SeededRng;
 use rand::SeedableRng;
-use rand::rngs::StdRng;
 
 /// SplitMix64's increment γ (the odd integer nearest 2⁶⁴/φ).
 const GAMMA: u64 = 0x9E37_79B9_7F4A_7C15;
@@ -37,8 +37,8 @@ pub fn stage_seed(seed: u64, label: &str) -> u64 {
 }
 
 /// A generator for the stage `label` inside a trial seeded with `seed`.
-pub fn stage_rng(seed: u64, label: &str) -> StdRng {
-    StdRng::seed_from_u64(stage_seed(seed, label))
+pub fn stage_rng(seed: u64, label: &str) -> SeededRng {
+    SeededRng::seed_from_u64(stage_seed(seed, label))
 }
 
 #[cfg(test)]

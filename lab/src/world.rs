@@ -32,6 +32,7 @@ use crate::robot_cell::{CUBOID_CENTRE_R, RobotCell};
 use crate::scenes::ToolScene;
 use crate::seeds::stage_seed;
 use nalgebra::Point3;
+use navtwin_core::seeded::SeededRng;
 use navtwin_core::{
     CalibrationSet, DeviceError, Joints, MotionCommand, Pose, Robot, RobotState, THESIS_HALVES,
     Tracker, TrackerFrame, Verification, VerificationThresholds, register,
@@ -43,7 +44,6 @@ use navtwin_sim::rigid_body::RigidBodyDef;
 use navtwin_sim::tools::Pointer;
 use navtwin_sim::tracker::SimTracker;
 use rand::SeedableRng;
-use rand::rngs::StdRng;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex, MutexGuard};
@@ -226,7 +226,7 @@ impl SimLab {
             design,
             THESIS_HALVES,
             VerificationThresholds::default(),
-            &mut StdRng::seed_from_u64(stage_seed(seed, "verification")),
+            &mut SeededRng::seed_from_u64(stage_seed(seed, "verification")),
             now_unix_s(),
         )?;
         // R_T_K: the apparatus grid, flange down, in the registration cuboid.

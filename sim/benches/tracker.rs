@@ -4,12 +4,12 @@
 //! each also into a kept frame (`SimTracker::frame_into`, no allocation once warm).
 
 use criterion::{Criterion, criterion_group, criterion_main};
+use navtwin_core::seeded::SeededRng;
 use navtwin_sim::lens_residual::LensResidualParams;
 use navtwin_sim::rig::Rig;
 use navtwin_sim::rigid_body::RigidBodyDef;
 use navtwin_sim::tracker::{SimTracker, TrackerParams};
 use rand::SeedableRng;
-use rand::rngs::StdRng;
 use std::hint::black_box;
 
 #[path = "../tests/tracker_common/mod.rs"]
@@ -24,7 +24,7 @@ fn frame(c: &mut Criterion) {
     };
     let lenses = model
         .clone()
-        .with_lens_residuals(&lab, &mut StdRng::seed_from_u64(11))
+        .with_lens_residuals(&lab, &mut SeededRng::seed_from_u64(11))
         .expect("valid field");
     let mut group = c.benchmark_group("tracker");
     for (name, truth) in [("frame", &model), ("frame_lens_residual", &lenses)] {

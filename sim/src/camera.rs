@@ -431,8 +431,8 @@ fn merge_into(blobs: &mut [Blob], blob: Blob) -> Option<usize> {
 mod tests {
     use super::*;
     use nalgebra::{Isometry3, UnitQuaternion};
+    use navtwin_core::seeded::SeededRng;
     use rand::SeedableRng;
-    use rand::rngs::StdRng;
 
     fn lens() -> Intrinsics {
         Intrinsics {
@@ -491,7 +491,7 @@ mod tests {
                 Vector3::new(100.0, -50.0, 20.0).into(),
                 UnitQuaternion::from_euler_angles(0.2, -0.3, 0.1),
             )),
-            lens_residual: LensResidual::draw(&residual, &mut StdRng::seed_from_u64(3)).unwrap(),
+            lens_residual: LensResidual::draw(&residual, &mut SeededRng::seed_from_u64(3)).unwrap(),
         };
         let view = cam.view();
         let p = cam.pose.transform_point(&Point3::new(150.0, -90.0, 1400.0));
@@ -548,7 +548,7 @@ mod tests {
                 &view,
                 &[s(0.0), s(gap), s(100.0)],
                 &[],
-                &mut StdRng::seed_from_u64(seed),
+                &mut SeededRng::seed_from_u64(seed),
                 &mut out,
             );
             out

@@ -21,9 +21,9 @@
 use crate::ik::{IkError, Kr6Ik};
 use crate::kr6::Kr6;
 use nalgebra::{Point3, UnitQuaternion, Vector3};
+use navtwin_core::seeded::SeededRng;
 use navtwin_core::{CartesianTarget, DeviceError, Joints, MotionCommand, Pose, Robot, RobotState};
 use rand::SeedableRng;
-use rand::rngs::StdRng;
 use rand_distr::{Distribution, StandardNormal};
 use std::collections::VecDeque;
 use std::sync::{Arc, Mutex, MutexGuard};
@@ -205,7 +205,7 @@ pub struct SimRobot {
     physical: Arc<Kr6>,
     ik: Arc<Kr6Ik>,
     cfg: ControllerConfig,
-    rng: StdRng,
+    rng: SeededRng,
     now_s: f64,
     trajectory: TrajectoryHandle,
     guard: Option<Box<dyn MotionGuard>>,
@@ -254,7 +254,7 @@ impl SimRobot {
             physical: Arc::clone(&kr6),
             kr6,
             ik,
-            rng: StdRng::seed_from_u64(cfg.seed),
+            rng: SeededRng::seed_from_u64(cfg.seed),
             cfg,
             now_s: 0.0,
             trajectory,

@@ -91,11 +91,11 @@ impl GeometricErrorParams {
 mod tests {
     use super::*;
     use crate::ik::Kr6Ik;
+    use navtwin_core::seeded::SeededRng;
     use navtwin_core::{CartesianTarget, Joints};
-    use rand::rngs::StdRng;
     use rand::{RngExt, SeedableRng};
 
-    fn random_joints(kr6: &Kr6, rng: &mut StdRng) -> Joints {
+    fn random_joints(kr6: &Kr6, rng: &mut SeededRng) -> Joints {
         let mut q = [0.0; 6];
         for (qi, j) in q.iter_mut().zip(&kr6.joints) {
             let u: f64 = rng.random();
@@ -108,11 +108,11 @@ mod tests {
     #[test]
     fn the_as_built_robot_is_off_by_about_half_a_millimetre_and_repeatable() {
         let nominal = Kr6::load().unwrap();
-        let mut rng = StdRng::seed_from_u64(7);
+        let mut rng = SeededRng::seed_from_u64(7);
         let (mut sum, mut n) = (0.0, 0);
         for robot in 0..10 {
             let built = GeometricErrorParams::default()
-                .as_built(&nominal, &mut StdRng::seed_from_u64(robot))
+                .as_built(&nominal, &mut SeededRng::seed_from_u64(robot))
                 .unwrap();
             for _ in 0..100 {
                 let q = random_joints(&nominal, &mut rng);
@@ -131,7 +131,7 @@ mod tests {
     #[test]
     fn no_error_is_the_nominal_robot_and_the_controller_still_reaches_its_targets() {
         let nominal = Kr6::load().unwrap();
-        let mut rng = StdRng::seed_from_u64(3);
+        let mut rng = SeededRng::seed_from_u64(3);
         let same = GeometricErrorParams::none()
             .as_built(&nominal, &mut rng)
             .unwrap();

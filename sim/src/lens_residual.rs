@@ -156,15 +156,15 @@ impl Default for LensResidual {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use navtwin_core::seeded::SeededRng;
     use rand::SeedableRng;
-    use rand::rngs::StdRng;
 
     fn field(rms_px: f64, correlation_px: f64, seed: u64) -> LensResidual {
         let params = LensResidualParams {
             rms_px,
             correlation_px,
         };
-        LensResidual::draw(&params, &mut StdRng::seed_from_u64(seed)).unwrap()
+        LensResidual::draw(&params, &mut SeededRng::seed_from_u64(seed)).unwrap()
     }
 
     /// Sample RMS and the correlation at one length, over the image and many lenses.
@@ -210,7 +210,7 @@ mod tests {
 
     #[test]
     fn bad_parameters_are_refused() {
-        let mut rng = StdRng::seed_from_u64(1);
+        let mut rng = SeededRng::seed_from_u64(1);
         for (rms_px, correlation_px) in [
             (-0.1, 30.0),
             (f64::NAN, 30.0),

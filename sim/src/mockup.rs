@@ -13,7 +13,7 @@
 use crate::tools::MarkerLayout;
 use nalgebra::{Point3, Rotation3, Vector3};
 use navtwin_core::Pose;
-use rand::rngs::StdRng;
+use navtwin_core::seeded::SeededRng;
 use rand::{RngExt, SeedableRng};
 
 /// Tower heights of Table 6.1 (mm), `HEIGHTS_MM[x_rank − 1][y_rank − 1]`, and the tower
@@ -173,7 +173,7 @@ impl Mockup {
                 f
             }
         };
-        let mut rng = StdRng::seed_from_u64(seed);
+        let mut rng = SeededRng::seed_from_u64(seed);
         let tol = tolerance_mm.abs();
         let fiducials = nominal
             .iter()

@@ -8,8 +8,8 @@ use crate::rig::Rig;
 use crate::rigid_body::{LabelParams, Labeller, RigidBodyDef};
 use crate::scene::{Sphere, SphereScene};
 use crate::tracking_error::{TrackingError, check_positive};
+use navtwin_core::seeded::SeededRng;
 use navtwin_core::{DeviceError, Tracker, TrackerFrame};
-use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
 use serde::{Deserialize, Serialize};
 
@@ -82,7 +82,7 @@ pub struct SimTracker<S: SphereScene> {
     labeller: Labeller,
     params: TrackerParams,
     detector: BlobDetector,
-    rng: StdRng,
+    rng: SeededRng,
     next_exposure: u64,
     occluders: Vec<Sphere>,
     spheres: Vec<Sphere>,
@@ -119,7 +119,7 @@ impl<S: SphereScene> SimTracker<S> {
             labeller: Labeller::new(params.labelling)?,
             detector: BlobDetector::new(&params.sensor)?,
             params,
-            rng: StdRng::seed_from_u64(seed),
+            rng: SeededRng::seed_from_u64(seed),
             next_exposure: 0,
             occluders: Vec::new(),
             spheres: Vec::new(),

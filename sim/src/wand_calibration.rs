@@ -30,7 +30,7 @@ use nalgebra::{
     DMatrix, DVector, Matrix5, Point2, Point3, Rotation3, SMatrix, Vector2, Vector3, Vector5,
 };
 use navtwin_core::Pose;
-use rand::rngs::StdRng;
+use navtwin_core::seeded::SeededRng;
 use rand::{RngExt, SeedableRng};
 use rand_distr::{Distribution, StandardNormal, UnitSphere};
 use serde::{Deserialize, Serialize};
@@ -282,7 +282,7 @@ pub fn wand_calibrate(
     params: &WandingParams,
     seed: u64,
 ) -> Result<Calibration, TrackingError> {
-    let mut rng = StdRng::seed_from_u64(seed);
+    let mut rng = SeededRng::seed_from_u64(seed);
     let recording = simulate_wanding(truth, params, &mut rng)?;
     let initial = initial_guess(truth, params, &mut rng);
     let declared = params.declared_length_mm.unwrap_or(params.wand.length_mm());

@@ -2,10 +2,10 @@
 //! singularities and refusals.
 
 use nalgebra::Vector3;
+use navtwin_core::seeded::SeededRng;
 use navtwin_core::{CartesianTarget, Joints, Pose};
 use navtwin_sim::ik::{IkError, Kr6Ik};
 use navtwin_sim::kr6::Kr6;
-use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
 
 fn deg(q: [f64; 6]) -> Joints {
@@ -83,7 +83,7 @@ fn home_status_and_turn() {
     assert!(back.iter().zip(&home).all(|(a, b)| (a - b).abs() < 1e-9));
 }
 
-fn random_joints(rng: &mut StdRng, kr6: &Kr6) -> Joints {
+fn random_joints(rng: &mut SeededRng, kr6: &Kr6) -> Joints {
     std::array::from_fn(|i| {
         let j = &kr6.joints[i];
         // Stay 5° inside the limits and away from A5 = 0 so the pose is not singular.
@@ -100,7 +100,7 @@ fn random_joints(rng: &mut StdRng, kr6: &Kr6) -> Joints {
 #[test]
 fn ik_round_trips_on_every_branch() {
     let (kr6, ik) = model();
-    let mut rng = StdRng::seed_from_u64(4);
+    let mut rng = SeededRng::seed_from_u64(4);
     let mut checked = 0;
     let mut statuses = std::collections::BTreeSet::new();
     for _ in 0..300 {
@@ -140,7 +140,7 @@ fn ik_round_trips_on_every_branch() {
 #[test]
 fn status_and_turn_select_unique_solution() {
     let (kr6, ik) = model();
-    let mut rng = StdRng::seed_from_u64(44);
+    let mut rng = SeededRng::seed_from_u64(44);
     for _ in 0..100 {
         let q0 = random_joints(&mut rng, &kr6);
         let e6 = ik.e6pos(&kr6, &q0);

@@ -1,13 +1,13 @@
 //! Wand calibration: recovery of the true rig, and the "broken calibration" events.
 
 use nalgebra::{Point3, Vector3};
+use navtwin_core::seeded::SeededRng;
 use navtwin_core::{Pose, fit_rigid};
 use navtwin_sim::rig::Rig;
 use navtwin_sim::scene::{Sphere, StaticScene};
 use navtwin_sim::tracker::{SimTracker, TrackerParams};
 use navtwin_sim::tracking_error::TrackingError;
 use navtwin_sim::wand_calibration::{Calibration, WandingParams, wand_calibrate};
-use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
 
 /// Pose error of every camera (mm, degrees) after aligning K to W: K is arbitrary after
@@ -86,7 +86,7 @@ fn wand_calibration_recovers_the_true_rig() {
 /// every camera (merged blobs make bad points, a different matter from calibration).
 fn grid(truth: &Rig) -> Vec<Point3<f64>> {
     let views = truth.views();
-    let mut rng = StdRng::seed_from_u64(99);
+    let mut rng = SeededRng::seed_from_u64(99);
     let mut jitter = || (rng.random::<f64>() - 0.5) * 30.0;
     let mut pts: Vec<Point3<f64>> = Vec::new();
     for i in -1..=1 {

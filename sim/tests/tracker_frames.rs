@@ -4,6 +4,7 @@ mod tracker_common;
 
 use nalgebra::{Point3, UnitQuaternion};
 use navtwin_core::Pose;
+use navtwin_core::seeded::SeededRng;
 use navtwin_sim::camera::SensorParams;
 use navtwin_sim::centroiding::PixelParams;
 use navtwin_sim::lens_residual::LensResidualParams;
@@ -12,7 +13,6 @@ use navtwin_sim::rigid_body::RigidBodyDef;
 use navtwin_sim::scene::{Sphere, SphereScene, StaticScene};
 use navtwin_sim::tracker::{SimTracker, TrackerParams};
 use rand::SeedableRng;
-use rand::rngs::StdRng;
 use tracker_common::{RADIUS_MM, TwoMarkers};
 
 fn spheres(points: &[Point3<f64>]) -> StaticScene {
@@ -108,7 +108,7 @@ fn residual_lens_distortion_is_a_bias_that_only_knowing_the_lenses_removes() {
     let model = Rig::lab_default();
     let lenses = model
         .clone()
-        .with_lens_residuals(&residual, &mut StdRng::seed_from_u64(11))
+        .with_lens_residuals(&residual, &mut SeededRng::seed_from_u64(11))
         .unwrap();
     // A tracker that knows its lenses exactly undoes the field: only the ~0.01 mm
     // sphere-centroid bias is left, as without it.

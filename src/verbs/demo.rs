@@ -6,8 +6,8 @@
 use super::{VerbResult, print_json};
 use nalgebra::{Isometry3, Point3, Vector3};
 use navtwin_core::registration::{residuals, rms};
+use navtwin_core::seeded::SeededRng;
 use navtwin_core::{CoreError, mockup, predict, random_half_study, register};
-use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
 use rand_distr::{Distribution, Normal};
 use serde_json::json;
@@ -33,7 +33,7 @@ pub fn run(a: Args) -> VerbResult {
             CoreError::Degenerate(format!("FLE RMS must be ≥ 0, got {}", a.fle_rms)).into(),
         );
     }
-    let mut rng = StdRng::seed_from_u64(a.seed);
+    let mut rng = SeededRng::seed_from_u64(a.seed);
     let m = mockup::fiducials();
     let axis_angle = Vector3::from_fn(|_, _| rng.random_range(-1.5..1.5));
     let shift = Vector3::new(

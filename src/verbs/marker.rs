@@ -5,8 +5,8 @@ use crate::input;
 use clap::Subcommand;
 use nalgebra::{Point3, Vector3};
 use navtwin_core::marker_design::{DesignSearch, MarkerDesignRules};
+use navtwin_core::seeded::SeededRng;
 use rand::SeedableRng;
-use rand::rngs::StdRng;
 use serde_json::{Value, json};
 use std::path::PathBuf;
 
@@ -116,7 +116,7 @@ pub fn run(a: Args) -> VerbResult {
                 extent_mm: extent,
                 max_attempts,
             };
-            let markers = rules.design(&search, &mut StdRng::seed_from_u64(seed))?;
+            let markers = rules.design(&search, &mut SeededRng::seed_from_u64(seed))?;
             if json {
                 let m: Vec<_> = markers.iter().map(|m| marker_json(m)).collect();
                 print_json(&json!({ "seed": seed, "markers": m }));
