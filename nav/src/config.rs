@@ -6,10 +6,12 @@
 
 use crate::error::{LiveError, Result};
 use navtwin_core::VerificationThresholds;
+use navtwin_devices::openigtlink::{DEFAULT_MAX_PEERS, DEFAULT_MAX_QUEUED_BYTES, ServerLimits};
 use navtwin_lab::device_set::{DeviceSet, SlicerConfig};
 use navtwin_lab::params::read_table;
 use navtwin_lab::world::SimLabConfig;
 use serde::{Deserialize, Serialize};
+use std::net::IpAddr;
 use std::path::{Path, PathBuf};
 
 /// A whole live configuration.
@@ -17,6 +19,9 @@ use std::path::{Path, PathBuf};
 pub struct LiveConfig {
     /// The devices (`[tracker]`, `[robot]`, `[slicer]`, `[operator]`).
     pub devices: DeviceSet,
+    /// Who may connect to the Slicer server (`[slicer]`'s `allowed_peers`, `max_peers`,
+    /// `max_queued_bytes`).
+    pub slicer_access: SlicerAccess,
     /// Calibration files and where the start-up calibration comes from.
     pub calibration: CalibrationConfig,
     /// Safety limits.
@@ -42,6 +47,66 @@ struct ServiceFile {
     /// The simulated world (needed when a device is `sim`).
     #[serde(default)]
     pub sim: Option<SimLabConfig>,
+}
+
+/// The address the Slicer server binds when `[slicer]` names none: this machine only.
+pub const DEFAULT_SLICER_BIND: &str = "127.0.0.1";
+
+/// The keys of `[slicer]` that say who may drive the robot through it (read here, beside
+/// the device set's `kind`, `bind` and `port`).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SlicerAccess {
+    /// The addresses allowed to connect (the Slicer PC); empty: any that reaches `bind`,
+    /// which only a loopback `bind` accepts.
+    pub allowed_peers: Vec<IpAddr>,
+    /// Peers connected at once.
+    pub max_peers: usize,
+    /// Bytes a peer may have waiting for the service; a peer over it is dropped.
+    pub max_queued_bytes: usize,
+}
+
+impl Default for SlicerAccess {
+    fn default() -> Self {
+        Self {
+            allowed_peers: Vec::new(),
+            max_peers: DEFAULT_MAX_PEERS,
+            max_queued_bytes: DEFAULT_MAX_QUEUED_BYTES,
+        }
+    }
+}
+
+impl SlicerAccess {
+    /// The OpenIGTLink server's limits.
+    pub fn limits(&self) -> ServerLimits {
+        ServerLimits {
+            allowed_peers: self.allowed_peers.clone(),
+            max_peers: self.max_peers,
+            max_queued_bytes: self.max_queued_bytes,
+        }
+    }
+
+    /// Takes the access keys out of a `[slicer]` table and gives it the default `bind`
+    /// when it names none (the rest is the device set's).
+    fn take_from(table: &mut toml::Table) -> std::result::Result<Self, String> {
+        let Some(slicer) = table.get_mut("slicer").and_then(toml::Value::as_table_mut) else {
+            return Ok(Self::default());
+        };
+        let mut own = toml::Table::new();
+        for key in ["allowed_peers", "max_peers", "max_queued_bytes"] {
+            if let Some(v) = slicer.remove(key) {
+                own.insert(key.to_owned(), v);
+            }
+        }
+        if slicer.get("kind").and_then(toml::Value::as_str) == Some("openigtlink")
+            && !slicer.contains_key("bind")
+        {
+            slicer.insert("bind".into(), DEFAULT_SLICER_BIND.into());
+        }
+        toml::Value::Table(own)
+            .try_into()
+            .map_err(|e: toml::de::Error| format!("[slicer]: {e}"))
+    }
 }
 
 /// Where the start-up calibration comes from.
@@ -104,6 +169,10 @@ pub struct SafetyConfig {
     pub verification_fre_max_mm: f64,
     /// Largest TRE of the same verification (mm).
     pub verification_tre_max_mm: f64,
+    /// Take `RefCalib`/`StyCalib` from Slicer (default false: ignored, and Slicer told). A
+    /// `RefCalib` taken replaces `Mi_T_M` and voids the verification: no motion until the
+    /// tracker calibration is verified again.
+    pub accept_calibration_from_slicer: bool,
 }
 
 impl SafetyConfig {
@@ -127,6 +196,7 @@ impl Default for SafetyConfig {
             stop_on_hold: true,
             verification_fre_max_mm: band.fre_max_mm,
             verification_tre_max_mm: band.tre_max_mm,
+            accept_calibration_from_slicer: false,
         }
     }
 }
@@ -189,6 +259,7 @@ impl LiveConfig {
             path: path.to_owned(),
             message,
         };
+        let slicer_access = SlicerAccess::take_from(table).map_err(err)?;
         let devices = DeviceSet::take_from(table, path)?;
         let mut service: ServiceFile = toml::Value::Table(std::mem::take(table))
             .try_into()
@@ -210,6 +281,7 @@ impl LiveConfig {
         }
         let cfg = Self {
             devices,
+            slicer_access,
             calibration: service.calibration,
             safety: service.safety,
             navigation: service.navigation,
@@ -252,6 +324,17 @@ impl LiveConfig {
                 "safety.verification_fre_max_mm and verification_tre_max_mm must be > 0".into(),
             );
         }
+        if let SlicerConfig::Openigtlink { bind, .. } = self.devices.slicer {
+            let a = &self.slicer_access;
+            if !bind.is_loopback() && a.allowed_peers.is_empty() {
+                return Err(format!(
+                    "slicer.bind = \"{bind}\" reaches other machines: name the Slicer PC in slicer.allowed_peers"
+                ));
+            }
+            if a.max_peers == 0 || a.max_queued_bytes == 0 {
+                return Err("slicer.max_peers and slicer.max_queued_bytes must be > 0".into());
+            }
+        }
         if !self.navigation.tool_length_mm.is_finite() {
             return Err("navigation.tool_length_mm must be finite".into());
         }
@@ -264,5 +347,88 @@ impl LiveConfig {
     /// The Slicer link.
     pub fn slicer(&self) -> &SlicerConfig {
         &self.devices.slicer
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::net::Ipv4Addr;
+
+    const LIVE_DEVICES: &str = "[tracker]\nkind = \"natnet\"\nserver = \"10.0.0.1\"\n\
+        local_address = \"10.0.0.2\"\n[robot]\nkind = \"kukavarproxy\"\nhost = \"10.0.0.3\"\n";
+    const CALIBRATION: &str = "[calibration]\nstartup = \"files\"\nenvironment = \"e.csv\"\n\
+        reference = \"r.csv\"\nstylus = \"s.csv\"\n";
+
+    fn parse(slicer: &str) -> Result<LiveConfig> {
+        LiveConfig::parse(
+            &format!(
+                "{LIVE_DEVICES}[slicer]\nkind = \"openigtlink\"\nport = 0\n{slicer}{CALIBRATION}"
+            ),
+            Path::new("."),
+        )
+    }
+
+    /// A shipped configuration, as shipped.
+    pub(crate) fn shipped(name: &str) -> LiveConfig {
+        LiveConfig::load(
+            &Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("../config")
+                .join(name),
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn the_slicer_server_binds_loopback_unless_told_and_other_machines_must_be_named() {
+        let cfg = parse("").unwrap();
+        assert_eq!(
+            cfg.slicer(),
+            &SlicerConfig::Openigtlink {
+                bind: Ipv4Addr::LOCALHOST,
+                port: 0
+            }
+        );
+        assert_eq!(cfg.slicer_access, SlicerAccess::default());
+        let e = parse("bind = \"0.0.0.0\"\n").unwrap_err().to_string();
+        assert!(e.contains("allowed_peers"), "{e}");
+        let cfg = parse(
+            "bind = \"192.0.2.20\"\nallowed_peers = [\"192.0.2.40\"]\nmax_peers = 1\nmax_queued_bytes = 4096\n",
+        )
+        .unwrap();
+        let limits = cfg.slicer_access.limits();
+        assert_eq!(
+            limits.allowed_peers,
+            ["192.0.2.40".parse::<IpAddr>().unwrap()]
+        );
+        assert_eq!((limits.max_peers, limits.max_queued_bytes), (1, 4096));
+        assert!(parse("max_peers = 0\n").is_err());
+        let e = parse("allowed_peer = []\n").unwrap_err().to_string();
+        assert!(e.contains("allowed_peer"), "{e}");
+    }
+
+    #[test]
+    fn the_shipped_configurations_let_no_other_machine_drive_the_robot() {
+        for name in ["live-lab.toml", "live-sim.toml"] {
+            let cfg = shipped(name);
+            let SlicerConfig::Openigtlink { bind, .. } = *cfg.slicer() else {
+                panic!("{name}: no Slicer server");
+            };
+            assert!(!bind.is_unspecified(), "{name} binds {bind}");
+            assert!(
+                bind.is_loopback() || !cfg.slicer_access.allowed_peers.is_empty(),
+                "{name}"
+            );
+            assert!(!cfg.safety.accept_calibration_from_slicer, "{name}");
+        }
+        let lab = shipped("live-lab.toml");
+        assert!(
+            lab.slicer_access
+                .allowed_peers
+                .iter()
+                .all(|p| !p.is_unspecified() && !p.is_loopback()),
+            "the lab names the Slicer PC: {:?}",
+            lab.slicer_access.allowed_peers
+        );
     }
 }

@@ -6,7 +6,9 @@
 //! R_T_K·K_T_Mi·Mi_T_M, `Stylus` = R_T_K·K_T_I·I_T_U and `Current` = R_T_F·F_T_tool; a
 //! `Target` received in the model frame M becomes the flange command
 //! R_T_F = R_T_K·K_T_Mi·Mi_T_M·M_T_target·F_T_tool⁻¹ (core's [`NavigationChain`]); a
-//! `RefCalib` or `StyCalib` received replaces Mi_T_M or I_T_U and is saved to its file.
+//! `RefCalib` or `StyCalib` received replaces Mi_T_M or I_T_U and is saved to its file, when
+//! `safety.accept_calibration_from_slicer` allows it (a `RefCalib` then voids the
+//! verification: no motion until verified again); otherwise it is ignored and Slicer told.
 //!
 //! Safety: a target goes to the robot only when (1) this step got a tracker frame and the
 //! reference pose used is at most `fresh_tracking_ms` older than it and not newer (tracker
@@ -79,6 +81,11 @@ pub enum Refusal {
     /// `Mi_T_M` has no passed verification within the service's band.
     #[error(transparent)]
     Unverified(#[from] Unverified),
+    /// `Mi_T_M` was replaced after its verification (a `RefCalib` from Slicer).
+    #[error(
+        "Mi_T_M unverified: replaced by a RefCalib from Slicer after its verification; verify the tracker calibration again (verification.toml) and restart"
+    )]
+    ReferenceReplaced,
     /// The mock-up marker Mi was never tracked.
     #[error("reference body never tracked")]
     ReferenceNeverTracked,
@@ -188,6 +195,8 @@ pub struct NavigationService {
     stop_owed: Option<OwedStop>,
     /// Whether this step already tried to deliver the owed stop.
     stop_tried: bool,
+    /// `Mi_T_M` was replaced by Slicer after the verification: no motion.
+    reference_replaced: bool,
 }
 
 /// A stop owed to the robot since a hold began during a motion.
@@ -240,6 +249,7 @@ impl NavigationService {
             in_motion: None,
             stop_owed: None,
             stop_tried: false,
+            reference_replaced: false,
         }
     }
 
@@ -426,7 +436,7 @@ impl NavigationService {
         if let Some(p) = k_t_mi {
             self.reference = Some((p, frame.timestamp_s));
         }
-        if let Err(e) = self.receive() {
+        if let Err(e) = self.receive(report) {
             self.enter_hold(Hold::SlicerLinkLost(e.to_string()), report);
             return;
         }
@@ -470,19 +480,47 @@ impl NavigationService {
         }
     }
 
-    /// Handles what Slicer sent since the last step.
-    fn receive(&mut self) -> Result<(), DeviceError> {
+    /// Handles what Slicer sent since the last step. A calibration is taken only with
+    /// `safety.accept_calibration_from_slicer`; otherwise it is ignored, logged and Slicer
+    /// told. A `RefCalib` taken voids the verification `Mi_T_M` rested on.
+    fn receive(&mut self, report: &mut StepReport) -> Result<(), DeviceError> {
         let Some(slicer) = self.slicer.as_mut() else {
             return Ok(());
         };
-        for m in slicer.poll()? {
+        let messages = slicer.poll()?;
+        let accept = self.settings.safety.accept_calibration_from_slicer;
+        for m in messages {
             let SlicerMessage::Transform { name, pose } = m else {
                 continue;
             };
             match name.as_str() {
                 names::TARGET => self.pending = Some(pose),
+                names::REF_CALIB | names::STY_CALIB if !accept => {
+                    tracing::warn!(
+                        name,
+                        "calibration from Slicer ignored (safety.accept_calibration_from_slicer = false)"
+                    );
+                    self.status(
+                        report,
+                        STATUS_NOT_READY,
+                        format!(
+                            "{name} ignored: calibrations from Slicer are off (safety.accept_calibration_from_slicer = false)"
+                        ),
+                    );
+                }
                 names::REF_CALIB => {
                     self.calibration.mi_t_m = Some(pose);
+                    if !self.reference_replaced {
+                        self.reference_replaced = true;
+                        tracing::warn!(
+                            "Mi_T_M replaced by a RefCalib from Slicer: motion refused until verified again"
+                        );
+                        self.status(
+                            report,
+                            STATUS_NOT_READY,
+                            Refusal::ReferenceReplaced.to_string(),
+                        );
+                    }
                     save(
                         self.settings.reference_file.as_ref(),
                         ThesisCalibration::Reference,
@@ -538,6 +576,9 @@ impl NavigationService {
                 missing: self.calibration.missing(),
             });
         };
+        if self.reference_replaced {
+            return Err(Refusal::ReferenceReplaced);
+        }
         self.calibration
             .verified(&self.settings.safety.verification_limits())?;
         let (k_t_mi, _) = self.reference.ok_or(Refusal::ReferenceNeverTracked)?;
@@ -691,7 +732,72 @@ mod tests {
         }
     }
 
+    /// What a scripted Slicer was told, and what its polls return in turn (then nothing).
+    #[derive(Default)]
+    struct SlicerScript {
+        polls: VecDeque<Result<Vec<SlicerMessage>, DeviceError>>,
+        statuses: Vec<(u16, String)>,
+    }
+
+    /// A Slicer link playing a [`SlicerScript`] the test keeps a handle on.
+    #[derive(Clone, Default)]
+    struct ScriptedSlicer(std::sync::Arc<std::sync::Mutex<SlicerScript>>);
+
+    impl ScriptedSlicer {
+        fn then(&self, poll: Result<Vec<SlicerMessage>, DeviceError>) {
+            self.0.lock().unwrap().polls.push_back(poll);
+        }
+        fn said(&self, text: &str) -> bool {
+            self.0
+                .lock()
+                .unwrap()
+                .statuses
+                .iter()
+                .any(|(_, m)| m.contains(text))
+        }
+    }
+
+    impl SlicerLink for ScriptedSlicer {
+        fn send_transform(&mut self, _: &str, _: &Pose) -> Result<(), DeviceError> {
+            Ok(())
+        }
+        fn send_points(&mut self, _: &str, _: &[nalgebra::Point3<f64>]) -> Result<(), DeviceError> {
+            Ok(())
+        }
+        fn send_status(&mut self, _: &str, code: u16, message: &str) -> Result<(), DeviceError> {
+            self.0
+                .lock()
+                .unwrap()
+                .statuses
+                .push((code, message.to_owned()));
+            Ok(())
+        }
+        fn poll(&mut self) -> Result<Vec<SlicerMessage>, DeviceError> {
+            self.0
+                .lock()
+                .unwrap()
+                .polls
+                .pop_front()
+                .unwrap_or(Ok(vec![]))
+        }
+    }
+
+    fn transform(name: &str, pose: Pose) -> SlicerMessage {
+        SlicerMessage::Transform {
+            name: name.into(),
+            pose,
+        }
+    }
+
     fn service(frames: &[(u64, f64, bool)]) -> NavigationService {
+        service_with(frames, None, SafetyConfig::default())
+    }
+
+    fn service_with(
+        frames: &[(u64, f64, bool)],
+        slicer: Option<ScriptedSlicer>,
+        safety: SafetyConfig,
+    ) -> NavigationService {
         let calibration = CalibrationSet {
             r_t_k: Some(Pose::identity()),
             mi_t_m: Some(Pose::identity()),
@@ -707,12 +813,12 @@ mod tests {
         NavigationService::new(
             Box::new(Script(frames.iter().copied().collect())),
             Box::new(Still(0)),
-            None,
+            slicer.map(|s| Box::new(s) as Box<dyn SlicerLink + Send>),
             Box::new(Reaches),
             calibration,
             ServiceSettings {
                 navigation: NavigationConfig::default(),
-                safety: SafetyConfig::default(),
+                safety,
                 reference_file: None,
                 stylus_file: None,
             },
@@ -746,5 +852,48 @@ mod tests {
             assert!(r.command.is_none(), "{frames:?}: {r:?}");
             assert!(matches!(r.hold, Some(Hold::TrackingStale(None))), "{r:?}");
         }
+    }
+
+    #[test]
+    fn calibrations_from_slicer_are_ignored_unless_accepted_and_a_refcalib_voids_the_verification()
+    {
+        let frames = [(1, 0.00, true), (2, 0.01, true), (3, 0.02, true)];
+        let moved = Pose::from_translation(Vector3::new(5.0, 0.0, 0.0));
+        let calib = || {
+            Ok(vec![
+                transform(names::REF_CALIB, moved),
+                transform(names::STY_CALIB, moved),
+            ])
+        };
+        // Off (the default): Mi_T_M and I_T_U stay, Slicer is told, motion still goes.
+        let slicer = ScriptedSlicer::default();
+        slicer.then(calib());
+        let mut s = service_with(&frames, Some(slicer.clone()), SafetyConfig::default());
+        s.step();
+        assert_eq!(s.calibration().mi_t_m, Some(Pose::identity()));
+        assert_eq!(s.calibration().i_t_u, None);
+        assert!(
+            slicer.said("RefCalib ignored"),
+            "{:?}",
+            slicer.0.lock().unwrap().statuses
+        );
+        s.set_target(Pose::identity());
+        assert!(s.step().command.is_some());
+        // On: taken, and every target is refused until verified again.
+        let slicer = ScriptedSlicer::default();
+        slicer.then(calib());
+        let safety = SafetyConfig {
+            accept_calibration_from_slicer: true,
+            ..SafetyConfig::default()
+        };
+        let mut s = service_with(&frames, Some(slicer.clone()), safety);
+        s.step();
+        assert_eq!(s.calibration().mi_t_m, Some(moved));
+        assert_eq!(s.calibration().i_t_u, Some(moved));
+        s.set_target(Pose::identity());
+        let r = s.step();
+        assert!(r.command.is_none(), "{r:?}");
+        let why = r.refused.unwrap_or_default();
+        assert!(why.contains("replaced by a RefCalib"), "{why}");
     }
 }

@@ -206,8 +206,11 @@ impl Session {
             match &cfg.devices.slicer {
                 SlicerConfig::None => (None, None),
                 SlicerConfig::Openigtlink { bind, port } => {
-                    let mut link = IgtlSlicerLink::serve(SocketAddrV4::new(*bind, *port).into())
-                        .map_err(|e| device("slicer")(e.into()))?;
+                    let mut link = IgtlSlicerLink::serve_with(
+                        SocketAddrV4::new(*bind, *port).into(),
+                        cfg.slicer_access.limits(),
+                    )
+                    .map_err(|e| device("slicer")(e.into()))?;
                     if let Some(t) = &tap {
                         link.set_tap(t.clone());
                     }

@@ -1,5 +1,6 @@
-//! OpenIGTLink over TCP: a server several Slicers can connect to, and a client. Each
-//! connection has a reader thread that frames the stream by the header's body size,
+//! OpenIGTLink over TCP: a server Slicer connects to, and a client. The server accepts
+//! only the peers its [`ServerLimits`] allow (addresses, how many at once); every refusal
+//! is logged. Each connection has a reader thread that frames the stream by the header's body size,
 //! rejects (and logs) bad messages without dropping the connection, answers GET_
 //! requests from the last message sent under that type and name (STATUS NOT_FOUND when
 //! there is none), and honours STT_/STP_ with an RTS_ answer (TDATA flows only after
@@ -9,6 +10,10 @@
 //! the rejected and the answered ones), stamped when its last byte arrived. It is called by
 //! the thread that drains the inbox, when it drains it, so a recording holds the messages
 //! where the consumer took them.
+//!
+//! What a peer sent and the consumer has not drained yet is bounded
+//! ([`ServerLimits::max_queued_bytes`]): a peer over it (a flood, a consumer that stopped
+//! draining) is dropped, so no peer can make the process grow without limit.
 
 use super::IgtlError;
 use super::content::{Content, Request, RequestKind, Status, requested_type, status_code};
@@ -16,7 +21,7 @@ use super::message::{HEADER_SIZE, MAX_BODY_SIZE, Message, decode_message, encode
 use crate::record::{Channel, Tap};
 use std::collections::{HashMap, HashSet};
 use std::io::{ErrorKind, Read, Write};
-use std::net::{Shutdown, SocketAddr, TcpListener, TcpStream};
+use std::net::{IpAddr, Shutdown, SocketAddr, TcpListener, TcpStream};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, Sender, channel};
 use std::sync::{Arc, Mutex, MutexGuard};
@@ -31,6 +36,50 @@ const WRITE_TIMEOUT: Duration = Duration::from_secs(1);
 /// A connected peer's id (unique within one server or client).
 pub type Peer = u64;
 
+/// Who may connect to a server and how much each peer may have waiting.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ServerLimits {
+    /// Peer addresses accepted; empty: any peer that reaches the bound address.
+    pub allowed_peers: Vec<IpAddr>,
+    /// Peers connected at once; a connection beyond is closed at accept (and logged).
+    pub max_peers: usize,
+    /// Bytes a peer may have received and not yet drained by the consumer; a peer over it
+    /// is dropped (and logged). Also bounds one message.
+    pub max_queued_bytes: usize,
+}
+
+/// Default of [`ServerLimits::max_peers`]: a few Slicers (a live configuration names its
+/// own, the lab's one).
+pub const DEFAULT_MAX_PEERS: usize = 4;
+/// Default of [`ServerLimits::max_queued_bytes`]: 1 MiB, some 6000 TRANSFORM messages.
+pub const DEFAULT_MAX_QUEUED_BYTES: usize = 1 << 20;
+
+impl Default for ServerLimits {
+    /// Any address, [`DEFAULT_MAX_PEERS`], [`DEFAULT_MAX_QUEUED_BYTES`].
+    fn default() -> Self {
+        Self {
+            allowed_peers: Vec::new(),
+            max_peers: DEFAULT_MAX_PEERS,
+            max_queued_bytes: DEFAULT_MAX_QUEUED_BYTES,
+        }
+    }
+}
+
+impl ServerLimits {
+    /// Why a connection from `from` is refused while `connected` peers are, if it is.
+    fn refusal(&self, from: IpAddr, connected: usize) -> Option<String> {
+        if !self.allowed_peers.is_empty() && !self.allowed_peers.contains(&from) {
+            return Some(format!("{from} is not in allowed_peers"));
+        }
+        (connected >= self.max_peers).then(|| {
+            format!(
+                "{connected} peers connected (max_peers = {})",
+                self.max_peers
+            )
+        })
+    }
+}
+
 /// Message types a peer gets only after asking with STT_ (Slicer's tracking stream).
 const OPT_IN_TYPES: [&str; 1] = ["TDATA"];
 
@@ -40,6 +89,8 @@ struct Conn {
     stream: TcpStream,
     started: HashSet<String>,
     stopped: HashSet<String>,
+    /// Bytes of this peer's messages in the inbox, not yet drained.
+    queued: usize,
 }
 
 impl Conn {
@@ -56,6 +107,8 @@ impl Conn {
 /// What a reader thread passes to the inbox for one framed message.
 struct Inbound {
     peer: Peer,
+    /// The framed message's size (counted against the peer's queue until drained).
+    size: usize,
     /// The bytes and their receive time, kept only while a tap is installed.
     raw: Option<(Instant, Vec<u8>)>,
     /// The message for the consumer (`None`: rejected, or a request already answered).
@@ -70,6 +123,9 @@ struct Shared {
     stop: AtomicBool,
     next_peer: AtomicU64,
     tap: Mutex<Option<Tap>>,
+    limits: ServerLimits,
+    /// Connections refused at accept or dropped for their queue.
+    refused: AtomicU64,
 }
 
 fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
@@ -77,14 +133,46 @@ fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
 }
 
 impl Shared {
-    fn new() -> Arc<Self> {
+    fn new(limits: ServerLimits) -> Arc<Self> {
         Arc::new(Self {
             conns: Mutex::new(HashMap::new()),
             latest: Mutex::new(HashMap::new()),
             stop: AtomicBool::new(false),
             next_peer: AtomicU64::new(1),
             tap: Mutex::new(None),
+            limits,
+            refused: AtomicU64::new(0),
         })
+    }
+
+    /// Counts a message of `size` bytes into its peer's queue; false (and the peer dropped)
+    /// when that puts the queue over the limit.
+    fn enqueue(&self, peer: Peer, size: usize) -> bool {
+        let max = self.limits.max_queued_bytes;
+        let over = {
+            let mut conns = lock(&self.conns);
+            let Some(c) = conns.get_mut(&peer) else {
+                return false;
+            };
+            c.queued = c.queued.saturating_add(size);
+            (c.queued > max).then_some(c.queued)
+        };
+        if let Some(q) = over {
+            self.refused.fetch_add(1, Ordering::Relaxed);
+            tracing::warn!(
+                "OpenIGTLink: peer {peer} dropped: {q} bytes queued (max_queued_bytes = {max})"
+            );
+            self.drop_peer(peer, "queue over its limit");
+            return false;
+        }
+        true
+    }
+
+    /// A drained message leaves its peer's queue.
+    fn dequeue(&self, peer: Peer, size: usize) {
+        if let Some(c) = lock(&self.conns).get_mut(&peer) {
+            c.queued = c.queued.saturating_sub(size);
+        }
     }
 
     /// Registers a connection and starts its reader; returns the peer id.
@@ -104,6 +192,7 @@ impl Shared {
                 stream,
                 started: HashSet::new(),
                 stopped: HashSet::new(),
+                queued: 0,
             },
         );
         let shared = self.clone();
@@ -239,7 +328,7 @@ impl Shared {
             while buf.len() - used >= HEADER_SIZE {
                 let head = &buf[used..];
                 let body_size = u64::from_be_bytes(std::array::from_fn(|i| head[42 + i]));
-                if body_size > MAX_BODY_SIZE {
+                if body_size > MAX_BODY_SIZE || body_size as usize > self.limits.max_queued_bytes {
                     // No way to find the next header: the stream cannot be resynchronised.
                     tracing::error!("OpenIGTLink: peer {peer} announced a {body_size}-byte body");
                     return self.drop_peer(peer, "unframeable stream");
@@ -257,10 +346,19 @@ impl Shared {
                     }
                 };
                 let raw = lock(&self.tap).is_some().then(|| (at, bytes.to_vec()));
-                if (raw.is_some() || message.is_some())
-                    && inbox.send(Inbound { peer, raw, message }).is_err()
-                {
-                    return;
+                if raw.is_some() || message.is_some() {
+                    if !self.enqueue(peer, total) {
+                        return;
+                    }
+                    let inbound = Inbound {
+                        peer,
+                        size: total,
+                        raw,
+                        message,
+                    };
+                    if inbox.send(inbound).is_err() {
+                        return;
+                    }
                 }
                 used += total;
             }
@@ -285,10 +383,10 @@ struct Endpoint {
 }
 
 impl Endpoint {
-    fn new() -> Self {
+    fn new(limits: ServerLimits) -> Self {
         let (inbox_tx, inbox) = channel();
         Self {
-            shared: Shared::new(),
+            shared: Shared::new(limits),
             inbox,
             inbox_tx,
             threads: Vec::new(),
@@ -301,6 +399,7 @@ impl Endpoint {
 
     /// Hands an inbound's bytes to the tap; returns its message, if it is for the consumer.
     fn consume(&self, tap: Option<&Tap>, inbound: Inbound) -> Option<(Peer, Message)> {
+        self.shared.dequeue(inbound.peer, inbound.size);
         if let (Some(tap), Some((at, bytes))) = (tap, &inbound.raw) {
             tap(Channel::OpenIgtLink, *at, bytes);
         }
@@ -344,28 +443,47 @@ pub struct IgtlServer {
 }
 
 impl IgtlServer {
-    /// Listens on `addr` (port 0 picks a free one) and accepts any number of peers.
+    /// Listens on `addr` (port 0 picks a free one) with the default [`ServerLimits`] (any
+    /// address, four peers).
     pub fn bind(addr: SocketAddr) -> Result<Self, IgtlError> {
+        Self::bind_with(addr, ServerLimits::default())
+    }
+
+    /// Listens on `addr`, accepting only the peers `limits` allow.
+    pub fn bind_with(addr: SocketAddr, limits: ServerLimits) -> Result<Self, IgtlError> {
         let listener = TcpListener::bind(addr)?;
         listener.set_nonblocking(true)?;
         let local = listener.local_addr()?;
-        let mut endpoint = Endpoint::new();
+        let mut endpoint = Endpoint::new(limits);
         let (shared, tx) = (endpoint.shared.clone(), endpoint.inbox_tx.clone());
         endpoint.threads.push(std::thread::spawn(move || {
             let mut readers = Vec::new();
             while !shared.stop.load(Ordering::Relaxed) {
                 match listener.accept() {
-                    Ok((stream, from)) => match stream
-                        .set_nonblocking(false)
-                        .map_err(IgtlError::from)
-                        .and_then(|()| shared.add(stream, tx.clone()))
-                    {
-                        Ok((peer, h)) => {
-                            tracing::info!("OpenIGTLink: peer {peer} connected from {from}");
-                            readers.push(h);
+                    Ok((stream, from)) => {
+                        let connected = lock(&shared.conns).len();
+                        if let Some(why) = shared.limits.refusal(from.ip(), connected) {
+                            shared.refused.fetch_add(1, Ordering::Relaxed);
+                            tracing::warn!(
+                                "OpenIGTLink: refused the connection from {from}: {why}"
+                            );
+                            let _ = stream.shutdown(Shutdown::Both);
+                            continue;
                         }
-                        Err(e) => tracing::warn!("OpenIGTLink: connection from {from} failed: {e}"),
-                    },
+                        match stream
+                            .set_nonblocking(false)
+                            .map_err(IgtlError::from)
+                            .and_then(|()| shared.add(stream, tx.clone()))
+                        {
+                            Ok((peer, h)) => {
+                                tracing::info!("OpenIGTLink: peer {peer} connected from {from}");
+                                readers.push(h);
+                            }
+                            Err(e) => {
+                                tracing::warn!("OpenIGTLink: connection from {from} failed: {e}")
+                            }
+                        }
+                    }
                     Err(e) if e.kind() == ErrorKind::WouldBlock => std::thread::sleep(POLL),
                     Err(e) => tracing::warn!("OpenIGTLink: accept failed: {e}"),
                 }
@@ -386,6 +504,12 @@ impl IgtlServer {
     /// Number of connected peers.
     pub fn peer_count(&self) -> usize {
         lock(&self.endpoint.shared.conns).len()
+    }
+
+    /// Connections refused so far: at accept (address, number of peers) or dropped for
+    /// their queue.
+    pub fn refused_count(&self) -> u64 {
+        self.endpoint.shared.refused.load(Ordering::Relaxed)
     }
 
     /// Sends to every connected peer that wants this type (all, except those that sent
@@ -433,7 +557,7 @@ impl IgtlClient {
     /// Connects within `timeout`.
     pub fn connect(addr: SocketAddr, timeout: Duration) -> Result<Self, IgtlError> {
         let stream = TcpStream::connect_timeout(&addr, timeout)?;
-        let mut endpoint = Endpoint::new();
+        let mut endpoint = Endpoint::new(ServerLimits::default());
         let (peer, reader) = endpoint.shared.add(stream, endpoint.inbox_tx.clone())?;
         endpoint.threads.push(reader);
         Ok(Self { endpoint, peer })
@@ -471,5 +595,107 @@ impl IgtlClient {
 impl Drop for IgtlClient {
     fn drop(&mut self) {
         self.endpoint.stop();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::openigtlink::content::StringContent;
+    use std::net::Ipv4Addr;
+
+    fn server(limits: ServerLimits) -> IgtlServer {
+        IgtlServer::bind_with((Ipv4Addr::LOCALHOST, 0).into(), limits).unwrap()
+    }
+
+    /// Waits (bounded) until `f` holds.
+    fn eventually(what: &str, mut f: impl FnMut() -> bool) {
+        let end = Instant::now() + Duration::from_secs(5);
+        while !f() {
+            assert!(Instant::now() < end, "{what}");
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+
+    /// True when the server closed this connection (EOF or reset within the wait).
+    fn closed_by_server(stream: &mut TcpStream) -> bool {
+        stream
+            .set_read_timeout(Some(Duration::from_secs(2)))
+            .unwrap();
+        let mut b = [0u8; 1];
+        matches!(stream.read(&mut b), Ok(0) | Err(_))
+    }
+
+    fn text(n: usize) -> Message {
+        Message::new(
+            "Note",
+            Content::String(StringContent {
+                encoding: 3,
+                text: "x".repeat(n),
+            }),
+        )
+    }
+
+    #[test]
+    fn a_peer_not_in_allowed_peers_is_refused_at_accept() {
+        let s = server(ServerLimits {
+            allowed_peers: vec![IpAddr::V4(Ipv4Addr::new(127, 0, 0, 2))],
+            ..ServerLimits::default()
+        });
+        let mut stranger = TcpStream::connect(s.local_addr()).unwrap();
+        assert!(closed_by_server(&mut stranger));
+        assert_eq!((s.peer_count(), s.refused_count()), (0, 1));
+        // The same address allowed: accepted.
+        let s = server(ServerLimits {
+            allowed_peers: vec![IpAddr::V4(Ipv4Addr::LOCALHOST)],
+            ..ServerLimits::default()
+        });
+        let _friend = TcpStream::connect(s.local_addr()).unwrap();
+        eventually("the allowed peer is accepted", || s.peer_count() == 1);
+        assert_eq!(s.refused_count(), 0);
+    }
+
+    #[test]
+    fn peers_beyond_max_peers_are_refused() {
+        let s = server(ServerLimits {
+            max_peers: 1,
+            ..ServerLimits::default()
+        });
+        let _first = TcpStream::connect(s.local_addr()).unwrap();
+        eventually("the first peer is accepted", || s.peer_count() == 1);
+        let mut second = TcpStream::connect(s.local_addr()).unwrap();
+        assert!(closed_by_server(&mut second));
+        assert_eq!((s.peer_count(), s.refused_count()), (1, 1));
+    }
+
+    #[test]
+    fn a_peer_whose_undrained_messages_exceed_the_bound_is_dropped() {
+        let s = server(ServerLimits {
+            max_queued_bytes: 4096,
+            ..ServerLimits::default()
+        });
+        let mut flood = TcpStream::connect(s.local_addr()).unwrap();
+        eventually("the peer is accepted", || s.peer_count() == 1);
+        // Under the bound and drained: kept.
+        let small = encode_message(&text(1000)).unwrap();
+        for _ in 0..3 {
+            flood.write_all(&small).unwrap();
+            eventually("a message arrives", || s.recv_timeout(POLL).is_some());
+        }
+        assert_eq!(s.peer_count(), 1);
+        // Five undrained messages of ~1 kB: over 4096 bytes, dropped.
+        for _ in 0..5 {
+            flood.write_all(&small).unwrap();
+        }
+        eventually("the flooding peer is dropped", || s.peer_count() == 0);
+        assert_eq!(s.refused_count(), 1);
+        // One message larger than the bound: dropped too.
+        let mut big = TcpStream::connect(s.local_addr()).unwrap();
+        eventually("the next peer is accepted", || s.peer_count() == 1);
+        big.write_all(&encode_message(&text(5000)).unwrap())
+            .unwrap();
+        eventually("the peer with the big message is dropped", || {
+            s.peer_count() == 0
+        });
     }
 }

@@ -2,7 +2,7 @@
 //! connects to or as a client of Slicer's server, with the thesis' transform names.
 
 use super::IgtlError;
-use super::connection::{IgtlClient, IgtlServer};
+use super::connection::{IgtlClient, IgtlServer, ServerLimits};
 use super::content::{
     Content, Orientation, PointElement, Status, TrackingElement, Transform, tracking_type,
 };
@@ -103,12 +103,25 @@ pub struct IgtlSlicerLink {
 }
 
 impl IgtlSlicerLink {
-    /// Serves on `addr` (Slicer connects as a client; several at once).
+    /// Serves on `addr` (Slicer connects as a client) with the default [`ServerLimits`].
     pub fn serve(addr: SocketAddr) -> Result<Self, IgtlError> {
+        Self::serve_with(addr, ServerLimits::default())
+    }
+
+    /// Serves on `addr`, accepting only the peers `limits` allow.
+    pub fn serve_with(addr: SocketAddr, limits: ServerLimits) -> Result<Self, IgtlError> {
         Ok(Self {
-            side: Side::Server(IgtlServer::bind(addr)?),
+            side: Side::Server(IgtlServer::bind_with(addr, limits)?),
             header_version: 1,
         })
+    }
+
+    /// Connections the server refused (see [`IgtlServer::refused_count`]); 0 for a client.
+    pub fn refused_count(&self) -> u64 {
+        match &self.side {
+            Side::Server(s) => s.refused_count(),
+            Side::Client(_) => 0,
+        }
     }
 
     /// Connects to a Slicer (or PLUS) server; after a loss it reconnects on the next call,

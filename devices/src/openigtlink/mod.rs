@@ -6,7 +6,9 @@ mod content;
 mod link;
 mod message;
 
-pub use connection::{IgtlClient, IgtlServer, Peer};
+pub use connection::{
+    DEFAULT_MAX_PEERS, DEFAULT_MAX_QUEUED_BYTES, IgtlClient, IgtlServer, Peer, ServerLimits,
+};
 pub use content::{
     Content, Orientation, POINT_ELEMENT_SIZE, PointElement, Position, Request, RequestKind, Status,
     StringContent, TRACKING_ELEMENT_SIZE, TrackingElement, Transform, requested_type, status_code,
