@@ -1,18 +1,40 @@
 //! core's point, pose-set and transform readers on arbitrary text: never panic; accepted
-//! points are finite, accepted poses rigid; no more values out than fields in (run: `cargo
-//! fuzz run text_formats` in fuzz/, docs/fuzzing.md).
+//! points are finite, accepted poses rigid; no more values out than fields in; what is
+//! accepted, written by core's writers, reads back the same (points exactly, poses within
+//! rounding). Run: `scripts/fuzz.sh` (docs/fuzzing.md).
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
 use nalgebra::Matrix3;
-use navtwin_core::formats::{parse_points, parse_poses, parse_transform};
+use navtwin_core::Pose;
+use navtwin_core::formats::{
+    parse_points, parse_poses, parse_transform, write_points_3xn, write_points_csv,
+    write_poses_csv, write_transform,
+};
 
-fn rigid(p: &navtwin_core::Pose) -> bool {
+fn rigid(p: &Pose) -> bool {
     let m = p.to_matrix4();
     let r = m.fixed_view::<3, 3>(0, 0).into_owned();
     m.iter().all(|v| v.is_finite())
         && (r.transpose() * r - Matrix3::identity()).amax() < 1e-6
         && (r.determinant() - 1.0).abs() < 1e-6
+}
+
+/// `back` is `p` to rounding (rotations within 1e-9 rad, translations within 1e-9 of
+/// their size).
+fn same(p: &Pose, back: &Pose) -> bool {
+    let (angle, dist) = p.distance(back);
+    angle < 1e-9 && dist <= 1e-9 * (1.0 + p.translation().norm())
+}
+
+/// KNOWN BUG, skipped until fixed (then delete this and its two uses): core's
+/// `Pose::from_matrix4` takes the rotation with nalgebra's iterative
+/// `Rotation3::from_matrix`, started from the identity, which does not move from it for an
+/// exact half turn about y: the rigid `-1 0 0 / 0 1 0 / 0 0 -1` reads as the identity
+/// (regression-half-turn-y* in fuzz/seeds/ hold the inputs that found it). Until then a
+/// pose within 1e-6 rad of a half turn is not compared after its round trip.
+fn half_turn(p: &Pose) -> bool {
+    p.distance(&Pose::identity()).0 > std::f64::consts::PI - 1e-6
 }
 
 fuzz_target!(|data: &[u8]| {
@@ -30,12 +52,40 @@ fuzz_target!(|data: &[u8]| {
                 .iter()
                 .all(|p| p.coords.iter().all(|v| v.is_finite()))
         );
+        let csv = write_points_csv(&points);
+        assert_eq!(
+            parse_points(&csv).expect("written CSV reads"),
+            points,
+            "{csv}"
+        );
+        // Three points in 3×N read as N×3 (the layouts coincide): not compared.
+        if points.len() != 3 {
+            let cols = write_points_3xn(&points);
+            assert_eq!(
+                parse_points(&cols).expect("written 3×N reads"),
+                points,
+                "{cols}"
+            );
+        }
     }
     if let Ok(poses) = parse_poses(text) {
         assert!(7 * poses.len() <= fields);
         assert!(poses.iter().all(rigid));
+        let csv = write_poses_csv(&poses);
+        let back = parse_poses(&csv).expect("written poses read");
+        assert_eq!(back.len(), poses.len());
+        assert!(
+            poses
+                .iter()
+                .zip(&back)
+                .all(|(p, b)| half_turn(p) || same(p, b)),
+            "{csv}"
+        );
     }
     if let Ok(p) = parse_transform(text) {
         assert!(rigid(&p));
+        let file = write_transform(&p);
+        let back = parse_transform(&file).expect("a written transform reads");
+        assert!(half_turn(&p) || same(&p, &back), "{file}");
     }
 });

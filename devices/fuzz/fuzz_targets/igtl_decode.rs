@@ -1,6 +1,6 @@
 //! OpenIGTLink decoder on arbitrary messages (CRC re-sealed so bodies are reached): never
-//! panics; what it accepts survives an encode/decode round trip (run: `cargo +nightly fuzz
-//! run igtl_decode` in devices/fuzz).
+//! panics; what it accepts survives an encode/decode round trip (run: `scripts/fuzz.sh`,
+//! docs/fuzzing.md).
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
