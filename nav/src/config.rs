@@ -173,6 +173,9 @@ pub struct SafetyConfig {
     /// `RefCalib` taken replaces `Mi_T_M` and voids the verification: no motion until the
     /// tracker calibration is verified again.
     pub accept_calibration_from_slicer: bool,
+    /// A lost Slicer (its peer gone, a client link down) is a hold: the pending target is
+    /// dropped, a running motion stopped, and STATUS sent when Slicer is back.
+    pub hold_on_slicer_loss: bool,
 }
 
 impl SafetyConfig {
@@ -197,6 +200,7 @@ impl Default for SafetyConfig {
             verification_fre_max_mm: band.fre_max_mm,
             verification_tre_max_mm: band.tre_max_mm,
             accept_calibration_from_slicer: false,
+            hold_on_slicer_loss: true,
         }
     }
 }
@@ -420,6 +424,7 @@ mod tests {
                 "{name}"
             );
             assert!(!cfg.safety.accept_calibration_from_slicer, "{name}");
+            assert!(cfg.safety.hold_on_slicer_loss, "{name}");
         }
         let lab = shipped("live-lab.toml");
         assert!(

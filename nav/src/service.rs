@@ -16,7 +16,9 @@
 //! pose seen before, and says so in the log), (2) the
 //! calibration chain is complete and its `Mi_T_M` rests on a passed tracker-calibration
 //! [`navtwin_core::Verification`] (mock-up FRE/TRE within the band, thesis §6.5), (3) the KR6 model reaches
-//! the pose from the current joints, and (4) the robot and Slicer links answered this step.
+//! the pose from the current joints, and (4) the robot and Slicer links answered this step
+//! (a Slicer that was connected and is gone is a lost link: with `safety.hold_on_slicer_loss`
+//! the pending target is dropped, a running motion stopped, and STATUS sent when it is back).
 //! Otherwise the target is refused and Slicer gets a STATUS saying why. A target arriving
 //! while the robot moves waits, the newest replacing older ones, and goes when the robot is
 //! idle.
@@ -197,6 +199,8 @@ pub struct NavigationService {
     stop_tried: bool,
     /// `Mi_T_M` was replaced by Slicer after the verification: no motion.
     reference_replaced: bool,
+    /// The Slicer link is down (logged once when it is no hold).
+    slicer_lost: bool,
 }
 
 /// A stop owed to the robot since a hold began during a motion.
@@ -250,6 +254,7 @@ impl NavigationService {
             stop_owed: None,
             stop_tried: false,
             reference_replaced: false,
+            slicer_lost: false,
         }
     }
 
@@ -436,9 +441,17 @@ impl NavigationService {
         if let Some(p) = k_t_mi {
             self.reference = Some((p, frame.timestamp_s));
         }
-        if let Err(e) = self.receive(report) {
-            self.enter_hold(Hold::SlicerLinkLost(e.to_string()), report);
-            return;
+        match self.receive(report) {
+            Ok(()) => self.slicer_lost = false,
+            Err(e) if self.settings.safety.hold_on_slicer_loss => {
+                self.enter_hold(Hold::SlicerLinkLost(e.to_string()), report);
+                return;
+            }
+            Err(e) => {
+                if !std::mem::replace(&mut self.slicer_lost, true) {
+                    tracing::warn!(error = %e, "Slicer link lost (no hold: safety.hold_on_slicer_loss = false)");
+                }
+            }
         }
         // The owed stop first: through a lost link it is this step's reconnection attempt.
         if let Err(e) = self.deliver_stop(report) {
@@ -895,5 +908,90 @@ mod tests {
         assert!(r.command.is_none(), "{r:?}");
         let why = r.refused.unwrap_or_default();
         assert!(why.contains("replaced by a RefCalib"), "{why}");
+    }
+
+    /// A robot that moves from a command until stopped; counts both.
+    #[derive(Clone, Default)]
+    struct Arm(std::sync::Arc<std::sync::Mutex<(usize, usize, bool)>>);
+
+    impl Arm {
+        /// (commands, stops, moving).
+        fn get(&self) -> (usize, usize, bool) {
+            *self.0.lock().unwrap()
+        }
+    }
+
+    impl Robot for Arm {
+        fn command(&mut self, _: &MotionCommand) -> Result<(), DeviceError> {
+            let mut g = self.0.lock().unwrap();
+            g.0 += 1;
+            g.2 = true;
+            Ok(())
+        }
+        fn state(&mut self) -> Result<RobotState, DeviceError> {
+            Ok(RobotState {
+                joints: [0.0; 6],
+                r_t_f: Pose::identity(),
+                moving: self.0.lock().unwrap().2,
+                time_s: 0.0,
+            })
+        }
+        fn wait_idle(&mut self, _: f64) -> Result<RobotState, DeviceError> {
+            self.state()
+        }
+        fn stop(&mut self) -> Result<(), DeviceError> {
+            let mut g = self.0.lock().unwrap();
+            g.1 += 1;
+            g.2 = false;
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn a_lost_slicer_drops_the_target_stops_the_motion_and_is_announced_when_back() {
+        let frames: Vec<(u64, f64, bool)> = (0..6).map(|i| (i, i as f64 * 0.01, true)).collect();
+        let lost = || Err(DeviceError::Disconnected("Slicer lost".into()));
+        for hold_on_slicer_loss in [true, false] {
+            let slicer = ScriptedSlicer::default();
+            slicer.then(Ok(vec![transform(names::TARGET, Pose::identity())]));
+            slicer.then(lost());
+            slicer.then(lost());
+            let arm = Arm::default();
+            let mut s = service_with(
+                &frames,
+                Some(slicer.clone()),
+                SafetyConfig {
+                    hold_on_slicer_loss,
+                    ..SafetyConfig::default()
+                },
+            );
+            s.robot = Box::new(arm.clone());
+            assert!(s.step().command.is_some());
+            assert_eq!(arm.get(), (1, 0, true));
+            // Slicer gone mid-motion: the motion is stopped.
+            let r = s.step();
+            // A target set while Slicer is gone is dropped.
+            s.set_target(Pose::identity());
+            let r2 = s.step();
+            let back = s.step();
+            let again = s.step();
+            if hold_on_slicer_loss {
+                assert!(matches!(r.hold, Some(Hold::SlicerLinkLost(_))), "{r:?}");
+                assert!(r.stopped, "{r:?}");
+                assert!(r2.refused.is_some() && r2.command.is_none(), "{r2:?}");
+                assert_eq!(arm.get(), (1, 1, false));
+                assert!(back.hold.is_none(), "{back:?}");
+                assert!(
+                    back.statuses
+                        .iter()
+                        .any(|(c, m)| *c == status_code::OK && m.contains("was: Slicer link lost")),
+                    "{back:?}"
+                );
+                assert!(again.command.is_none(), "the dropped target never goes");
+            } else {
+                assert!(r.hold.is_none() && !r.stopped, "{r:?}");
+                assert_eq!(arm.get().1, 0, "no stop");
+            }
+        }
     }
 }

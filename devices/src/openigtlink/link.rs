@@ -91,8 +91,32 @@ impl ClientSide {
     }
 }
 
+/// The server side of a link: whether a Slicer was ever connected (its loss is then an
+/// error of [`SlicerLink::poll`]).
+struct ServerSide {
+    server: IgtlServer,
+    had_peer: bool,
+}
+
+impl ServerSide {
+    /// Everything received; `Err` while no peer is connected after one was and nothing is
+    /// left to deliver (what a peer sent before it left is delivered first).
+    fn poll(&mut self) -> Result<Vec<Message>, DeviceError> {
+        let received: Vec<Message> = self.server.drain().into_iter().map(|(_, m)| m).collect();
+        if self.server.peer_count() > 0 {
+            self.had_peer = true;
+        } else if self.had_peer && received.is_empty() {
+            return Err(DeviceError::Disconnected(format!(
+                "Slicer lost: no OpenIGTLink peer connected to {}",
+                self.server.local_addr()
+            )));
+        }
+        Ok(received)
+    }
+}
+
 enum Side {
-    Server(IgtlServer),
+    Server(ServerSide),
     Client(ClientSide),
 }
 
@@ -111,7 +135,10 @@ impl IgtlSlicerLink {
     /// Serves on `addr`, accepting only the peers `limits` allow.
     pub fn serve_with(addr: SocketAddr, limits: ServerLimits) -> Result<Self, IgtlError> {
         Ok(Self {
-            side: Side::Server(IgtlServer::bind_with(addr, limits)?),
+            side: Side::Server(ServerSide {
+                server: IgtlServer::bind_with(addr, limits)?,
+                had_peer: false,
+            }),
             header_version: 1,
         })
     }
@@ -119,7 +146,7 @@ impl IgtlSlicerLink {
     /// Connections the server refused (see [`IgtlServer::refused_count`]); 0 for a client.
     pub fn refused_count(&self) -> u64 {
         match &self.side {
-            Side::Server(s) => s.refused_count(),
+            Side::Server(s) => s.server.refused_count(),
             Side::Client(_) => 0,
         }
     }
@@ -152,7 +179,7 @@ impl IgtlSlicerLink {
     /// [`SlicerLink::poll`] that delivers it.
     pub fn set_tap(&mut self, tap: Tap) {
         match &mut self.side {
-            Side::Server(s) => s.set_tap(tap),
+            Side::Server(s) => s.server.set_tap(tap),
             Side::Client(c) => {
                 if let Some(client) = &c.client {
                     client.set_tap(tap.clone());
@@ -165,7 +192,7 @@ impl IgtlSlicerLink {
     /// The listening address of a server link.
     pub fn local_addr(&self) -> Option<SocketAddr> {
         match &self.side {
-            Side::Server(s) => Some(s.local_addr()),
+            Side::Server(s) => Some(s.server.local_addr()),
             Side::Client(_) => None,
         }
     }
@@ -173,7 +200,7 @@ impl IgtlSlicerLink {
     /// Connected peers (a client link counts its server).
     pub fn peer_count(&self) -> usize {
         match &self.side {
-            Side::Server(s) => s.peer_count(),
+            Side::Server(s) => s.server.peer_count(),
             Side::Client(c) => usize::from(c.client.as_ref().is_some_and(IgtlClient::is_connected)),
         }
     }
@@ -185,7 +212,7 @@ impl IgtlSlicerLink {
             m.metadata = Some(Vec::new());
         }
         match &mut self.side {
-            Side::Server(s) => s.send(&m).map(|_| ()).map_err(Into::into),
+            Side::Server(s) => s.server.send(&m).map(|_| ()).map_err(Into::into),
             Side::Client(c) => c.current()?.send(&m).map_err(Into::into),
         }
     }
@@ -283,6 +310,9 @@ pub fn slicer_message(m: Message) -> Option<SlicerMessage> {
     }
 }
 
+/// [`SlicerLink::poll`] of a server link fails (`DeviceError::Disconnected`) while no peer
+/// is connected after one was: a lost Slicer, which the service holds on; it succeeds again
+/// once a peer is back. A client link fails while it cannot reach its server.
 impl SlicerLink for IgtlSlicerLink {
     fn send_transform(&mut self, name: &str, pose: &Pose) -> Result<(), DeviceError> {
         self.send(name, Content::Transform(Transform::from_pose(pose)))
@@ -318,9 +348,41 @@ impl SlicerLink for IgtlSlicerLink {
 
     fn poll(&mut self) -> Result<Vec<SlicerMessage>, DeviceError> {
         let received: Vec<Message> = match &mut self.side {
-            Side::Server(s) => s.drain().into_iter().map(|(_, m)| m).collect(),
+            Side::Server(s) => s.poll()?,
             Side::Client(c) => c.poll()?,
         };
         Ok(received.into_iter().filter_map(slicer_message).collect())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::net::Ipv4Addr;
+
+    fn until(what: &str, mut f: impl FnMut() -> bool) {
+        let end = Instant::now() + Duration::from_secs(5);
+        while !f() {
+            assert!(Instant::now() < end, "{what}");
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+
+    #[test]
+    fn a_server_link_reports_its_slicer_lost_until_a_peer_is_back() {
+        let mut link = IgtlSlicerLink::serve((Ipv4Addr::LOCALHOST, 0).into()).unwrap();
+        let addr = link.local_addr().unwrap();
+        // No Slicer yet: nothing lost.
+        assert_eq!(link.poll(), Ok(vec![]));
+        let slicer = IgtlClient::connect(addr, Duration::from_secs(2)).unwrap();
+        until("Slicer connects", || link.peer_count() == 1);
+        assert_eq!(link.poll(), Ok(vec![]));
+        drop(slicer);
+        until("the lost Slicer is noticed", || link.peer_count() == 0);
+        assert!(matches!(link.poll(), Err(DeviceError::Disconnected(_))));
+        assert!(link.poll().is_err(), "lost until a peer is back");
+        let _back = IgtlClient::connect(addr, Duration::from_secs(2)).unwrap();
+        until("Slicer reconnects", || link.peer_count() == 1);
+        assert_eq!(link.poll(), Ok(vec![]));
     }
 }
