@@ -30,4 +30,4 @@ pub use runner::{
 };
 pub use schema::Scenario;
 pub use studies::Size;
-pub use thesis::Figure;
+pub use thesis::{Basis, Figure};

@@ -3,7 +3,8 @@
 //! * `run.json` — scenario, seed, trial count, size and shard (none for a whole run);
 //! * `trials.csv` — one row a trial in trial order: `trial,seed,<metric>…`;
 //! * `trials_summary.csv` — per metric: n, mean, sd, min, p5, p50, p95, max;
-//! * `summary.json` — the thesis figures present in the run (twin = mean over trials);
+//! * `summary.json` — the thesis figures present in the run (twin = mean over trials), each
+//!   with its band and its `"basis"` (see [`crate::thesis::Basis`]);
 //! * `report.md` — the same in prose and tables, with the notes of the studies;
 //! * `hist_<metric>.svg` — the distribution of each metric, for more than one trial;
 //! * `trial0/` — trial 0's detail tables (CSV) and plots (SVG).
@@ -228,21 +229,24 @@ fn figures_json(figures: &[Figure]) -> Result<String> {
         .map_err(|e| ScenarioError::invalid("summary.json", e.to_string()))
 }
 
-/// The figure table as fixed-width text (what `navtwin run` prints).
+/// The figure table as fixed-width text (what `navtwin run` prints): per figure its
+/// thesis band, the twin's value, whether it is inside, and its basis (`fitted: PARAMETER`,
+/// `tied to FIGURE`, `predicted`, `twin band`; see [`crate::thesis::Basis`]).
 pub fn figure_table(figures: &[Figure]) -> String {
     let mut s = format!(
-        "{:<27} {:>21} {:>11}  {:<6}\n",
-        "figure", "thesis [lo, hi]", "twin", "within"
+        "{:<27} {:>21} {:>11}  {:<6}  {}\n",
+        "figure", "thesis [lo, hi]", "twin", "within", "basis"
     );
     for f in figures {
         let _ = writeln!(
             s,
-            "{:<27} [{:>8.5}, {:>8.5}] {:>11.5}  {:<6}{}",
+            "{:<27} [{:>8.5}, {:>8.5}] {:>11.5}  {:<6}  {}{}",
             f.key,
             f.thesis[0],
             f.thesis[1],
             f.twin,
             if f.within { "yes" } else { "NO" },
+            f.basis,
             if f.note.is_some() { "  (see note)" } else { "" }
         );
     }
@@ -299,17 +303,24 @@ fn report(
         meta.scenario, meta.seed, meta.trials, meta.size
     );
     if !figures.is_empty() {
-        s.push_str("## Thesis figures\n\n| key | figure | thesis | twin | within |\n|---|---|---|---|---|\n");
+        s.push_str(
+            "## Thesis figures\n\nBasis: `fitted` — a parameter of `params.toml` was identified \
+             from the figure (named); `tied` — it follows from a fitted figure; `predicted` — no \
+             parameter came from it; `twin band` — the thesis gives no range, the band is the \
+             twin's own. Only a predicted figure inside its band tests the model.\n\n\
+             | key | figure | thesis | twin | within | basis |\n|---|---|---|---|---|---|\n",
+        );
         for f in figures {
             let _ = writeln!(
                 s,
-                "| `{}` | {} | {:.5}–{:.5} | {:.5} | {} |",
+                "| `{}` | {} | {:.5}–{:.5} | {:.5} | {} | {} |",
                 f.key,
                 f.label,
                 f.thesis[0],
                 f.thesis[1],
                 f.twin,
-                if f.within { "yes" } else { "**no**" }
+                if f.within { "yes" } else { "**no**" },
+                f.basis
             );
         }
         for f in figures.iter().filter(|f| f.note.is_some()) {
@@ -371,4 +382,79 @@ pub fn read_notes(dir: &Path) -> Result<Vec<String>> {
         return Ok(vec![]);
     }
     Ok(read(&path)?.lines().map(str::to_owned).collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A one-trial run whose metrics are all twelve thesis figures.
+    fn all_figures() -> Trials {
+        Trials {
+            names: FIGURES.iter().map(|f| f.key.to_owned()).collect(),
+            records: vec![TrialRecord {
+                index: 0,
+                seed: 1,
+                values: FIGURES.iter().map(|f| f.band[0]).collect(),
+            }],
+        }
+    }
+
+    #[test]
+    fn summary_json_and_the_report_carry_each_figures_basis() {
+        let dir = tempfile::tempdir().unwrap();
+        let meta = RunMeta {
+            scenario: "basis".into(),
+            seed: 1,
+            trials: 1,
+            size: "ci".into(),
+            shard: None,
+        };
+        finalize(dir.path(), &meta, &all_figures()).unwrap();
+        let summary: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(dir.path().join("summary.json")).unwrap(),
+        )
+        .unwrap();
+        let figures = summary["figures"].as_array().unwrap();
+        assert_eq!(figures.len(), FIGURES.len());
+        for (json, f) in figures.iter().zip(&FIGURES) {
+            assert_eq!(json["key"], f.key);
+            assert_eq!(json["basis"]["kind"], f.basis.kind(), "{json}");
+            if f.basis.kind() == "fitted" {
+                assert!(!json["basis"]["parameters"].as_array().unwrap().is_empty());
+            }
+        }
+        let robot = figures.iter().find(|j| j["key"] == "robot_fre_mm").unwrap();
+        assert_eq!(
+            robot["basis"]["parameters"],
+            serde_json::json!(["lenses.residual.rms_px", "lenses.residual.correlation_px"])
+        );
+        let report = std::fs::read_to_string(dir.path().join("report.md")).unwrap();
+        assert!(report.contains("| within | basis |"));
+        for f in &FIGURES {
+            let row = report
+                .lines()
+                .find(|l| l.starts_with(&format!("| `{}` |", f.key)))
+                .unwrap_or_else(|| panic!("no row for {}", f.key));
+            assert!(row.ends_with(&format!("| {} |", f.basis)), "{row}");
+        }
+    }
+
+    #[test]
+    fn the_console_table_has_a_basis_column() {
+        let table = figure_table(&all_figures().figures());
+        let mut lines = table.lines();
+        assert!(lines.next().unwrap().ends_with("basis"));
+        let rows: Vec<&str> = lines.collect();
+        assert_eq!(rows.len(), FIGURES.len());
+        for (row, f) in rows.iter().zip(&FIGURES) {
+            assert!(row.starts_with(f.key), "{row}");
+            assert!(row.contains(&format!("  {}", f.basis)), "{row}");
+        }
+        let row = |key: &str| *rows.iter().find(|r| r.starts_with(key)).unwrap();
+        assert!(row("spin_rms_robot_mm").ends_with("fitted: tracker.sensor.centroid_noise_px"));
+        assert!(row("fixed_tre18_mm").ends_with("tied to fixed_fre36_mm"));
+        assert!(row("pivot_rms_mm").ends_with("predicted"));
+        assert!(row("navigation_tip_error_mm").ends_with("twin band"));
+    }
 }
