@@ -39,8 +39,10 @@ enum Verb {
     Live(verbs::live::Args),
     /// Drives the navigation service from a recording of `navtwin live --record`.
     Replay(verbs::replay::Args),
-    /// Emulates a lab device server (Motive, KukaVarProxy) over the simulated lab.
+    /// Emulates the lab's device servers (Motive, KukaVarProxy, or the whole lab at once).
     Emulate(verbs::emulate::Args),
+    /// One of the lab's calibrations (pointer, mock-up, robot) on a configuration's devices.
+    Calibrate(verbs::calibrate::Args),
     /// Runs a scenario (default: every thesis experiment) and prints twin vs thesis.
     Run(verbs::run::Args),
     /// Joins the shard outputs of one Monte Carlo run.
@@ -72,6 +74,7 @@ fn main() -> ExitCode {
         Verb::Live(a) => verbs::live::run(a),
         Verb::Replay(a) => verbs::replay::run(a),
         Verb::Emulate(a) => verbs::emulate::run(a),
+        Verb::Calibrate(a) => verbs::calibrate::run(a),
         Verb::Run(a) => verbs::run::run(a),
         Verb::Merge(a) => verbs::merge::run(a),
     };

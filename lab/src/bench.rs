@@ -24,6 +24,7 @@ use navtwin_core::{
 };
 use navtwin_sim::controller::SimRobot;
 use navtwin_sim::rigid_body::RigidBodyDef;
+use serde::{Deserialize, Serialize};
 use std::io::BufRead;
 use std::sync::{Mutex, MutexGuard};
 use std::time::{Duration, Instant};
@@ -35,23 +36,29 @@ pub const MOTION_TIMEOUT_S: f64 = 120.0;
 /// moved, dropping queued frames (s).
 const DRAIN_TIMEOUT: Duration = Duration::from_secs(10);
 
-/// What the operator does in a step: the simulated world of it (the sim acts it; a stand-in
-/// operator in front of an emulator acts it the same way).
-#[derive(Debug, Clone)]
+/// What the operator does in a step: the simulated world of it (the sim acts it; the
+/// stand-in operator of an emulated lab, [`crate::stand_in`], acts it the same way).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum Act {
     /// A tool held in the hand, moving as the simulated hand moves it.
     Hand(ToolScene),
-    /// Spheres mounted on the robot's flange (centres in F), nothing in the hand.
+    /// A tool set down to stand in view (the mobile mock-up with its marker Mi).
+    Stand(ToolScene),
+    /// Spheres mounted on the robot's flange (centres in F), every other marker taken out of
+    /// the volume (the one-marker rule of §7): nothing in the hand, nothing standing.
     OnFlange {
         /// Sphere centres in the flange frame F (mm).
         spheres_f: Vec<Point3<f64>>,
         /// Sphere radius (mm).
         radius_mm: f64,
     },
+    /// The hand-held tool put down out of view and the flange cleared of markers.
+    Clear,
 }
 
 /// One hand-held step of a procedure: what the operator is told and what is done.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Step {
     /// The instruction shown to the operator.
     pub instruction: String,
@@ -65,6 +72,14 @@ impl Step {
         Self {
             instruction: instruction.into(),
             act: Act::Hand(scene),
+        }
+    }
+
+    /// A step that sets a tool down to stand in view.
+    pub fn stand(instruction: impl Into<String>, scene: ToolScene) -> Self {
+        Self {
+            instruction: instruction.into(),
+            act: Act::Stand(scene),
         }
     }
 }
@@ -116,6 +131,9 @@ pub fn operator_of(mode: &OperatorConfig) -> Box<dyn Operator> {
     match mode {
         OperatorConfig::Prompt => Box::new(Prompt),
         OperatorConfig::Timed { dwell_s } => Box::new(Timed { dwell_s: *dwell_s }),
+        OperatorConfig::Scripted { stand_in } => {
+            Box::new(crate::stand_in::ScriptedOperator::new(*stand_in))
+        }
     }
 }
 
@@ -346,10 +364,10 @@ impl Optics<'_> {
 
 fn hand_scene(step: &Step) -> Result<ToolScene> {
     match &step.act {
-        Act::Hand(scene) => Ok(scene.clone()),
-        Act::OnFlange { .. } => Err(LabError::procedure(
+        Act::Hand(scene) | Act::Stand(scene) => Ok(scene.clone()),
+        Act::OnFlange { .. } | Act::Clear => Err(LabError::procedure(
             step.instruction.clone(),
-            "a flange-mounted step has no hand scene",
+            "a step without a tool in view has no scene to measure",
         )),
     }
 }

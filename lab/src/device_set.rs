@@ -151,6 +151,12 @@ pub enum OperatorConfig {
         /// Seconds per step.
         dwell_s: f64,
     },
+    /// The stand-in operator of an emulated lab (`navtwin emulate lab`), reached at
+    /// `stand_in` ([`crate::stand_in`]): it acts each step in front of the emulated cameras.
+    Scripted {
+        /// The stand-in's address (`navtwin emulate lab --operator`, default 127.0.0.1:7001).
+        stand_in: std::net::SocketAddr,
+    },
 }
 
 /// The device set of a run.

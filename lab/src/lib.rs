@@ -43,6 +43,9 @@ pub mod procedures;
 pub mod robot_cell;
 pub mod scenes;
 pub mod seeds;
+pub mod stage;
+pub mod stand_in;
+pub mod startup;
 pub mod world;
 
 pub use error::{LabError, Result};

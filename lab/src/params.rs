@@ -178,6 +178,20 @@ impl ErrorParams {
         Ok(params)
     }
 
+    /// The shipped parameter file (`scenarios/params.toml`, built in): the hand, pointer,
+    /// mock-up and apparatus a procedure assumes when a configuration names no `[sim]`
+    /// (the real lab, where they only describe the steps the operator is asked to do).
+    pub fn builtin() -> Result<Self> {
+        const SHIPPED: &str = include_str!("../../scenarios/params.toml");
+        let path = Path::new("scenarios/params.toml (built in)");
+        let table = SHIPPED
+            .parse::<toml::Table>()
+            .map_err(|e| LabError::parse(path, e.to_string()))?;
+        let params: ErrorParams = from_table(table, path)?;
+        params.validate()?;
+        Ok(params)
+    }
+
     /// Refuses negative spreads, non-finite values and empty sampling.
     pub fn validate(&self) -> Result<()> {
         self.tracker

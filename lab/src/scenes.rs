@@ -12,10 +12,11 @@ use nalgebra::{Point3, Rotation3, Unit, Vector3};
 use navtwin_core::Pose;
 use navtwin_sim::scene::{Sphere, SphereScene};
 use rand::RngExt;
+use serde::{Deserialize, Serialize};
 use std::f64::consts::TAU;
 
 /// Band-limited tremor: x(t) = Σ aₖ·sin(2π fₖ t + φₖ) per axis.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Tremor {
     /// (frequency Hz, amplitude per axis mm, phase per axis rad).
     components: Vec<(f64, Vector3<f64>, Vector3<f64>)>,
@@ -59,7 +60,8 @@ impl Tremor {
 }
 
 /// How the tool moves.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum Motion {
     /// Held still by hand with the tip in a mark: `W_T_U` with tremor about the tip.
     Held {
@@ -100,7 +102,7 @@ pub enum Motion {
 }
 
 /// A tracked tool (its marker spheres in I and `U_T_I`) plus static spheres.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ToolScene {
     /// Marker sphere centres in I.
     pub spheres_i: Vec<Point3<f64>>,
@@ -161,19 +163,64 @@ impl ToolScene {
             }
             Motion::Keyframes { poses } => {
                 let i = poses.partition_point(|(t0, _)| *t0 <= t_s);
-                poses[i.saturating_sub(1)].1
+                poses
+                    .get(i.saturating_sub(1))
+                    .map_or_else(Pose::identity, |p| p.1)
             }
         }
     }
-}
 
-impl SphereScene for ToolScene {
-    fn spheres_at(&self, t_s: f64, out: &mut Vec<Sphere>) {
+    /// True when the scene can be shown: finite poses and sizes, a positive period, at
+    /// least one keyframe (a scene from the wire is checked before it is acted).
+    pub fn is_valid(&self) -> bool {
+        let finite_pose = |p: &Pose| p.to_matrix4().iter().all(|v| v.is_finite());
+        let motion = match &self.motion {
+            Motion::Held { w_t_u, .. } => finite_pose(w_t_u),
+            Motion::Pivot {
+                w_t_u,
+                cone_rad,
+                period_s,
+                ..
+            } => finite_pose(w_t_u) && cone_rad.is_finite() && *period_s > 0.0,
+            Motion::HandSpin {
+                w_t_u,
+                period_s,
+                wobble_rad,
+                ..
+            } => finite_pose(w_t_u) && wobble_rad.is_finite() && *period_s > 0.0,
+            Motion::Keyframes { poses } => {
+                !poses.is_empty() && poses.iter().all(|(t, p)| t.is_finite() && finite_pose(p))
+            }
+        };
+        motion
+            && finite_pose(&self.u_t_i)
+            && self.radius_mm.is_finite()
+            && self.radius_mm > 0.0
+            && self.spheres_i.iter().all(|p| p.iter().all(|v| v.is_finite()))
+            && self
+                .fixed
+                .iter()
+                .all(|s| s.center.iter().all(|v| v.is_finite()) && s.radius_mm.is_finite())
+    }
+
+    /// The tool's own spheres at time `t_s` (without the static ones).
+    pub fn tool_spheres_at(&self, t_s: f64, out: &mut Vec<Sphere>) {
         let w_t_i = self.w_t_i(t_s);
         out.extend(self.spheres_i.iter().map(|p| Sphere {
             center: w_t_i.transform_point(p),
             radius_mm: self.radius_mm,
         }));
+    }
+
+    /// The tool's tip (the origin of U) in W at time `t_s`.
+    pub fn tip_w(&self, t_s: f64) -> Point3<f64> {
+        Point3::from((self.w_t_i(t_s) * self.u_t_i.inverse()).translation())
+    }
+}
+
+impl SphereScene for ToolScene {
+    fn spheres_at(&self, t_s: f64, out: &mut Vec<Sphere>) {
+        self.tool_spheres_at(t_s, out);
         out.extend_from_slice(&self.fixed);
     }
 }

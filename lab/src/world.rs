@@ -24,26 +24,24 @@ use crate::calibrated_tracker::{CalibratedTracker, CalibrationState};
 use crate::error::{LabError, Result};
 use crate::params::ErrorParams;
 use crate::placement::{Mount, w_t_m};
-use crate::procedures::fiducials::{MockupStation, TouchSettings, touch_fiducials};
-use crate::procedures::pointer::{calibrate_pointer, define_pointer};
-use crate::procedures::robot_grid::RobotGrid;
-use crate::procedures::robot_grid::register_k_r;
-use crate::robot_cell::{CUBOID_CENTRE_R, RobotCell};
+use crate::procedures::fiducials::{MockupStation, TouchSettings};
+use crate::procedures::pointer::define_pointer;
+use crate::robot_cell::RobotCell;
 use crate::scenes::ToolScene;
 use crate::seeds::stage_seed;
+use crate::startup;
 use nalgebra::Point3;
-use navtwin_core::seeded::SeededRng;
 use navtwin_core::{
-    CalibrationSet, DeviceError, Joints, MotionCommand, Pose, Robot, RobotState, THESIS_HALVES,
-    Tracker, TrackerFrame, Verification, VerificationThresholds, register,
+    CalibrationSet, DeviceError, Joints, MotionCommand, Pose, Robot, RobotState, Tracker,
+    TrackerFrame, VerificationThresholds,
 };
 use navtwin_devices::natnet::RigidBodyDescription;
 use navtwin_sim::controller::SimRobot;
 use navtwin_sim::mockup::{Mockup, MockupVariant};
 use navtwin_sim::rigid_body::RigidBodyDef;
+use navtwin_sim::scene::SphereScene;
 use navtwin_sim::tools::Pointer;
 use navtwin_sim::tracker::SimTracker;
-use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex, MutexGuard};
@@ -191,72 +189,32 @@ impl SimLab {
             .collect()
     }
 
-    /// The start-up calibration (module docs), from measurements only.
+    /// The start-up calibration (module docs), from measurements only: the three
+    /// procedures of [`crate::startup`] on the simulated lab.
     pub fn calibrate(&self) -> Result<StartupReport> {
-        let seed = self.cfg.seed;
-        let frames = self.cfg.frames_per_point;
         let optics = Optics::Sim(&self.tracker);
-        // I_T_U: pivot by hand (the pivot needs more frames than a point).
-        let cal = calibrate_pointer(
-            optics,
-            &self.params.hand,
-            &self.pointer,
-            (10 * frames).max(100),
-            seed,
-        )?;
-        let i_t_u = Pose::from_translation(cal.tip_in_marker);
-        // Mi_T_M: touch the fiducials, tip averaged in Mi; the same touches verify.
-        let n = self.cfg.fiducials.min(self.station.mockup.nominal.len());
-        let touches = touch_fiducials(
+        let cal = startup::pointer(optics, &self.params, &self.pointer, &self.cfg)?;
+        let mockup = startup::mockup(
             optics,
             &self.params,
             &self.station,
             &self.pointer,
             &cal,
             &self.touch,
-            n,
-            frames,
-            seed,
-            0,
-        )?;
-        let design = &self.station.mockup.nominal[..n];
-        let mockup_reg = register(&touches.measured, design)?;
-        let verification = Verification::measure(
-            &touches.measured,
-            design,
-            THESIS_HALVES,
             VerificationThresholds::default(),
-            &mut SeededRng::seed_from_u64(stage_seed(seed, "verification")),
-            now_unix_s(),
+            &self.cfg,
         )?;
-        // R_T_K: the apparatus grid, flange down, in the registration cuboid.
-        let (g, edge) = (self.cfg.robot_grid, self.cfg.robot_grid_mm);
-        let grid = RobotGrid {
-            counts: [g; 3],
-            cuboid_mm: [edge; 3],
-            subvolumes: [1; 3],
-            angle_offset_rad: 0.0,
-            centre_r: Point3::from(CUBOID_CENTRE_R),
-        };
-        let run = grid.drive(
-            optics,
-            &self.params.robot,
-            self.cfg.apparatus_length_mm,
-            frames,
-            seed,
-        )?;
-        let intended: Vec<Point3<f64>> = run.visits.iter().map(|v| v.intended_r).collect();
-        let robot_reg = register_k_r(&run.measured_k, &intended)?;
+        let robot = startup::robot(optics, &self.params, &self.cfg)?;
         Ok(StartupReport {
             calibration: CalibrationSet {
-                r_t_k: Some(robot_reg.fixed_t_moving.inverse()),
-                mi_t_m: Some(mockup_reg.fixed_t_moving),
-                i_t_u: Some(i_t_u),
-                verification: Some(verification),
+                r_t_k: Some(robot.r_t_k),
+                mi_t_m: Some(mockup.mi_t_m),
+                i_t_u: Some(startup::i_t_u(&cal)),
+                verification: Some(mockup.verification),
             },
             pivot_mean_mm: cal.pivot_mean_mm,
-            mockup_fre_mm: mockup_reg.fre_rms,
-            robot_fre_mm: robot_reg.fre_rms,
+            mockup_fre_mm: mockup.fre_mm,
+            robot_fre_mm: robot.fre_mm,
         })
     }
 
@@ -270,6 +228,12 @@ impl SimLab {
             self.cfg.seed,
             "session/touch",
         );
+        self.tracker_over(scene)
+    }
+
+    /// A session tracker over any scene (the session's seed), both bodies defined as
+    /// Motive's user defined them: the emulated lab's tracker films its stage with it.
+    pub fn tracker_over<S: SphereScene>(&self, scene: S) -> Result<SimTracker<S>> {
         let mut t = self
             .tracker
             .tracker(scene, stage_seed(self.cfg.seed, "session"))?;
@@ -277,6 +241,11 @@ impl SimLab {
             t.define_rigid_body(b)?;
         }
         Ok(t)
+    }
+
+    /// The configuration the world was built from.
+    pub fn config(&self) -> &SimLabConfig {
+        &self.cfg
     }
 
     /// The session's robot at its home pose (its clock at 0): the controller plans with
@@ -381,6 +350,21 @@ impl WallClockRobot {
         Self {
             robot,
             start: Instant::now(),
+        }
+    }
+
+    /// The instant the robot's clock reads 0.
+    pub fn started(&self) -> Instant {
+        self.start
+    }
+
+    /// The robot as the cameras see it ([`crate::stage::FlangeView`]), standing at `w_t_r`.
+    pub fn flange_view(&self, w_t_r: Pose) -> crate::stage::FlangeView {
+        crate::stage::FlangeView {
+            physical: std::sync::Arc::new(self.robot.physical().clone()),
+            trajectory: self.robot.trajectory(),
+            start: self.start,
+            w_t_r,
         }
     }
     fn tick(&mut self) {

@@ -8,11 +8,13 @@
 //! device set plus calibration files, safety limits and the simulated world); the
 //! start-up calibration of a simulated world is navtwin-lab's procedures;
 //! [`recording`] and [`replay`] record a session's wire bytes and drive the service from
-//! them; [`emulate`] starts the protocol emulators on the simulated world. See
-//! `docs/live.md`.
+//! them; [`emulate`] starts the protocol emulators on the simulated world, one at a time or
+//! the whole lab at once; [`calibrate`] runs one of the lab's calibrations on the devices
+//! of a configuration and writes its file. See `docs/live.md`.
 
 #![warn(missing_docs)]
 
+pub mod calibrate;
 pub mod config;
 pub mod emulate;
 pub mod error;

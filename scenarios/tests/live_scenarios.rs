@@ -15,23 +15,20 @@ use nalgebra::Point3;
 use navtwin_core::Pose;
 use navtwin_devices::kukavarproxy::{EmulatorConfig as KvpConfig, KukaVarProxyEmulator};
 use navtwin_devices::natnet::{EmulatorConfig, MotiveEmulator, RigidBodyDescription};
-use navtwin_lab::bench::{Act, LiveDevices, Operator, Optics, Step};
+use navtwin_lab::bench::{Act, LiveDevices, Optics};
 use navtwin_lab::calibrated_tracker::CalibratedTracker;
 use navtwin_lab::procedures::pointer::define_pointer;
 use navtwin_lab::robot_cell::{APPARATUS_SPHERE_RADIUS_MM, RobotCell};
-use navtwin_lab::scenes::ToolScene;
+use navtwin_lab::stage::{FlangeView, Stage, StandIn};
 use navtwin_lab::seeds::trial_seed;
 use navtwin_lab::world::WallClockRobot;
 use navtwin_scenarios::outcome::Outcome;
 use navtwin_scenarios::runner::run_trial_live;
 use navtwin_scenarios::{RunOptions, Scenario, Size, run_scenario, run_trial};
-use navtwin_sim::controller::TrajectoryHandle;
-use navtwin_sim::kr6::Kr6;
-use navtwin_sim::scene::{Sphere, SphereScene};
 use navtwin_sim::tools::Pointer;
 use std::net::{Ipv4Addr, SocketAddrV4};
 use std::path::{Path, PathBuf};
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 use std::time::Instant;
 
 mod common;
@@ -41,97 +38,19 @@ fn scenarios_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).to_path_buf()
 }
 
-/// The emulated robot as the cameras see it: its planned trajectory on the wall clock the
-/// KukaVarProxy emulator's robot follows, with the repeatability offset of each set-point.
-struct Flange {
-    kr6: Kr6,
-    trajectory: TrajectoryHandle,
-    start: Instant,
-    w_t_r: Pose,
-}
-
-impl Flange {
-    fn w_t_f(&self) -> Pose {
-        let s = self.trajectory.at(self.start.elapsed().as_secs_f64());
-        self.w_t_r * Pose::from_translation(s.offset_mm) * self.kr6.fk(&s.joints)
-    }
-}
-
-#[derive(Default)]
-struct WorldState {
-    /// The tool in the hand and the tracker time its motion started at.
-    hand: Option<(ToolScene, Option<f64>)>,
-    /// Spheres on the flange (F) and their radius.
-    mounted: Vec<Point3<f64>>,
-    radius_mm: f64,
-    flange: Option<Flange>,
-}
-
-/// What the emulated cameras look at; the stand-in operator changes it.
-#[derive(Clone, Default)]
-struct World(Arc<Mutex<WorldState>>);
-
-impl SphereScene for World {
-    fn spheres_at(&self, t_s: f64, out: &mut Vec<Sphere>) {
-        let mut w = self.0.lock().unwrap();
-        let WorldState {
-            hand,
-            mounted,
-            radius_mm,
-            flange,
-        } = &mut *w;
-        if let Some((scene, since)) = hand {
-            // The hand starts the step's motion when the step is given.
-            let t0 = *since.get_or_insert(t_s);
-            scene.spheres_at(t_s - t0, out);
-        }
-        if let Some(f) = flange.as_ref().filter(|_| !mounted.is_empty()) {
-            let w_t_f = f.w_t_f();
-            out.extend(mounted.iter().map(|p| Sphere {
-                center: w_t_f.transform_point(p),
-                radius_mm: *radius_mm,
-            }));
-        }
-    }
-}
-
-/// The stand-in operator: does each step at once, as the simulated hand would.
-struct StandIn(World);
-
-impl Operator for StandIn {
-    fn perform(&mut self, step: &Step) -> navtwin_lab::Result<()> {
-        let mut w = (self.0).0.lock().unwrap();
-        match &step.act {
-            Act::Hand(scene) => {
-                w.hand = Some((scene.clone(), None));
-                w.mounted.clear();
-            }
-            Act::OnFlange {
-                spheres_f,
-                radius_mm,
-            } => {
-                w.hand = None;
-                w.mounted = spheres_f.clone();
-                w.radius_mm = *radius_mm;
-            }
-        }
-        Ok(())
-    }
-}
-
 /// The emulated lab of a trial: Motive streaming the trial's lab, optionally the robot.
 struct EmulatedLab {
     motive: MotiveEmulator,
     data_port: u16,
     kvp: Option<navtwin_devices::kukavarproxy::EmulatorHandle>,
-    world: World,
+    world: Stage,
 }
 
 impl EmulatedLab {
     fn start(scenario: &Scenario, seed: u64, with_robot: bool) -> Self {
         let params = &scenario.params;
         let lab = CalibratedTracker::new(params, params.calibration, seed).unwrap();
-        let world = World::default();
+        let world = Stage::new();
         let kvp = with_robot.then(|| {
             // The robot as the in-process study has it: the as-built KR6 of the parameters.
             let cell = RobotCell::lab_as_built(&params.robot.geometric, params.robot.as_built_seed)
@@ -144,8 +63,8 @@ impl EmulatedLab {
             // The two clocks start together: the robot's follows the wall clock from here.
             let start = Instant::now();
             let robot = WallClockRobot::new(robot);
-            world.0.lock().unwrap().flange = Some(Flange {
-                kr6,
+            world.set_flange(FlangeView {
+                physical: Arc::new(kr6),
                 trajectory,
                 start,
                 w_t_r,
@@ -295,11 +214,12 @@ angle_offset_rad = 0.0
     let sim = scenario(dir.path(), study, "");
     let in_process = run_trial(&sim, seed, Size::Ci).unwrap();
     let lab = EmulatedLab::start(&sim, seed, true);
-    {
-        let mut w = lab.world.0.lock().unwrap();
-        w.mounted = vec![Point3::new(0.0, 0.0, sim.params.robot.apparatus_true_mm)];
-        w.radius_mm = APPARATUS_SPHERE_RADIUS_MM;
-    }
+    lab.world
+        .act(&Act::OnFlange {
+            spheres_f: vec![Point3::new(0.0, 0.0, sim.params.robot.apparatus_true_mm)],
+            radius_mm: APPARATUS_SPHERE_RADIUS_MM,
+        })
+        .unwrap();
     let live_file = dir.path().join("live_robot.toml");
     let devices = lab.devices_toml() + "[operator]\nkind = \"timed\"\ndwell_s = 0.0\n";
     std::fs::write(

@@ -4,10 +4,11 @@
 //! robot) or a scenario's script supplies them through [`SphereScene`].
 
 use nalgebra::Point3;
+use serde::{Deserialize, Serialize};
 
 /// One passive retro-reflective sphere at one instant, in the simulation's ground-truth
 /// world frame W (mm). W is the lab; the tracker frame K is whatever wand calibration makes it.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Sphere {
     /// Centre in W (mm).
     pub center: Point3<f64>,

@@ -1,11 +1,13 @@
-//! `navtwin emulate motive|kukavarproxy`: the lab's device servers over the simulated world
-//! of a live configuration's `[sim]` — Motive (NatNet 2.7, wall-clock paced at the tracker's
-//! frame rate) and KukaVarProxy (the world's KR6 advancing with wall-clock time). Both run
-//! until killed or `--duration`.
+//! `navtwin emulate motive|kukavarproxy|lab`: the lab's device servers over the simulated
+//! world of a live configuration's `[sim]` — Motive (NatNet 2.7, wall-clock paced at the
+//! tracker's frame rate), KukaVarProxy (the world's KR6 advancing with wall-clock time), or
+//! the whole lab in one process (both, plus the stand-in operator, over one world whose
+//! cameras see the robot and the operator, with an optional ground-truth log). Each runs
+//! until killed (SIGINT, SIGTERM) or `--duration`.
 
 use super::VerbResult;
 use navtwin_devices::natnet::EmulatorConfig;
-use navtwin_nav::emulate::{lab_of, run_motive, start_kukavarproxy};
+use navtwin_nav::emulate::{LabEmulator, LabServers, lab_of, run_motive, start_kukavarproxy};
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -42,6 +44,41 @@ enum Device {
         #[arg(long)]
         duration: Option<f64>,
     },
+    /// The whole lab: Motive, KukaVarProxy and the stand-in operator over one world.
+    Lab {
+        /// A live configuration with a `[sim]` section (config/lab-in-a-box.toml).
+        config: PathBuf,
+        /// Seed of the world (default: the `[sim]` section's).
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Local interface of Motive's command socket (and multicast interface).
+        #[arg(long)]
+        local_address: Option<String>,
+        /// Multicast group[:port] of the data stream instead of unicast.
+        #[arg(long, conflicts_with = "unicast")]
+        multicast: Option<String>,
+        /// Unicast destination ip[:port] of the data stream (default 127.0.0.1:1511).
+        #[arg(long)]
+        unicast: Option<String>,
+        /// Motive's command port.
+        #[arg(long, default_value_t = 1510)]
+        command_port: u16,
+        /// KukaVarProxy's address.
+        #[arg(long, default_value = "127.0.0.1")]
+        kvp_bind: String,
+        /// KukaVarProxy's port.
+        #[arg(long, default_value_t = 7000)]
+        kvp_port: u16,
+        /// The stand-in operator's address (`[operator] kind = "scripted"`).
+        #[arg(long, default_value = "127.0.0.1:7001")]
+        operator: std::net::SocketAddr,
+        /// Write the ground truth, one JSON line per tracker frame, to this file.
+        #[arg(long)]
+        truth: Option<PathBuf>,
+        /// Stop after this many seconds.
+        #[arg(long)]
+        duration: Option<f64>,
+    },
     /// KukaVarProxy over the simulated KR6.
     Kukavarproxy {
         /// Address to bind.
@@ -62,9 +99,14 @@ enum Device {
     },
 }
 
-/// A stop flag raised after `duration` seconds (never without one).
+/// A stop flag raised after `duration` seconds (never without one), or at SIGINT/SIGTERM.
 fn stop_after(duration: Option<f64>) -> Arc<AtomicBool> {
     let stop = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        if let Err(e) = signal_hook::flag::register(signal, Arc::clone(&stop)) {
+            eprintln!("navtwin emulate: no handler for signal {signal} ({e})");
+        }
+    }
     if let Some(d) = duration {
         let s = stop.clone();
         std::thread::spawn(move || {
@@ -98,6 +140,55 @@ pub fn run(a: Args) -> VerbResult {
             let sent = run_motive(&lab, cfg, &stop_after(duration))?;
             eprintln!("navtwin emulate motive: {sent} frames sent");
         }
+        Device::Lab {
+            config,
+            seed,
+            local_address,
+            multicast,
+            unicast,
+            command_port,
+            kvp_bind,
+            kvp_port,
+            operator,
+            truth,
+            duration,
+        } => {
+            // Unicast to the loopback data port unless told otherwise.
+            let unicast = match (&multicast, unicast) {
+                (None, None) => Some("127.0.0.1:1511".to_owned()),
+                (_, u) => u,
+            };
+            let mut motive = EmulatorConfig::from_cli(
+                local_address.as_deref(),
+                multicast.as_deref(),
+                unicast.as_deref(),
+            )
+            .map_err(navtwin_nav::LiveError::from)?;
+            motive.command_port = command_port;
+            let destination = motive.destination;
+            let servers = LabServers {
+                motive,
+                kvp_bind,
+                kvp_port,
+                operator,
+                truth,
+            };
+            let cfg = navtwin_nav::LiveConfig::load(&config)?;
+            let lab = LabEmulator::start(&cfg, seed, &servers)?;
+            eprintln!(
+                "navtwin emulate lab: Motive on {} (frames to {destination}), KukaVarProxy on {}, \
+                 stand-in operator on {}",
+                lab.motive_command_address(),
+                lab.kvp_address(),
+                lab.operator_address()
+            );
+            let stop = stop_after(duration);
+            while !stop.load(Ordering::Relaxed) {
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            let sent = lab.stop();
+            eprintln!("navtwin emulate lab: stopped, {sent} frames sent");
+        }
         Device::Kukavarproxy {
             bind,
             port,
@@ -112,15 +203,10 @@ pub fn run(a: Args) -> VerbResult {
                 handle.local_addr()
             );
             let stop = stop_after(duration);
-            match duration {
-                None => handle.wait(),
-                Some(_) => {
-                    while !stop.load(Ordering::Relaxed) {
-                        std::thread::sleep(Duration::from_millis(20));
-                    }
-                    handle.stop();
-                }
+            while !stop.load(Ordering::Relaxed) {
+                std::thread::sleep(Duration::from_millis(20));
             }
+            handle.stop();
         }
     }
     Ok(())

@@ -1,5 +1,6 @@
 //! One module per verb: its clap `Args` and a `run` that prints text or JSON.
 
+pub mod calibrate;
 pub mod demo;
 pub mod emulate;
 pub mod live;
@@ -49,6 +50,9 @@ pub enum CliError {
     /// A live session, replay or emulator failed.
     #[error("{0}")]
     Live(#[from] navtwin_nav::LiveError),
+    /// A calibration failed or was refused by its gate (no file written).
+    #[error("{0}")]
+    Calibrate(#[from] navtwin_nav::calibrate::CalibrateError),
     /// A scenario run or merge failed.
     #[error("{0}")]
     Scenario(#[from] navtwin_scenarios::ScenarioError),

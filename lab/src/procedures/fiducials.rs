@@ -100,15 +100,9 @@ impl MockupStation {
                 radius_mm: mockup.marker.sphere_radius_mm,
             })
             .collect();
-        let step = Step::hand(
+        let step = Step::stand(
             format!("Place the mobile mock-up with its marker ({MOCKUP_BODY}) in view"),
-            tool_scene(
-                &mockup.marker,
-                Pose::identity(),
-                Motion::Keyframes {
-                    poses: vec![(0.0, w_t_mi)],
-                },
-            ),
+            Self::marker_scene(&mockup, mount),
         );
         let reference = optics.define_body(&step, &[], 2, MOCKUP_BODY, seed)?;
         Ok(Self {
@@ -117,6 +111,17 @@ impl MockupStation {
             reference: Some(reference),
             fixed,
         })
+    }
+
+    /// The mock-up's marker Mi standing on `mount`, as a scene.
+    pub fn marker_scene(mockup: &Mockup, mount: Mount) -> crate::scenes::ToolScene {
+        tool_scene(
+            &mockup.marker,
+            Pose::identity(),
+            Motion::Keyframes {
+                poses: vec![(0.0, w_t_m(mount) * mockup.m_t_mi)],
+            },
+        )
     }
 
     /// `W_T_Mi` (mobile) — where the tracked marker really stands.

@@ -1,0 +1,158 @@
+//! The lab's three calibrations before navigating, each one procedure on whatever bench the
+//! device set names ([`Optics`]: the simulated lab, the emulated lab over the wire, the
+//! real lab), from measurements only:
+//! - [`pointer`]: `I_T_U` — define the pointer body, pivot it about its seated tip by hand
+//!   (thesis §6.3; the algebraic pivot fit of SlicerIGT's pivot calibration);
+//! - [`mockup`]: `Mi_T_M` — touch the fiducials with the calibrated pointer, tip averaged in
+//!   Mi, registered to the design (§6.5), and the same touches verify the tracker
+//!   calibration (FRE of all, TRE of random halves);
+//! - [`robot`]: `R_T_K` — the apparatus sphere visits an n×n×n grid, flange down, commanded
+//!   with §7.1's compensated length, under the one-marker rule (§7).
+//!
+//! [`crate::world::SimLab::calibrate`] runs all three on the simulated lab; `navtwin
+//! calibrate pointer|mockup|robot` runs one and writes its file.
+
+use crate::bench::Optics;
+use crate::error::Result;
+use crate::params::ErrorParams;
+use crate::procedures::fiducials::{MockupStation, TouchSettings, touch_fiducials};
+use crate::procedures::pointer::{CalibratedPointer, calibrate_pointer};
+use crate::procedures::robot_grid::{RobotGrid, register_k_r};
+use crate::robot_cell::CUBOID_CENTRE_R;
+use crate::seeds::stage_seed;
+use crate::world::{SimLabConfig, now_unix_s};
+use nalgebra::Point3;
+use navtwin_core::seeded::SeededRng;
+use navtwin_core::{Pose, THESIS_HALVES, Verification, VerificationThresholds, register};
+use navtwin_sim::tools::Pointer;
+use rand::SeedableRng;
+
+/// Frames of the pivot: ten times a point's, at least 100 (a pivot needs more frames than a
+/// point).
+pub fn pivot_frames(frames_per_point: usize) -> usize {
+    (10 * frames_per_point).max(100)
+}
+
+/// `I_T_U` of a pointer calibration: the pivot's tip offset in the marker frame (the
+/// thesis' `stylus_calib_trans.csv` is a translation).
+pub fn i_t_u(cal: &CalibratedPointer) -> Pose {
+    Pose::from_translation(cal.tip_in_marker)
+}
+
+/// Calibrates the pointer by hand ([`calibrate_pointer`], [`pivot_frames`] frames).
+pub fn pointer(
+    optics: Optics,
+    params: &ErrorParams,
+    pointer: &Pointer,
+    cfg: &SimLabConfig,
+) -> Result<CalibratedPointer> {
+    calibrate_pointer(
+        optics,
+        &params.hand,
+        pointer,
+        pivot_frames(cfg.frames_per_point),
+        cfg.seed,
+    )
+}
+
+/// What touching the fiducials found.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MockupCalibration {
+    /// `Mi_T_M` (mobile mount; `K_T_M` on a fixed one).
+    pub mi_t_m: Pose,
+    /// FRE of the registration (mm).
+    pub fre_mm: f64,
+    /// The verification of the tracker calibration on the same touches.
+    pub verification: Verification,
+    /// Fiducials touched.
+    pub fiducials: usize,
+    /// Holds repeated because the tracker lost the pointer or Mi.
+    pub reholds: usize,
+}
+
+/// Touches the first `cfg.fiducials` fiducials with the calibrated pointer, registers them
+/// to the design and verifies the tracker calibration on them (judged against `limits`,
+/// dated now).
+#[allow(clippy::too_many_arguments)]
+pub fn mockup(
+    optics: Optics,
+    params: &ErrorParams,
+    station: &MockupStation,
+    pointer: &Pointer,
+    cal: &CalibratedPointer,
+    touch: &TouchSettings,
+    limits: VerificationThresholds,
+    cfg: &SimLabConfig,
+) -> Result<MockupCalibration> {
+    let n = cfg.fiducials.min(station.mockup.nominal.len());
+    let touches = touch_fiducials(
+        optics,
+        params,
+        station,
+        pointer,
+        cal,
+        touch,
+        n,
+        cfg.frames_per_point,
+        cfg.seed,
+        0,
+    )?;
+    let design = &station.mockup.nominal[..n];
+    let reg = register(&touches.measured, design)?;
+    let verification = Verification::measure(
+        &touches.measured,
+        design,
+        THESIS_HALVES,
+        limits,
+        &mut SeededRng::seed_from_u64(stage_seed(cfg.seed, "verification")),
+        now_unix_s(),
+    )?;
+    Ok(MockupCalibration {
+        mi_t_m: reg.fixed_t_moving,
+        fre_mm: reg.fre_rms,
+        verification,
+        fiducials: n,
+        reholds: touches.reholds,
+    })
+}
+
+/// What the robot-registration grid found.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RobotCalibration {
+    /// `R_T_K`.
+    pub r_t_k: Pose,
+    /// FRE of the registration (mm).
+    pub fre_mm: f64,
+    /// Grid points visited.
+    pub points: usize,
+    /// Mean fraction of frames kept by the one-marker rule.
+    pub kept_fraction: f64,
+}
+
+/// Drives the `cfg.robot_grid`³ grid of edge `cfg.robot_grid_mm` about the registration
+/// cuboid's centre, flange down, commanding with `cfg.apparatus_length_mm`.
+pub fn robot(optics: Optics, params: &ErrorParams, cfg: &SimLabConfig) -> Result<RobotCalibration> {
+    let (g, edge) = (cfg.robot_grid, cfg.robot_grid_mm);
+    let grid = RobotGrid {
+        counts: [g; 3],
+        cuboid_mm: [edge; 3],
+        subvolumes: [1; 3],
+        angle_offset_rad: 0.0,
+        centre_r: Point3::from(CUBOID_CENTRE_R),
+    };
+    let run = grid.drive(
+        optics,
+        &params.robot,
+        cfg.apparatus_length_mm,
+        cfg.frames_per_point,
+        cfg.seed,
+    )?;
+    let intended: Vec<Point3<f64>> = run.visits.iter().map(|v| v.intended_r).collect();
+    let reg = register_k_r(&run.measured_k, &intended)?;
+    Ok(RobotCalibration {
+        r_t_k: reg.fixed_t_moving.inverse(),
+        fre_mm: reg.fre_rms,
+        points: intended.len(),
+        kept_fraction: run.kept_fraction,
+    })
+}

@@ -1,0 +1,102 @@
+//! `navtwin calibrate pointer | mockup | robot --config CFG [--out DIR]`: one of the lab's
+//! calibrations on the devices CFG names (the simulated lab, the emulated lab, the real
+//! lab), its file written atomically only when it passes its gate (docs/live.md "Going
+//! live"). While the tracker records, a spinner counts the frames; at the end one summary
+//! line of figures. A failed gate exits 1 with the reason and writes nothing.
+
+use super::VerbResult;
+use indicatif::{ProgressBar, ProgressStyle};
+use navtwin_core::TrackerFrame;
+use navtwin_lab::observe::{Observer, set_thread_observer};
+use navtwin_nav::LiveConfig;
+use navtwin_nav::calibrate::{Gates, Procedure, calibrate};
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+/// Arguments of `navtwin calibrate`.
+#[derive(clap::Args)]
+pub struct Args {
+    /// Which calibration.
+    #[arg(value_enum)]
+    procedure: Which,
+    /// The live configuration naming the devices and the calibration files.
+    #[arg(long)]
+    config: PathBuf,
+    /// Write the files into this folder (their names kept) instead of the configured paths.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Gate on the pivot's mean tip-to-pivot distance (mm).
+    #[arg(long, default_value_t = Gates::default().pivot_max_mm)]
+    pivot_max_mm: f64,
+    /// Gate on the robot registration's FRE (mm).
+    #[arg(long, default_value_t = Gates::default().robot_fre_max_mm)]
+    robot_fre_max_mm: f64,
+}
+
+/// The calibrations.
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum Which {
+    /// Pivot calibration of the pointer → the stylus file (I_T_U).
+    Pointer,
+    /// Fiducial touches → the reference file (Mi_T_M) and the verification.
+    Mockup,
+    /// The apparatus grid → the environment file (R_T_K).
+    Robot,
+}
+
+/// Counts the frames the procedure records on a spinner.
+struct Frames(ProgressBar);
+
+impl Observer for Frames {
+    fn tracker_frames(&self, frames: &[TrackerFrame]) {
+        self.0.inc(frames.len() as u64);
+    }
+    fn tracker_frame(&self, _frame: &TrackerFrame, _first: bool) {
+        self.0.inc(1);
+    }
+}
+
+/// Runs the verb.
+pub fn run(a: Args) -> VerbResult {
+    let cfg = LiveConfig::load(&a.config)?;
+    let procedure = match a.procedure {
+        Which::Pointer => Procedure::Pointer,
+        Which::Mockup => Procedure::Mockup,
+        Which::Robot => Procedure::Robot,
+    };
+    let gates = Gates {
+        pivot_max_mm: a.pivot_max_mm,
+        robot_fre_max_mm: a.robot_fre_max_mm,
+    };
+    let bar = ProgressBar::new_spinner().with_style(
+        ProgressStyle::with_template("{spinner} {msg}: {pos} tracker frames ({elapsed})")
+            .unwrap_or_else(|_| ProgressStyle::default_spinner()),
+    );
+    bar.set_message(format!("calibrate {procedure:?}").to_lowercase());
+    bar.enable_steady_tick(Duration::from_millis(200));
+    set_thread_observer(Some(Arc::new(Frames(bar.clone()))));
+    let start = Instant::now();
+    let result = calibrate(&cfg, procedure, &gates, a.out.as_deref());
+    set_thread_observer(None);
+    bar.finish_and_clear();
+    let done = result?;
+    let figures: Vec<String> = done
+        .figures
+        .iter()
+        .map(|(name, v)| format!("{name} {v:.3} mm"))
+        .collect();
+    let files: Vec<String> = done
+        .files
+        .iter()
+        .map(|p| p.display().to_string())
+        .collect();
+    println!(
+        "navtwin calibrate {}: {} in {:.1} s → {}",
+        format!("{:?}", done.procedure).to_lowercase(),
+        figures.join(", "),
+        start.elapsed().as_secs_f64(),
+        files.join(", ")
+    );
+    Ok(())
+}
