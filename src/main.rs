@@ -47,6 +47,8 @@ enum Verb {
     Run(verbs::run::Args),
     /// Joins the shard outputs of one Monte Carlo run.
     Merge(verbs::merge::Args),
+    /// Writes the Slicer scene (models and transforms) for navigating with `navtwin live`.
+    SlicerScene(verbs::slicer_scene::Args),
 }
 
 /// The libraries' warnings and errors (tracing) on stderr; `RUST_LOG` chooses more or less
@@ -77,6 +79,7 @@ fn main() -> ExitCode {
         Verb::Calibrate(a) => verbs::calibrate::run(a),
         Verb::Run(a) => verbs::run::run(a),
         Verb::Merge(a) => verbs::merge::run(a),
+        Verb::SlicerScene(a) => verbs::slicer_scene::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

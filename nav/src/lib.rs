@@ -22,6 +22,7 @@ pub mod recording;
 pub mod replay;
 pub mod service;
 pub mod session;
+pub mod slicer_scene;
 
 pub use config::LiveConfig;
 pub use error::LiveError;

@@ -10,6 +10,7 @@ pub mod pivot;
 pub mod register;
 pub mod replay;
 pub mod run;
+pub mod slicer_scene;
 pub mod spin;
 pub mod tre;
 
