@@ -110,3 +110,9 @@ write(R, "records.bin", b"\x00" + b"".join(recs))
 # First byte 3|4 = 7: the rest is the whole file, nothing re-sealed.
 write(R, "whole_file.bin", b"\x07" + recording(recs))
 write(R, "torn_end.bin", b"\x07" + recording(recs)[:-7])
+
+# OpenIGTLink regression: the reference TRANSFORM with its rotation replaced by the exact half
+# turn about y (body: 12 big-endian f32, R11 R21 R31 R12 R22 R32 R13 R23 R33 TX TY TZ; the
+# target re-seals the CRC). Transform::to_pose reads it as the identity (docs/fuzzing.md).
+half = struct.pack(">12f", -1, 0, 0, 0, 1, 0, 0, 0, -1, 10, -230, 0)
+write("devices/fuzz/seeds/igtl_decode", "regression-half-turn-y.bin", igtl[:58] + half)
