@@ -7,7 +7,7 @@
 use crate::error::{LiveError, Result};
 use navtwin_core::VerificationThresholds;
 use navtwin_devices::openigtlink::{DEFAULT_MAX_PEERS, DEFAULT_MAX_QUEUED_BYTES, ServerLimits};
-use navtwin_lab::device_set::{DeviceSet, SlicerConfig};
+use navtwin_lab::device_set::{DeviceSet, SlicerConfig, TrackerConfig};
 use navtwin_lab::params::read_table;
 use navtwin_lab::world::SimLabConfig;
 use serde::{Deserialize, Serialize};
@@ -163,6 +163,8 @@ fn yes() -> bool {
 pub struct SafetyConfig {
     /// A target is commanded only from a reference pose at most this old (ms, tracker clock).
     pub fresh_tracking_ms: f64,
+    /// … and received by the service at most this long before it is used (ms, wall clock).
+    pub fresh_wall_ms: f64,
     /// Stop a running motion when tracking goes stale or a link is lost.
     pub stop_on_hold: bool,
     /// Largest FRE of the tracker-calibration verification that lets `Mi_T_M` be used (mm).
@@ -176,6 +178,20 @@ pub struct SafetyConfig {
     /// A lost Slicer (its peer gone, a client link down) is a hold: the pending target is
     /// dropped, a running motion stopped, and STATUS sent when Slicer is back.
     pub hold_on_slicer_loss: bool,
+}
+
+/// Default of [`SafetyConfig::fresh_wall_ms`]: ten frame periods at 100 fps. A step whose
+/// robot or Slicer reads take longer than this (a link near its timeout) uses no pose.
+pub const DEFAULT_FRESH_WALL_MS: f64 = 100.0;
+
+/// The NatNet stall timeout when `[tracker] timeout_ms` is not given: this many frame
+/// periods of `frame_rate_hz` (30 ms at 100 fps) without a frame make the step a silent
+/// tracker (a hold).
+pub const STALL_FRAMES: f64 = 3.0;
+
+/// The stall timeout of a tracker at `frame_rate_hz` ([`STALL_FRAMES`] periods, whole ms).
+pub fn stall_timeout_ms(frame_rate_hz: f64) -> u64 {
+    ((STALL_FRAMES * 1000.0 / frame_rate_hz).ceil() as u64).max(1)
 }
 
 impl SafetyConfig {
@@ -196,6 +212,7 @@ impl Default for SafetyConfig {
         let band = VerificationThresholds::default();
         Self {
             fresh_tracking_ms: 10.0,
+            fresh_wall_ms: DEFAULT_FRESH_WALL_MS,
             stop_on_hold: true,
             verification_fre_max_mm: band.fre_max_mm,
             verification_tre_max_mm: band.tre_max_mm,
@@ -264,7 +281,23 @@ impl LiveConfig {
             message,
         };
         let slicer_access = SlicerAccess::take_from(table).map_err(err)?;
-        let devices = DeviceSet::take_from(table, path)?;
+        let timeout_given = table
+            .get("tracker")
+            .and_then(toml::Value::as_table)
+            .is_some_and(|t| t.contains_key("timeout_ms"));
+        let mut devices = DeviceSet::take_from(table, path)?;
+        if let TrackerConfig::Natnet(n) = &mut devices.tracker {
+            let derived = stall_timeout_ms(n.frame_rate_hz);
+            if !timeout_given {
+                n.timeout_ms = derived;
+            } else if n.timeout_ms > 10 * derived / 3 {
+                tracing::warn!(
+                    timeout_ms = n.timeout_ms,
+                    frame_rate_hz = n.frame_rate_hz,
+                    "tracker.timeout_ms is over ten frame periods: a stalled stream goes unnoticed that long"
+                );
+            }
+        }
         let mut service: ServiceFile = toml::Value::Table(std::mem::take(table))
             .try_into()
             .map_err(|e: toml::de::Error| err(e.to_string()))?;
@@ -321,6 +354,12 @@ impl LiveConfig {
             return Err(format!(
                 "safety.fresh_tracking_ms = {} must be > 0",
                 s.fresh_tracking_ms
+            ));
+        }
+        if !(s.fresh_wall_ms.is_finite() && s.fresh_wall_ms > 0.0) {
+            return Err(format!(
+                "safety.fresh_wall_ms = {} must be > 0",
+                s.fresh_wall_ms
             ));
         }
         if !s.verification_limits().is_valid() {
@@ -427,6 +466,12 @@ mod tests {
             assert!(cfg.safety.hold_on_slicer_loss, "{name}");
         }
         let lab = shipped("live-lab.toml");
+        // The stall timeout as shipped: three frame periods of the configured rate.
+        let TrackerConfig::Natnet(n) = &lab.devices.tracker else {
+            panic!("live-lab.toml: not NatNet");
+        };
+        assert_eq!((n.frame_rate_hz, n.timeout_ms), (100.0, 30));
+        assert_eq!(lab.safety.fresh_wall_ms, DEFAULT_FRESH_WALL_MS);
         assert!(
             lab.slicer_access
                 .allowed_peers

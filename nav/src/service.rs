@@ -41,6 +41,7 @@ use navtwin_devices::calibration_files::{ThesisCalibration, write_calibration};
 use navtwin_devices::openigtlink::{names, status_code};
 use navtwin_sim::ik::IkError;
 use std::path::PathBuf;
+use std::time::Instant;
 use thiserror::Error;
 
 /// Checks that the robot can take a flange pose from its current joints.
@@ -122,6 +123,9 @@ pub enum Hold {
     TrackerLost(String),
     /// The reference body's last valid pose is too old (ms), or it was never seen.
     TrackingStale(Option<f64>),
+    /// The reference body's last valid pose was received too long ago by the wall clock
+    /// (ms; a slow step, a tracker clock that does not run).
+    TrackingLate(f64),
     /// The robot did not answer.
     RobotLinkLost(String),
     /// The Slicer link failed.
@@ -136,6 +140,10 @@ impl std::fmt::Display for Hold {
                 write!(f, "tracking stale: reference pose {age:.1} ms old")
             }
             Self::TrackingStale(None) => write!(f, "tracking stale: reference body not seen yet"),
+            Self::TrackingLate(ms) => write!(
+                f,
+                "tracking late: reference pose received {ms:.1} ms ago (wall clock)"
+            ),
             Self::RobotLinkLost(e) => write!(f, "robot link lost: {e}"),
             Self::SlicerLinkLost(e) => write!(f, "Slicer link lost: {e}"),
         }
@@ -183,8 +191,8 @@ pub struct NavigationService {
     calibration: CalibrationSet,
     settings: ServiceSettings,
     f_t_tool: Pose,
-    /// Last valid K_T_Mi and its tracker timestamp (s).
-    reference: Option<(Pose, f64)>,
+    /// Last valid K_T_Mi, its tracker timestamp (s) and when the service got its frame.
+    reference: Option<(Pose, f64, Instant)>,
     /// The last frame's number and timestamp (s), to notice the tracker's clock going back.
     last_frame: Option<(u64, f64)>,
     pending: Option<Pose>,
@@ -219,7 +227,7 @@ pub const STATUS_NOT_READY: u16 = 13;
 
 fn hold_code(h: &Hold) -> u16 {
     match h {
-        Hold::TrackingStale(_) | Hold::TrackerLost(_) => STATUS_TIME_OUT,
+        Hold::TrackingStale(_) | Hold::TrackingLate(_) | Hold::TrackerLost(_) => STATUS_TIME_OUT,
         Hold::RobotLinkLost(_) | Hold::SlicerLinkLost(_) => status_code::DISABLED,
     }
 }
@@ -413,6 +421,7 @@ impl NavigationService {
                 return;
             }
         };
+        let received = Instant::now();
         report.frame_number = Some(frame.frame_number);
         // A tracker whose frame number or clock goes back (Motive restarted, a replayed or
         // forged stream) makes every pose seen before meaningless: forget the reference.
@@ -439,7 +448,7 @@ impl NavigationService {
             .filter(|b| b.tracking_valid)
             .map(|b| b.pose);
         if let Some(p) = k_t_mi {
-            self.reference = Some((p, frame.timestamp_s));
+            self.reference = Some((p, frame.timestamp_s, received));
         }
         match self.receive(report) {
             Ok(()) => self.slicer_lost = false,
@@ -474,15 +483,20 @@ impl NavigationService {
             }
         }
         self.stream(k_t_mi, k_t_i);
+        let safety = &self.settings.safety;
         let age_ms = self
             .reference
-            .map(|(_, t)| (frame.timestamp_s - t) * 1000.0);
-        // 1 µs of slack for the timestamps' floating-point steps; a pose from the future is
-        // not fresh.
-        let fresh = age_ms
-            .is_some_and(|a| a >= -1e-3 && a <= self.settings.safety.fresh_tracking_ms + 1e-3);
-        if !fresh {
+            .map(|(_, t, _)| (frame.timestamp_s - t) * 1000.0);
+        if !fresh(age_ms, safety.fresh_tracking_ms) {
             self.enter_hold(Hold::TrackingStale(age_ms), report);
+            return;
+        }
+        // After the Slicer and robot reads of this step: the pose's age when it is used.
+        let late_ms = self
+            .reference
+            .map_or(0.0, |(_, _, at)| at.elapsed().as_secs_f64() * 1000.0);
+        if late_ms > safety.fresh_wall_ms {
+            self.enter_hold(Hold::TrackingLate(late_ms), report);
             return;
         }
         self.leave_hold(report);
@@ -594,7 +608,7 @@ impl NavigationService {
         }
         self.calibration
             .verified(&self.settings.safety.verification_limits())?;
-        let (k_t_mi, _) = self.reference.ok_or(Refusal::ReferenceNeverTracked)?;
+        let (k_t_mi, _, _) = self.reference.ok_or(Refusal::ReferenceNeverTracked)?;
         let chain = NavigationChain::new(r_t_k.inverse(), k_t_mi, mi_t_m, self.f_t_tool)?;
         let r_t_f = chain.flange_command(m_t_target)?;
         let target = CartesianTarget {
@@ -646,6 +660,13 @@ impl NavigationService {
             }
         }
     }
+}
+
+/// Whether a reference pose `age_ms` old (tracker clock) may command the robot: seen, not
+/// from the future (age ≥ 0), and at most `limit_ms` old (1 µs of slack above for the
+/// timestamps' floating-point steps).
+fn fresh(age_ms: Option<f64>, limit_ms: f64) -> bool {
+    age_ms.is_some_and(|a| a >= 0.0 && a <= limit_ms + 1e-3)
 }
 
 fn save(path: Option<&PathBuf>, which: ThesisCalibration, pose: &Pose) {
@@ -993,5 +1014,64 @@ mod tests {
                 assert_eq!(arm.get().1, 0, "no stop");
             }
         }
+    }
+
+    #[test]
+    fn only_a_seen_pose_neither_from_the_future_nor_too_old_is_fresh() {
+        assert!(fresh(Some(0.0), 10.0) && fresh(Some(10.0), 10.0));
+        assert!(!fresh(None, 10.0));
+        assert!(
+            !fresh(Some(-0.0005), 10.0),
+            "half a microsecond in the future"
+        );
+        assert!(!fresh(Some(10.01), 10.0) && !fresh(Some(f64::NAN), 10.0));
+    }
+
+    /// A tracker whose every frame sees the reference, taking `delay` to deliver the
+    /// second frame on (the service's frame arrives late by the wall clock only if
+    /// something else in the step is slow: here the robot).
+    struct SlowState(std::time::Duration);
+
+    impl Robot for SlowState {
+        fn command(&mut self, _: &MotionCommand) -> Result<(), DeviceError> {
+            Ok(())
+        }
+        fn state(&mut self) -> Result<RobotState, DeviceError> {
+            std::thread::sleep(self.0);
+            Still(0).state()
+        }
+        fn wait_idle(&mut self, _: f64) -> Result<RobotState, DeviceError> {
+            self.state()
+        }
+        fn stop(&mut self) -> Result<(), DeviceError> {
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn a_pose_older_than_the_wall_clock_limit_when_used_holds() {
+        let frames = [(1, 0.00, true), (2, 0.01, true)];
+        let safety = SafetyConfig {
+            fresh_wall_ms: 20.0,
+            ..SafetyConfig::default()
+        };
+        // A robot read of 40 ms: the frame is 40 ms old by the time a command would go,
+        // while the tracker clock calls it 0 ms old.
+        let mut s = service_with(&frames, None, safety);
+        s.robot = Box::new(SlowState(std::time::Duration::from_millis(40)));
+        s.step();
+        s.set_target(Pose::identity());
+        let r = s.step();
+        assert!(r.command.is_none(), "{r:?}");
+        assert!(
+            matches!(r.hold, Some(Hold::TrackingLate(ms)) if ms >= 40.0),
+            "{r:?}"
+        );
+        // The same with a prompt robot: commanded.
+        let mut s = service_with(&frames, None, safety);
+        s.robot = Box::new(SlowState(std::time::Duration::ZERO));
+        s.step();
+        s.set_target(Pose::identity());
+        assert!(s.step().command.is_some());
     }
 }

@@ -230,29 +230,72 @@ impl NatNetClient {
         })
     }
 
-    /// Waits up to the configured timeout for the next frame on the data socket; model
-    /// definitions arriving there replace the current ones.
+    /// Waits up to the configured timeout for a frame on the data socket and returns the
+    /// newest one queued: the datagrams that arrived while the caller was busy are read
+    /// without waiting, and only the last frame among them is returned (and handed to the
+    /// tap; the older ones it replaces are neither used nor recorded). Model definitions
+    /// arriving there replace the current ones.
     pub fn receive_frame(&mut self) -> Result<FrameOfData, NatNetError> {
         let deadline = Instant::now() + self.timeout;
+        // The newest frame so far, its bytes (kept for the tap) and when it arrived.
+        let mut newest: Option<(FrameOfData, Option<Vec<u8>>, Instant)> = None;
+        let mut skipped = 0u32;
         loop {
-            let left = deadline.saturating_duration_since(Instant::now());
-            if left.is_zero() {
-                return Err(NatNetError::Timeout("no NatNet frame".into()));
-            }
-            self.data.set_read_timeout(Some(left))?;
-            let n = match self.data.recv(&mut self.buf) {
-                Ok(n) => n,
-                Err(e) if is_timeout(&e) => continue,
-                Err(e) => return Err(e.into()),
+            let n = if newest.is_some() {
+                // Drain what is already queued, without waiting.
+                self.data.set_nonblocking(true)?;
+                let got = self.data.recv(&mut self.buf);
+                self.data.set_nonblocking(false)?;
+                match got {
+                    Ok(n) => n,
+                    Err(e) if is_timeout(&e) => break,
+                    Err(e) => return Err(e.into()),
+                }
+            } else {
+                let left = deadline.saturating_duration_since(Instant::now());
+                if left.is_zero() {
+                    return Err(NatNetError::Timeout("no NatNet frame".into()));
+                }
+                self.data.set_read_timeout(Some(left))?;
+                match self.data.recv(&mut self.buf) {
+                    Ok(n) => n,
+                    Err(e) if is_timeout(&e) => continue,
+                    Err(e) => return Err(e.into()),
+                }
             };
-            self.tapped(Channel::NatNetData, n);
             match decode_packet(&self.buf[..n], self.sender.natnet_version) {
-                Ok(Packet::FrameOfData(f)) => return Ok(f),
-                Ok(Packet::ModelDef(m)) => self.model = m,
-                Ok(other) => tracing::debug!("NatNet: ignored {other:?} on the data socket"),
-                Err(e) => tracing::warn!("NatNet: rejected datagram: {e}"),
+                Ok(Packet::FrameOfData(f)) => {
+                    let bytes = self.tap.is_some().then(|| self.buf[..n].to_vec());
+                    if newest.replace((f, bytes, Instant::now())).is_some() {
+                        skipped += 1;
+                    }
+                }
+                decoded => {
+                    self.tapped(Channel::NatNetData, n);
+                    match decoded {
+                        Ok(Packet::ModelDef(m)) => self.model = m,
+                        Ok(other) => {
+                            tracing::debug!("NatNet: ignored {other:?} on the data socket")
+                        }
+                        Err(e) => tracing::warn!("NatNet: rejected datagram: {e}"),
+                    }
+                }
             }
         }
+        let Some((frame, bytes, at)) = newest else {
+            return Err(NatNetError::Timeout("no NatNet frame".into()));
+        };
+        if skipped > 0 {
+            tracing::debug!(
+                skipped,
+                frame = frame.frame_number,
+                "NatNet: older queued frames skipped for the newest"
+            );
+        }
+        if let (Some(tap), Some(bytes)) = (&self.tap, bytes) {
+            tap(Channel::NatNetData, at, &bytes);
+        }
+        Ok(frame)
     }
 }
 
@@ -409,5 +452,64 @@ impl Tracker for NatNetTracker {
 
     fn frame_rate_hz(&self) -> f64 {
         self.config.frame_rate_hz
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::natnet::{EmulatorConfig, MotiveEmulator};
+
+    /// Frames numbered 1, 2, … at 100 fps.
+    struct Counter(u64);
+
+    impl Tracker for Counter {
+        fn next_frame(&mut self) -> Result<TrackerFrame, DeviceError> {
+            self.0 += 1;
+            Ok(TrackerFrame {
+                frame_number: self.0,
+                timestamp_s: self.0 as f64 * 0.01,
+                latency_ms: 0.0,
+                rigid_bodies: vec![],
+                unlabelled: vec![],
+            })
+        }
+        fn frame_rate_hz(&self) -> f64 {
+            100.0
+        }
+    }
+
+    #[test]
+    fn the_newest_queued_frame_is_returned_not_the_oldest() {
+        let data_port = UdpSocket::bind("127.0.0.1:0")
+            .and_then(|s| s.local_addr())
+            .unwrap()
+            .port();
+        let motive = MotiveEmulator::start(
+            Box::new(Counter(0)),
+            vec![],
+            EmulatorConfig {
+                command_port: 0,
+                destination: SocketAddrV4::new(Ipv4Addr::LOCALHOST, data_port),
+                ..EmulatorConfig::default()
+            },
+        )
+        .unwrap();
+        let mut tracker = NatNetTracker::connect(NatNetConfig {
+            command_port: motive.command_address().port(),
+            data_port,
+            multicast_group: None,
+            ..NatNetConfig::default()
+        })
+        .unwrap();
+        let first = tracker.next_frame().unwrap().frame_number;
+        // The service busy for 200 ms: some 20 frames queue up on the socket.
+        std::thread::sleep(Duration::from_millis(200));
+        let sent = motive.frames_sent();
+        let next = tracker.next_frame().unwrap().frame_number;
+        assert!(
+            next + 3 >= sent && next > first + 10,
+            "frame {next} after {first}, {sent} sent: the backlog was not skipped"
+        );
     }
 }
