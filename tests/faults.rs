@@ -1,5 +1,6 @@
 //! Fault injection on the whole lab (issue 9): a failed tracker-calibration verification
-//! (and a camera bumped after calibration), 20 % of the NatNet datagrams lost, the stream
+//! (and a camera bumped after calibration, which the verification does not see), 20 % of the
+//! NatNet datagrams lost, the stream
 //! stalled, the proxy link dropped mid-move, a target inside the mock-up. The in-process refusals of the service (stale tracking within two
 //! frames, a lost robot link, unreachable targets, an incomplete chain) are tested in
 //! `scenarios/tests/live_safety.rs` and the proxy client's no-duplicate trigger rule in
@@ -16,6 +17,7 @@ use navtwin_core::seeded::SeededRng;
 use navtwin_core::{Verification, VerificationThresholds};
 use navtwin_devices::openigtlink::{Content, IgtlClient, IgtlSlicerLink, status_code};
 use navtwin_lab::calibrated_tracker::mockup_fiducials_m;
+use navtwin_lab::seeds::trial_seed;
 use navtwin_lab::world::SimLab;
 use navtwin_nav::service::{Hold, NavigationService, STATUS_NOT_READY};
 use navtwin_scenarios::schema::Scenario;
@@ -60,11 +62,56 @@ fn run_until_idle(s: &mut NavigationService, probe: &Probe, n: usize, wall: Dura
     false
 }
 
-/// The shipped broken-calibration verification (thesis Table 6.8: wanded, pointer
-/// calibrated, then camera 1 knocked by 0.1°, `[broken_calibration]`) at CI size, on the
-/// e2e seed: (FRE₃₆, TRE₁₈) in mm.
-fn bumped_verification() -> (f64, f64) {
-    let s = Scenario::load(&workspace().join("scenarios/broken_calibration.toml")).unwrap();
+/// The knock grid of the rule in docs/fidelity.md (degrees; 0.02° steps from 0.02°).
+const KNOCK_STEP_DEG: f64 = 0.02;
+
+/// The knock of the bumped-camera test, in steps of [`KNOCK_STEP_DEG`] about the middle
+/// camera's own vertical axis, by the rule docs/fidelity.md states before the scan: the
+/// smallest knock on the grid whose median worst-corner navigation error over lens sets
+/// 1–12 exceeds 1 mm. The scan (`navigation.toml` with `[study.verification] broken =
+/// true`, CI size, `navtwin run`'s trial 0) gave medians of 0.63 mm intact, 0.73 at 0.02°,
+/// 0.88 at 0.04°, 1.06 at 0.06°: so 0.06°; the test below recomputes the first three.
+const RULE_KNOCK_STEPS: u32 = 3;
+
+/// A knock of `steps` grid steps, in radians.
+fn knock_rad(steps: u32) -> f64 {
+    (f64::from(steps) * KNOCK_STEP_DEG).to_radians()
+}
+
+/// A shipped scenario file with the middle camera knocked by `knock_rad` after calibrating
+/// (`[broken_calibration]` overridden), on lens set `lenses` when given, and, for the
+/// navigation, its verification broken so that the knock falls between the robot
+/// registration and the navigation.
+fn knocked(file: &str, knock_rad: f64, lenses: Option<i64>) -> Scenario {
+    let path = workspace().join("scenarios").join(file);
+    let mut table: toml::Table = std::fs::read_to_string(&path).unwrap().parse().unwrap();
+    let mut knock = toml::Table::new();
+    knock.insert(
+        "rotation_rad".into(),
+        toml::Value::Array(vec![0.0.into(), knock_rad.into(), 0.0.into()]),
+    );
+    let mut params = toml::Table::new();
+    params.insert("broken_calibration".into(), toml::Value::Table(knock));
+    if let Some(seed) = lenses {
+        let mut set = toml::Table::new();
+        set.insert("seed".into(), toml::Value::Integer(seed));
+        params.insert("lenses".into(), toml::Value::Table(set));
+    }
+    table.insert("params".into(), toml::Value::Table(params));
+    if let Some(v) = table
+        .get_mut("study")
+        .and_then(|s| s.get_mut("verification"))
+        .and_then(toml::Value::as_table_mut)
+    {
+        v.insert("broken".into(), toml::Value::Boolean(true));
+    }
+    Scenario::from_table(table, &path).unwrap()
+}
+
+/// The broken-calibration verification (thesis Table 6.8: wanded, pointer calibrated, then
+/// camera 1 knocked by `knock_rad`) at CI size, on the e2e seed: (FRE₃₆, TRE₁₈) in mm.
+fn bumped_verification(knock_rad: f64) -> (f64, f64) {
+    let s = knocked("broken_calibration.toml", knock_rad, None);
     let seed = calibrated().2.sim.as_ref().unwrap().seed;
     let ctx = Context {
         scenario: &s,
@@ -81,6 +128,36 @@ fn bumped_verification() -> (f64, f64) {
         fre_tre.0, fre_tre.1
     );
     fre_tre
+}
+
+/// The worst-corner navigation error (mm) of `navigation.toml` at CI size, trial 0 of its
+/// seed (as `navtwin run` runs it), on lens set `lenses`, the middle camera knocked by
+/// `knock_rad` after the robot registration.
+fn bumped_navigation(knock_rad: f64, lenses: i64) -> f64 {
+    let s = knocked("navigation.toml", knock_rad, Some(lenses));
+    let ctx = Context {
+        scenario: &s,
+        seed: trial_seed(s.file.seed, 0),
+        size: Size::Ci,
+    };
+    s.file
+        .study
+        .run(&ctx)
+        .unwrap()
+        .get("navigation_tip_error_mm")
+        .unwrap()
+}
+
+/// The rule's statistic: the median over lens sets 1–12 of [`bumped_navigation`].
+fn median_navigation_over_lens_sets(knock_rad: f64) -> f64 {
+    let mut errors: Vec<f64> = (1..=12).map(|l| bumped_navigation(knock_rad, l)).collect();
+    errors.sort_by(f64::total_cmp);
+    let median = 0.5 * (errors[5] + errors[6]);
+    eprintln!(
+        "knock {:.2}°: median navigation error {median:.3} mm over {errors:.2?}",
+        knock_rad.to_degrees()
+    );
+    median
 }
 
 /// A Slicer peer on loopback: the service's OpenIGTLink server and a client connected to
@@ -201,30 +278,38 @@ fn a_failed_verification_refuses_every_target_with_its_figures_and_tells_slicer(
     assert_eq!(commands, 1);
 }
 
-/// The middle camera knocked by 0.18° after wanding (params.toml `[broken_calibration]`):
-/// its rays now pass the other cameras' at about Motive's 5 mm residual limit, so they are
-/// kept for some spheres and dropped for others, the pointer's spheres move differently and
-/// the verification sees it. (Knocks under ~0.16° move the block almost rigidly and knocks
-/// over ~0.22° get the camera's rays dropped altogether: FRE₃₆ then stays near the intact
-/// 0.2–0.3 mm, which no mock-up verification can tell from a good calibration —
-/// docs/fidelity.md.)
+/// A camera bumped after calibration by the knock the rule of docs/fidelity.md chooses
+/// (0.06°, [`RULE_KNOCK_STEPS`]; recomputed here): the navigation errs by more than 1 mm
+/// (median over lens sets), and the mock-up verification does not see it — FRE₃₆ and TRE₁₈ stay at the intact level, the verdict
+/// passes and the service moves the robot. This pins a gap, not a feature: at such knocks
+/// the camera's rays still converge within Motive's 5 mm residual and the knocked volume
+/// is almost rigid, so a registration on the mock-up absorbs it while K under the K_T_R
+/// registered before has moved. Only knocks near the residual limit (~0.17–0.21° here) fail
+/// the verification. A check that sees it (e.g. the apparatus sphere at a known robot pose)
+/// must turn this test round.
 #[test]
-fn a_camera_bumped_after_calibration_fails_verification_and_navigation_is_refused() {
-    let (fre, tre) = bumped_verification();
-    // The same verdict threshold as the passing verification of e2e_navigation (1 mm).
-    assert!(
-        fre > 1.0 || tre > 1.0,
-        "a bumped camera must fail the verification"
-    );
-    // The study's verdict, as the service gets it, refuses navigation.
+fn a_camera_bumped_by_the_rule_knock_misleads_navigation_unseen_by_the_verification() {
+    for steps in 1..=RULE_KNOCK_STEPS {
+        let median = median_navigation_over_lens_sets(knock_rad(steps));
+        if steps < RULE_KNOCK_STEPS {
+            assert!(
+                median <= 1.0,
+                "a smaller knock already matters: {median:.3} mm"
+            );
+        } else {
+            assert!(median > 1.0, "the rule's knock must matter: {median:.3} mm");
+        }
+    }
+    let (fre, tre) = bumped_verification(knock_rad(RULE_KNOCK_STEPS));
     let v = Verification::judge(36, fre, tre, VerificationThresholds::default(), 0);
-    assert!(!v.passed);
-    let (refused, _, commands) = navigate_with(v);
     assert!(
-        !refused.is_empty() && refused.iter().all(|r| r.contains("verification failed")),
-        "{refused:?}"
+        v.passed && fre < 0.5 && tre < 0.5,
+        "the mock-up verification now sees the rule's knock (FRE36 {fre:.3}, TRE18 {tre:.3} mm): \
+         turn this test round into 'fails verification and navigation is refused'"
     );
-    assert_eq!(commands, 0, "no motion from an unverified calibration");
+    let (refused, _, commands) = navigate_with(v);
+    assert!(refused.is_empty(), "{refused:?}");
+    assert_eq!(commands, 1, "the service moves on the unseen knock");
 }
 
 /// A UDP relay on loopback: forwards datagrams to `dest`, dropping a seeded fraction, or

@@ -71,6 +71,9 @@ fn one() -> f64 {
 pub struct Bench {
     /// The tracker (knocked when the study breaks it).
     pub lab: CalibratedTracker,
+    /// The tracker as wanded, before any knock (what calibrations made before the knock,
+    /// such as the robot registration, saw).
+    pub intact: CalibratedTracker,
     /// The pointer.
     pub pointer: Pointer,
     /// Its calibration.
@@ -188,11 +191,12 @@ impl MockupVerification {
         let lab = if self.broken {
             good.bumped(&params.broken_calibration)?
         } else {
-            good
+            good.clone()
         };
         let station = self.station_on(ctx, Optics::Sim(&lab))?;
         Ok(Bench {
             lab,
+            intact: good,
             pointer,
             cal,
             station,

@@ -5,6 +5,12 @@
 //! `NavigationChain`); the robot drives there (a PTP through core's `Robot` trait: the
 //! sim's controller on the as-built KR6, with its repeatability) and the tip of the
 //! navigation end-effector is compared with the fiducial where it really is.
+//!
+//! With `[study.verification] broken = true` a camera is knocked (`[broken_calibration]`)
+//! after the wanding, the pointer calibration and the robot registration: K_T_R stays the
+//! intact tracker's, while Mi_T_M and the mock-up's pose are measured through the knocked
+//! one — a camera bumped between calibrating and navigating, as the fault test's knock rule
+//! (docs/fidelity.md) needs.
 
 use super::Context;
 use super::apparatus_length::ApparatusLength;
@@ -74,7 +80,8 @@ impl Navigation {
         let measured_mi = self.verification.measure(ctx, &bench, 0)?;
         let mockup = &bench.station.mockup;
         let mi_t_m = register(&measured_mi, &mockup.nominal)?.fixed_t_moving;
-        let (k_t_r, length) = self.registration.calibrate(ctx, &bench.lab)?;
+        // The robot registration was made before any knock.
+        let (k_t_r, length) = self.registration.calibrate(ctx, &bench.intact)?;
         let w_t_m = w_t_m(Mount::Mobile);
         let w_t_mi = bench.station.w_t_mi();
         let scene = tool_scene(
