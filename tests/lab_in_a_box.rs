@@ -150,7 +150,11 @@ fn the_readme_lab_in_a_box_navigates_to_the_corners_over_the_wire() {
         .unwrap();
     let emulator_err = lines_of(emulator.stderr.take().unwrap());
     let _emulator = Running(emulator);
-    wait_for(&emulator_err, "stand-in operator on", Duration::from_secs(120));
+    wait_for(
+        &emulator_err,
+        "stand-in operator on",
+        Duration::from_secs(120),
+    );
 
     // 2–4. The three calibrations, each a process of its own, each writing its file.
     for (verb, file) in [
@@ -169,7 +173,10 @@ fn the_readme_lab_in_a_box_navigates_to_the_corners_over_the_wire() {
             String::from_utf8_lossy(&out.stderr)
         );
         eprintln!("{} ({:.1} s)", said.trim(), start.elapsed().as_secs_f64());
-        assert!(files.join(file).exists(), "calibrate {verb} wrote no {file}");
+        assert!(
+            files.join(file).exists(),
+            "calibrate {verb} wrote no {file}"
+        );
     }
     assert!(files.join("verification.toml").exists());
 
@@ -204,7 +211,10 @@ fn the_readme_lab_in_a_box_navigates_to_the_corners_over_the_wire() {
         let tip = arrival(&truth, from, Duration::from_secs(60));
         let error = (tip - Point3::from(target.translation())).norm();
         errors.push(error);
-        assert!(error <= 1.0, "corner {i}: tip {error:.3} mm from the target");
+        assert!(
+            error <= 1.0,
+            "corner {i}: tip {error:.3} mm from the target"
+        );
     }
     eprintln!("tip errors at the corners (mm): {errors:.3?}");
 

@@ -16,7 +16,7 @@ use crate::error::{LabError, Result};
 use crate::measure;
 use crate::params::RobotParams;
 use crate::robot_cell::RobotCell;
-use crate::scenes::ToolScene;
+use crate::scenes::{Motion, ToolScene};
 use nalgebra::{Point3, Rotation3};
 use navtwin_core::sampling::{PointSample, single_marker};
 use navtwin_core::{
@@ -86,8 +86,90 @@ impl Step {
 
 /// The person at the lab: does a [`Step`] and says when the tracker may record.
 pub trait Operator: Send {
-    /// Returns once the step is being done (the tool placed, the pivoting started).
+    /// Returns once the step is being done (the tool placed, the pivoting started), or,
+    /// for an operator with a [`Dwell`] rule, once the step has been shown.
     fn perform(&mut self, step: &Step) -> Result<()>;
+
+    /// The rule by which the tracker, not the operator, says a hand-held step is being
+    /// done (none: [`Operator::perform`] returning says so).
+    fn dwell(&self) -> Option<Dwell> {
+        None
+    }
+}
+
+/// When a hand-held step counts as being done, read off the tracker: the tool's body
+/// tracked in every frame for `dwell_s` and, for a held or standing tool, its origin within
+/// `still_mm` of its mean over them (a pivoting or spinning tool only needs to be tracked).
+/// Defaults (our choice): 1 mm and 1 s — the hand's tremor at the marker is ~0.05 mm RMS
+/// (`params.toml` `hand.tremor_mm`), a tool being carried moves tens of mm in a second.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Dwell {
+    /// Largest distance of the body's origin from its mean over the dwell (mm).
+    pub still_mm: f64,
+    /// How long the tool must be tracked (and still) (s).
+    pub dwell_s: f64,
+    /// Longest wait for it before the procedure gives up (s).
+    pub timeout_s: f64,
+}
+
+impl Default for Dwell {
+    fn default() -> Self {
+        Self {
+            still_mm: 1.0,
+            dwell_s: 1.0,
+            timeout_s: 120.0,
+        }
+    }
+}
+
+impl Dwell {
+    /// Refuses non-positive or non-finite values.
+    pub fn validate(&self) -> Result<()> {
+        let ok = |v: f64| v.is_finite() && v > 0.0;
+        if ok(self.still_mm) && ok(self.dwell_s) && ok(self.timeout_s) {
+            Ok(())
+        } else {
+            Err(LabError::invalid(
+                "operator",
+                "still_mm, dwell_s and timeout_s must be finite and > 0",
+            ))
+        }
+    }
+
+    /// True when `origins_k` (the body's origin in the last frames, all tracked) are a
+    /// dwell: for `still`, each within `still_mm` of their mean.
+    pub fn holds(&self, origins_k: &[Point3<f64>], still: bool) -> bool {
+        if origins_k.is_empty() || !still {
+            return !origins_k.is_empty();
+        }
+        let mean = navtwin_core::registration::centroid(origins_k);
+        origins_k.iter().all(|p| (p - mean).norm() <= self.still_mm)
+    }
+}
+
+/// Shows each step on the terminal; hand-held steps are then detected by their [`Dwell`],
+/// steps on the robot wait for Enter (the robot moves next: a person says so).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Dwelling(pub Dwell);
+
+impl Operator for Dwelling {
+    fn perform(&mut self, step: &Step) -> Result<()> {
+        match step.act {
+            Act::Hand(_) | Act::Stand(_) => {
+                eprintln!(
+                    "{}; recording once it is held still for {:.1} s",
+                    step.instruction, self.0.dwell_s
+                );
+                Ok(())
+            }
+            Act::OnFlange { .. } | Act::Clear => Prompt.perform(step),
+        }
+    }
+
+    fn dwell(&self) -> Option<Dwell> {
+        Some(self.0)
+    }
 }
 
 /// Prints the instruction and waits for Enter on standard input.
@@ -130,6 +212,7 @@ impl Operator for Timed {
 pub fn operator_of(mode: &OperatorConfig) -> Box<dyn Operator> {
     match mode {
         OperatorConfig::Prompt => Box::new(Prompt),
+        OperatorConfig::Dwell(d) => Box::new(Dwelling(*d)),
         OperatorConfig::Timed { dwell_s } => Box::new(Timed { dwell_s: *dwell_s }),
         OperatorConfig::Scripted { stand_in } => {
             Box::new(crate::stand_in::ScriptedOperator::new(*stand_in))
@@ -172,9 +255,57 @@ impl LiveDevices {
         Ok(Some(Self::new(tracker, devices.robot.open(None), operator)))
     }
 
-    /// Has the operator do `step`.
+    /// Has the operator do `step`; with a [`Dwell`] rule, waits until the tracker shows the
+    /// hand-held step being done.
     pub fn perform(&self, step: &Step) -> Result<()> {
-        lock(&self.operator).perform(step)
+        let mut operator = lock(&self.operator);
+        operator.perform(step)?;
+        let Some(rule) = operator.dwell() else {
+            return Ok(());
+        };
+        let (body, still) = match &step.act {
+            Act::Hand(scene) => (
+                measure::POINTER_BODY,
+                matches!(scene.motion, Motion::Held { .. }),
+            ),
+            Act::Stand(_) => (measure::MOCKUP_BODY, true),
+            Act::OnFlange { .. } | Act::Clear => return Ok(()),
+        };
+        self.wait_for_dwell(body, still, &rule)
+    }
+
+    /// Reads frames until `body` has been tracked (and, `still`, held still) for the dwell.
+    fn wait_for_dwell(&self, body: &str, still: bool, rule: &Dwell) -> Result<()> {
+        let mut tracker = lock(&self.tracker);
+        let frames = (rule.dwell_s * tracker.frame_rate_hz()).ceil().max(1.0) as usize;
+        let deadline = Instant::now() + Duration::from_secs_f64(rule.timeout_s);
+        let mut window = std::collections::VecDeque::with_capacity(frames);
+        while Instant::now() < deadline {
+            let f = tracker.next_frame().map_err(LabError::device("tracker"))?;
+            match f.body(body).filter(|b| b.tracking_valid) {
+                Some(b) => window.push_back(Point3::from(b.pose.translation())),
+                None => window.clear(),
+            }
+            if window.len() > frames {
+                window.pop_front();
+            }
+            if window.len() == frames && rule.holds(window.make_contiguous(), still) {
+                return Ok(());
+            }
+        }
+        Err(LabError::procedure(
+            body,
+            format!(
+                "not {} for {:.1} s within {:.0} s",
+                if still {
+                    "tracked and held still"
+                } else {
+                    "tracked"
+                },
+                rule.dwell_s,
+                rule.timeout_s
+            ),
+        ))
     }
 
     /// Drops the frames queued while nobody read (a frame that arrives at once was
@@ -485,5 +616,117 @@ impl<'a> Arm<'a> {
                 })
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Vector3;
+    use navtwin_core::{DeviceError, RigidBodyState};
+
+    /// A pointer carried for `moving` frames, then held (tremor of ±`tremor_mm`), at
+    /// `rate_hz` paced in wall-clock time.
+    struct Hand {
+        n: u64,
+        moving: u64,
+        tremor_mm: f64,
+        rate_hz: f64,
+    }
+
+    impl Tracker for Hand {
+        fn next_frame(&mut self) -> std::result::Result<TrackerFrame, DeviceError> {
+            std::thread::sleep(Duration::from_secs_f64(1.0 / self.rate_hz));
+            self.n += 1;
+            let x = if self.n < self.moving {
+                self.n as f64 * 2.0
+            } else {
+                self.tremor_mm * if self.n.is_multiple_of(2) { 1.0 } else { -1.0 }
+            };
+            Ok(TrackerFrame {
+                frame_number: self.n,
+                timestamp_s: self.n as f64 / self.rate_hz,
+                latency_ms: 0.0,
+                rigid_bodies: vec![RigidBodyState {
+                    id: 1,
+                    name: measure::POINTER_BODY.into(),
+                    pose: Pose::from_translation(Vector3::new(x, 0.0, 0.0)),
+                    markers: vec![],
+                    mean_error_mm: 0.1,
+                    tracking_valid: true,
+                }],
+                unlabelled: vec![],
+            })
+        }
+        fn frame_rate_hz(&self) -> f64 {
+            self.rate_hz
+        }
+    }
+
+    fn held_step() -> Step {
+        Step::hand(
+            "hold it",
+            ToolScene {
+                spheres_i: vec![],
+                radius_mm: 4.0,
+                u_t_i: Pose::identity(),
+                motion: Motion::Held {
+                    w_t_u: Pose::identity(),
+                    tremor: crate::scenes::Tremor::none(),
+                },
+                fixed: vec![],
+            },
+        )
+    }
+
+    #[test]
+    fn a_held_step_starts_once_the_tool_is_still_not_while_it_is_carried() {
+        let rule = Dwell {
+            still_mm: 1.0,
+            dwell_s: 0.1,
+            timeout_s: 5.0,
+        };
+        let hand = Hand {
+            n: 0,
+            moving: 60,
+            tremor_mm: 0.05,
+            rate_hz: 200.0,
+        };
+        let live = LiveDevices::new(Box::new(hand), None, Box::new(Dwelling(rule)));
+        live.perform(&held_step()).unwrap();
+        // 60 frames carried, then 20 frames (0.1 s) still.
+        let n = lock(&live.tracker).next_frame().unwrap().frame_number;
+        assert!((80..=82).contains(&n), "recording starts at frame {n}");
+    }
+
+    #[test]
+    fn a_tool_never_held_still_times_out_with_the_reason() {
+        let rule = Dwell {
+            still_mm: 1.0,
+            dwell_s: 0.1,
+            timeout_s: 0.3,
+        };
+        let hand = Hand {
+            n: 0,
+            moving: u64::MAX,
+            tremor_mm: 0.0,
+            rate_hz: 200.0,
+        };
+        let live = LiveDevices::new(Box::new(hand), None, Box::new(Dwelling(rule)));
+        let e = live.perform(&held_step()).unwrap_err().to_string();
+        assert!(e.contains("held still"), "{e}");
+    }
+
+    #[test]
+    fn a_dwell_is_a_still_window_of_tracked_origins() {
+        let rule = Dwell::default();
+        let p = |x: f64| Point3::new(x, 0.0, 0.0);
+        assert!(rule.holds(&[p(0.0), p(0.5), p(1.0)], true));
+        assert!(!rule.holds(&[p(0.0), p(0.5), p(3.0)], true));
+        assert!(
+            rule.holds(&[p(0.0), p(30.0)], false),
+            "pivoting only needs tracking"
+        );
+        assert!(!rule.holds(&[], false));
     }
 }

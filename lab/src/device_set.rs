@@ -151,6 +151,10 @@ pub enum OperatorConfig {
         /// Seconds per step.
         dwell_s: f64,
     },
+    /// A person at the terminal, no Enter needed for hand-held steps: each step is shown
+    /// and recording starts once the tool is tracked and held still ([`crate::bench::Dwell`]);
+    /// a step on the robot (mounting the apparatus) still waits for Enter.
+    Dwell(crate::bench::Dwell),
     /// The stand-in operator of an emulated lab (`navtwin emulate lab`), reached at
     /// `stand_in` ([`crate::stand_in`]): it acts each step in front of the emulated cameras.
     Scripted {
@@ -244,6 +248,9 @@ impl DeviceSet {
                     format!("{g} is not a multicast group"),
                 ));
             }
+        }
+        if let OperatorConfig::Dwell(d) = &self.operator {
+            d.validate()?;
         }
         if let OperatorConfig::Timed { dwell_s } = self.operator
             && !(dwell_s.is_finite() && dwell_s >= 0.0)
@@ -425,6 +432,28 @@ mod tests {
         assert!(e.to_string().contains("tracker.multicast"), "{e}");
         let e = parse("[operator]\nkind = \"timed\"\ndwell_s = -1.0\n").unwrap_err();
         assert!(e.to_string().contains("operator.dwell_s"), "{e}");
+        let e = parse("[operator]\nkind = \"dwell\"\nstil_mm = 1.0\n").unwrap_err();
+        assert!(e.to_string().contains("stil_mm"), "{e}");
+        let e = parse("[operator]\nkind = \"dwell\"\nstill_mm = 0.0\n").unwrap_err();
+        assert!(e.to_string().contains("still_mm"), "{e}");
+    }
+
+    #[test]
+    fn a_dwelling_operator_takes_its_rule_or_the_defaults() {
+        let (set, _) = parse("[operator]\nkind = \"dwell\"\n").unwrap();
+        assert_eq!(
+            set.operator,
+            OperatorConfig::Dwell(crate::bench::Dwell::default())
+        );
+        let (set, _) =
+            parse("[operator]\nkind = \"dwell\"\nstill_mm = 0.5\ndwell_s = 2.0\n").unwrap();
+        let OperatorConfig::Dwell(d) = set.operator else {
+            panic!("{:?}", set.operator)
+        };
+        assert_eq!((d.still_mm, d.dwell_s, d.timeout_s), (0.5, 2.0, 120.0));
+        let (set, _) =
+            parse("[operator]\nkind = \"scripted\"\nstand_in = \"127.0.0.1:7001\"\n").unwrap();
+        assert!(matches!(set.operator, OperatorConfig::Scripted { .. }));
     }
 
     #[test]

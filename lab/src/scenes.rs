@@ -196,7 +196,10 @@ impl ToolScene {
             && finite_pose(&self.u_t_i)
             && self.radius_mm.is_finite()
             && self.radius_mm > 0.0
-            && self.spheres_i.iter().all(|p| p.iter().all(|v| v.is_finite()))
+            && self
+                .spheres_i
+                .iter()
+                .all(|p| p.iter().all(|v| v.is_finite()))
             && self
                 .fixed
                 .iter()

@@ -182,7 +182,10 @@ impl Operator for ScriptedOperator {
         text.push('\n');
         let reply = self.send(&text).or_else(|first| {
             // One new connection (the emulator may have been restarted), then give up.
-            tracing::warn!("stand-in operator at {}: {first}; reconnecting", self.address);
+            tracing::warn!(
+                "stand-in operator at {}: {first}; reconnecting",
+                self.address
+            );
             self.link = None;
             self.send(&text)
         });

@@ -195,22 +195,19 @@ pub fn calibrate(
             )
         }
         Procedure::Mockup => {
-            let i_t_u = read_calibration(&c.stylus).map_err(|source| {
-                CalibrateError::NeedsPointer {
+            let i_t_u =
+                read_calibration(&c.stylus).map_err(|source| CalibrateError::NeedsPointer {
                     path: c.stylus.clone(),
                     source,
-                }
-            })?;
+                })?;
             let station = match &bench {
                 Bench::Sim(lab) => lab.station.clone(),
-                Bench::Live { .. } => {
-                    MockupStation::place(
-                        optics,
-                        mockup_of(params, &settings),
-                        Mount::Mobile,
-                        settings.seed,
-                    )?
-                }
+                Bench::Live { .. } => MockupStation::place(
+                    optics,
+                    mockup_of(params, &settings),
+                    Mount::Mobile,
+                    settings.seed,
+                )?,
             };
             let calibrated = CalibratedPointer {
                 body: define_pointer(optics, &pointer, settings.seed)?,
@@ -228,16 +225,14 @@ pub fn calibrate(
                 &settings,
             )?;
             m.verification.check(&cfg.safety.verification_limits())?;
+            let figures = vec![
+                ("mock-up FRE", m.fre_mm),
+                ("verification FRE", m.verification.fre_mm),
+                ("verification TRE", m.verification.tre_mm),
+            ];
             cal.mi_t_m = Some(m.mi_t_m);
-            cal.verification = Some(m.verification.clone());
-            (
-                vec![
-                    ("mock-up FRE", m.fre_mm),
-                    ("verification FRE", m.verification.fre_mm),
-                    ("verification TRE", m.verification.tre_mm),
-                ],
-                vec![c.reference.clone(), c.verification_file()],
-            )
+            cal.verification = Some(m.verification);
+            (figures, vec![c.reference.clone(), c.verification_file()])
         }
         Procedure::Robot => {
             let r = startup::robot(optics, params, &settings)?;

@@ -162,7 +162,10 @@ impl FilmingTracker {
             .and_then(|()| w.write_all(b"\n"))
             .and_then(|()| w.flush());
         if let Err(e) = written {
-            tracing::error!("truth log {}: {e}; no more truth is written", path.display());
+            tracing::error!(
+                "truth log {}: {e}; no more truth is written",
+                path.display()
+            );
             self.truth = None;
         }
     }
@@ -212,10 +215,11 @@ impl LabEmulator {
         let truth = match &servers.truth {
             Some(path) => {
                 if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-                    std::fs::create_dir_all(dir).map_err(|e| LiveError::Lab(navtwin_lab::LabError::io(path, e)))?;
+                    std::fs::create_dir_all(dir)
+                        .map_err(|e| LiveError::Lab(navtwin_lab::LabError::io(path, e)))?;
                 }
-                let file =
-                    std::fs::File::create(path).map_err(|e| LiveError::Lab(navtwin_lab::LabError::io(path, e)))?;
+                let file = std::fs::File::create(path)
+                    .map_err(|e| LiveError::Lab(navtwin_lab::LabError::io(path, e)))?;
                 Some((std::io::BufWriter::new(file), path.clone()))
             }
             None => None,
@@ -239,8 +243,8 @@ impl LabEmulator {
         let kvp = KukaVarProxyEmulator::bind(kvp_cfg, Box::new(robot))
             .and_then(KukaVarProxyEmulator::spawn)
             .map_err(LiveError::EmulatorSocket)?;
-        let operator =
-            StandInServer::start(servers.operator, stage.clone()).map_err(LiveError::EmulatorSocket)?;
+        let operator = StandInServer::start(servers.operator, stage.clone())
+            .map_err(LiveError::EmulatorSocket)?;
         let motive = MotiveEmulator::start(
             Box::new(filming),
             lab.body_descriptions(),

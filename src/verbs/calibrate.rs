@@ -86,11 +86,7 @@ pub fn run(a: Args) -> VerbResult {
         .iter()
         .map(|(name, v)| format!("{name} {v:.3} mm"))
         .collect();
-    let files: Vec<String> = done
-        .files
-        .iter()
-        .map(|p| p.display().to_string())
-        .collect();
+    let files: Vec<String> = done.files.iter().map(|p| p.display().to_string()).collect();
     println!(
         "navtwin calibrate {}: {} in {:.1} s → {}",
         format!("{:?}", done.procedure).to_lowercase(),
