@@ -21,6 +21,18 @@ pub struct Pose {
     pub iso: Isometry3<f64>,
 }
 
+/// The rotation nearest to a nearly orthonormal matrix `r` (a rotation read from a file or
+/// the wire): Shepperd's quaternion of `r` (Shepperd 1978, non-iterative, exact for every
+/// angle, half turns included) refined by nalgebra's iteration (Müller et al. 2016) started
+/// from it. Starting that iteration from the identity instead leaves an exact half turn
+/// about y at the identity (found by the fuzzer, docs/fuzzing.md).
+pub fn nearest_rotation(r: &Matrix3<f64>) -> Rotation3<f64> {
+    // Shepperd's quaternion of a matrix slightly off orthonormal is slightly off unit.
+    let q = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(*r));
+    let guess = UnitQuaternion::new_normalize(q.into_inner()).to_rotation_matrix();
+    Rotation3::from_matrix_eps(r, 1e-12, 100, guess)
+}
+
 impl From<Isometry3<f64>> for Pose {
     fn from(iso: Isometry3<f64>) -> Self {
         Self { iso }
@@ -157,7 +169,7 @@ impl Pose {
                 "rotation block deviates from orthonormal by {ortho:.3e}, determinant {det:.6}"
             )));
         }
-        let rot = Rotation3::from_matrix(&r);
+        let rot = nearest_rotation(&r);
         let t = Vector3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]);
         Ok(Self::from_parts(rot, t))
     }
@@ -203,6 +215,34 @@ impl Pose {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn half_turns_and_near_half_turns_survive_the_matrix() {
+        for axis in [Vector3::x_axis(), Vector3::y_axis(), Vector3::z_axis()] {
+            for angle in [std::f64::consts::PI, std::f64::consts::PI - 1e-7, 1e-9, 2.0] {
+                let rot = Rotation3::from_axis_angle(&axis, angle);
+                // The exact matrix (entries rounded to 0 and ±1), as a file holds it; angles
+                // compared to 1e-6 rad (`angle_to` is an acos: ~1e-8 resolution near 0).
+                let exact = rot.matrix().map(|v| if v.abs() < 1e-15 { 0.0 } else { v });
+                let back = nearest_rotation(&exact);
+                assert!(back.angle_to(&rot) < 1e-6, "{axis:?} {angle}: {back:?}");
+                let mut m = Matrix4::identity();
+                m.fixed_view_mut::<3, 3>(0, 0).copy_from(&exact);
+                let pose = Pose::from_matrix4(&m).unwrap();
+                assert!(pose.iso.rotation.to_rotation_matrix().angle_to(&rot) < 1e-6);
+            }
+        }
+        // Slightly off orthonormal (a float32 wire): the nearest rotation, not the identity.
+        let mut r = *Rotation3::from_axis_angle(&Vector3::y_axis(), std::f64::consts::PI).matrix();
+        r[(2, 2)] = -1.0000076;
+        let back = nearest_rotation(&r);
+        let ortho = (back.matrix().transpose() * back.matrix() - Matrix3::identity()).amax();
+        assert!(ortho < 1e-12, "{back:?}");
+        assert!(
+            (back.angle() - std::f64::consts::PI).abs() < 1e-4,
+            "{back:?}"
+        );
+    }
 
     #[test]
     fn kuka_check_value() {

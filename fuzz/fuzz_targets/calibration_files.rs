@@ -21,25 +21,12 @@ fn check_rigid(p: &Pose) {
 /// `back` is `p` to rounding: the rotations within 1e-9 rad, the translations within 1e-9
 /// of their size.
 fn check_same(p: &Pose, back: &Pose, file: &str) {
-    if half_turn(p) {
-        return;
-    }
     let (angle, dist) = p.distance(back);
     let scale = 1.0 + p.translation().norm();
     assert!(
         angle < 1e-9 && dist <= 1e-9 * scale,
         "{p:?} written as\n{file}\nreads back as {back:?}"
     );
-}
-
-/// KNOWN BUG, skipped until fixed (then delete this and its two uses): core's
-/// `Pose::from_matrix4` takes the rotation with nalgebra's iterative
-/// `Rotation3::from_matrix`, started from the identity, which does not move from it for an
-/// exact half turn about y: the rigid `-1 0 0 / 0 1 0 / 0 0 -1` reads as the identity
-/// (regression-half-turn-y* in fuzz/seeds/ hold the inputs that found it). Until then a
-/// pose within 1e-6 rad of a half turn is not compared after its round trip.
-fn half_turn(p: &Pose) -> bool {
-    p.distance(&Pose::identity()).0 > std::f64::consts::PI - 1e-6
 }
 
 fuzz_target!(|data: &[u8]| {

@@ -27,16 +27,6 @@ fn same(p: &Pose, back: &Pose) -> bool {
     angle < 1e-9 && dist <= 1e-9 * (1.0 + p.translation().norm())
 }
 
-/// KNOWN BUG, skipped until fixed (then delete this and its two uses): core's
-/// `Pose::from_matrix4` takes the rotation with nalgebra's iterative
-/// `Rotation3::from_matrix`, started from the identity, which does not move from it for an
-/// exact half turn about y: the rigid `-1 0 0 / 0 1 0 / 0 0 -1` reads as the identity
-/// (regression-half-turn-y* in fuzz/seeds/ hold the inputs that found it). Until then a
-/// pose within 1e-6 rad of a half turn is not compared after its round trip.
-fn half_turn(p: &Pose) -> bool {
-    p.distance(&Pose::identity()).0 > std::f64::consts::PI - 1e-6
-}
-
 fuzz_target!(|data: &[u8]| {
     let Ok(text) = std::str::from_utf8(data) else {
         return;
@@ -78,7 +68,7 @@ fuzz_target!(|data: &[u8]| {
             poses
                 .iter()
                 .zip(&back)
-                .all(|(p, b)| half_turn(p) || same(p, b)),
+                .all(|(p, b)| same(p, b)),
             "{csv}"
         );
     }
@@ -86,6 +76,6 @@ fuzz_target!(|data: &[u8]| {
         assert!(rigid(&p));
         let file = write_transform(&p);
         let back = parse_transform(&file).expect("a written transform reads");
-        assert!(half_turn(&p) || same(&p, &back), "{file}");
+        assert!(same(&p, &back), "{file}");
     }
 });

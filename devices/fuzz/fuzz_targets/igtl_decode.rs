@@ -10,16 +10,6 @@ use navtwin_devices::openigtlink::{
     Content, HEADER_SIZE, Transform, crc64, decode_message, encode_message,
 };
 
-/// KNOWN BUG, skipped until fixed (then delete this and its use): `Transform::to_pose` takes
-/// the rotation with nalgebra's iterative `Rotation3::from_matrix_eps` started from the
-/// identity, which does not move from it for an exact half turn about y (the body
-/// `-1 0 0 / 0 1 0 / 0 0 -1` becomes the identity; devices/fuzz/seeds/igtl_decode/
-/// regression-half-turn-y.bin). Until then a rotation within 1e-3 of a half turn (trace
-/// −1) is not compared.
-fn half_turn(r: &Matrix3<f64>) -> bool {
-    (r.trace() + 1.0).abs() < 1e-3
-}
-
 /// The pose of an accepted TRANSFORM has the message's rotation (the 3×3 block passed an
 /// orthonormality check within 1e-4 and was re-orthonormalised) and translation.
 fn check_pose(t: &Transform) {
@@ -28,9 +18,6 @@ fn check_pose(t: &Transform) {
     };
     let v = t.0.map(f64::from);
     let r = Matrix3::new(v[0], v[3], v[6], v[1], v[4], v[7], v[2], v[5], v[8]);
-    if half_turn(&r) {
-        return;
-    }
     let diff = (pose.rotation_matrix() - r).amax();
     assert!(
         diff < 1e-3,

@@ -4,7 +4,7 @@
 //! Big-endian.
 
 use super::IgtlError;
-use nalgebra::{Matrix3, Rotation3, Vector3};
+use nalgebra::{Matrix3, Vector3};
 use navtwin_core::Pose;
 use std::borrow::Cow;
 
@@ -50,7 +50,7 @@ impl Transform {
                 r.determinant()
             )));
         }
-        let rot = Rotation3::from_matrix_eps(&r, 1e-12, 100, Rotation3::identity());
+        let rot = navtwin_core::pose::nearest_rotation(&r);
         Ok(Pose::from_parts(rot, Vector3::new(v[9], v[10], v[11])))
     }
 }
