@@ -153,118 +153,250 @@ fn flange_xyz(client: &mut KukaVarProxyClient) -> Vector3<f64> {
     Vector3::new(pos.pose.x, pos.pose.y, pos.pose.z)
 }
 
+/// `navtwin live` driving the world's KR6 behind `navtwin emulate kukavarproxy` (heartbeat
+/// watched, 200 ms), a Slicer peer connected, a motion under way to corner 35 (~500 mm).
+struct WireSession {
+    child: Child,
+    rx: mpsc::Receiver<String>,
+    peer: Option<IgtlClient>,
+    slicer_addr: std::net::SocketAddr,
+    robot: KukaVarProxyClient,
+    kvp: Child,
+    home: Vector3<f64>,
+    goal: Vector3<f64>,
+}
+
+impl WireSession {
+    fn start(name: &str) -> Self {
+        let d = dir(name);
+        let text = live_sim_text(&d);
+        // A short simulated session writes the calibration files of the world.
+        let sim = d.join("sim.toml");
+        std::fs::write(&sim, &text).unwrap();
+        let (mut first, _rx) = spawn(
+            &["live", sim.to_str().unwrap(), "--duration", "0.1"],
+            Stdio::null(),
+        );
+        assert!(first.wait().unwrap().success());
+        // The same world's KR6 behind the KukaVarProxy emulator, the service on it.
+        let (kvp, kvp_rx) = spawn(
+            &[
+                "emulate",
+                "kukavarproxy",
+                "--config",
+                sim.to_str().unwrap(),
+                "--port",
+                "0",
+                "--duration",
+                "120",
+            ],
+            Stdio::null(),
+        );
+        let kvp_addr: std::net::SocketAddr =
+            wait_for(&kvp_rx, "serving on", Duration::from_secs(60))
+                .parse()
+                .unwrap();
+        let wire = text
+            .replace(
+                "[robot]\nkind = \"sim\"",
+                &format!(
+                    "[robot]\nkind = \"kukavarproxy\"\nhost = \"127.0.0.1\"\nport = {}",
+                    kvp_addr.port()
+                ),
+            )
+            .replace("startup = \"sim\"", "startup = \"files\"");
+        assert_ne!(wire, text, "the robot section was replaced");
+        let cfg = d.join("wire.toml");
+        std::fs::write(&cfg, wire).unwrap();
+        let mut child = Command::new(env!("CARGO_BIN_EXE_navtwin"))
+            .args(["live", cfg.to_str().unwrap()])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let (tx, rx) = mpsc::channel();
+        let err = child.stderr.take().unwrap();
+        std::thread::spawn(move || {
+            for line in BufReader::new(err).lines().map_while(Result::ok) {
+                let _ = tx.send(line);
+            }
+        });
+        let (out_tx, out_rx) = mpsc::channel();
+        let out = child.stdout.take().unwrap();
+        std::thread::spawn(move || {
+            for line in BufReader::new(out).lines().map_while(Result::ok) {
+                let _ = out_tx.send(line);
+            }
+        });
+        let slicer_addr: std::net::SocketAddr =
+            wait_for(&rx, "OpenIGTLink server on", Duration::from_secs(60))
+                .parse()
+                .unwrap();
+        let peer = IgtlClient::connect(slicer_addr, Duration::from_secs(2)).unwrap();
+        let mut robot = KukaVarProxyClient::new(ClientConfig {
+            host: "127.0.0.1".into(),
+            port: kvp_addr.port(),
+            ..ClientConfig::default()
+        });
+        let home = flange_xyz(&mut robot);
+        std::thread::sleep(Duration::from_millis(300));
+        peer.send(&over_corner(35)).unwrap();
+        let command: serde_json::Value = serde_json::from_str(
+            &out_rx
+                .recv_timeout(Duration::from_secs(30))
+                .expect("a command to the robot"),
+        )
+        .unwrap();
+        let goal = Vector3::new(
+            command["x"].as_f64().unwrap(),
+            command["y"].as_f64().unwrap(),
+            command["z"].as_f64().unwrap(),
+        );
+        Self {
+            child,
+            rx,
+            peer: Some(peer),
+            slicer_addr,
+            robot,
+            kvp,
+            home,
+            goal,
+        }
+    }
+
+    /// How long after `since` the emulated controller's `COM_ACTION` read 0 (the motion
+    /// over: stopped, or arrived), polled every 2 ms for at most 3 s.
+    fn motion_over(&mut self, since: std::time::Instant) -> Duration {
+        loop {
+            if self.robot.read("COM_ACTION").unwrap() == "0" {
+                return since.elapsed();
+            }
+            assert!(
+                since.elapsed() < Duration::from_secs(3),
+                "the motion goes on"
+            );
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    }
+
+    /// The robot stands still (over 0.5 s) short of the goal; returns (from home, to goal) mm.
+    fn standing_short(&mut self) -> (f64, f64) {
+        let stopped = flange_xyz(&mut self.robot);
+        std::thread::sleep(Duration::from_millis(500));
+        let later = flange_xyz(&mut self.robot);
+        assert!(
+            (later - stopped).norm() < 1e-6,
+            "still moving: {stopped} → {later}"
+        );
+        let short = (self.goal - stopped).norm();
+        assert!(
+            short > 1.0,
+            "the robot reached its goal: the stop came too late"
+        );
+        ((stopped - self.home).norm(), short)
+    }
+
+    fn signal(&self, which: &str) {
+        let sent = Command::new("kill")
+            .args([which, &self.child.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(sent.success());
+    }
+}
+
+impl Drop for WireSession {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+        let _ = self.kvp.kill();
+        let _ = self.kvp.wait();
+    }
+}
+
 #[test]
 fn sigterm_mid_motion_stops_the_robot_short_of_its_target() {
-    let d = dir("sigterm");
-    let text = live_sim_text(&d);
-    // A short simulated session writes the calibration files of the world.
-    let sim = d.join("sim.toml");
-    std::fs::write(&sim, &text).unwrap();
-    let (mut first, _rx) = spawn(
-        &["live", sim.to_str().unwrap(), "--duration", "0.1"],
-        Stdio::null(),
-    );
-    assert!(first.wait().unwrap().success());
-    // The same world's KR6 behind the KukaVarProxy emulator, the service on it.
-    let (mut kvp, kvp_rx) = spawn(
-        &[
-            "emulate",
-            "kukavarproxy",
-            "--config",
-            sim.to_str().unwrap(),
-            "--port",
-            "0",
-            "--duration",
-            "120",
-        ],
-        Stdio::null(),
-    );
-    let kvp_addr: std::net::SocketAddr = wait_for(&kvp_rx, "serving on", Duration::from_secs(60))
-        .parse()
-        .unwrap();
-    let wire = text
-        .replace(
-            "[robot]\nkind = \"sim\"",
-            &format!(
-                "[robot]\nkind = \"kukavarproxy\"\nhost = \"127.0.0.1\"\nport = {}",
-                kvp_addr.port()
-            ),
-        )
-        .replace("startup = \"sim\"", "startup = \"files\"");
-    assert_ne!(wire, text, "the robot section was replaced");
-    let cfg = d.join("wire.toml");
-    std::fs::write(&cfg, wire).unwrap();
-    let mut child = Command::new(env!("CARGO_BIN_EXE_navtwin"))
-        .args(["live", cfg.to_str().unwrap()])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let (tx, rx) = mpsc::channel();
-    let err = child.stderr.take().unwrap();
-    std::thread::spawn(move || {
-        for line in BufReader::new(err).lines().map_while(Result::ok) {
-            let _ = tx.send(line);
-        }
-    });
-    let (out_tx, out_rx) = mpsc::channel();
-    let out = child.stdout.take().unwrap();
-    std::thread::spawn(move || {
-        for line in BufReader::new(out).lines().map_while(Result::ok) {
-            let _ = out_tx.send(line);
-        }
-    });
-    let addr = wait_for(&rx, "OpenIGTLink server on", Duration::from_secs(60));
-    let peer = IgtlClient::connect(addr.parse().unwrap(), Duration::from_secs(2)).unwrap();
-    let mut robot = KukaVarProxyClient::new(ClientConfig {
-        host: "127.0.0.1".into(),
-        port: kvp_addr.port(),
-        ..ClientConfig::default()
-    });
-    let home = flange_xyz(&mut robot);
-    std::thread::sleep(Duration::from_millis(300));
-    peer.send(&over_corner(35)).unwrap();
-    let command: serde_json::Value = serde_json::from_str(
-        &out_rx
-            .recv_timeout(Duration::from_secs(30))
-            .expect("a command to the robot"),
-    )
-    .unwrap();
-    let goal = Vector3::new(
-        command["x"].as_f64().unwrap(),
-        command["y"].as_f64().unwrap(),
-        command["z"].as_f64().unwrap(),
-    );
+    let mut s = WireSession::start("sigterm");
     let sent = std::time::Instant::now();
-    let killed = Command::new("kill")
-        .args(["-TERM", &child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(killed.success());
-    let said = wait_for(&rx, "signal received: robot stop", Duration::from_secs(10));
+    s.signal("-TERM");
+    let stopped = s.motion_over(sent);
+    let said = wait_for(
+        &s.rx,
+        "signal received: robot stop",
+        Duration::from_secs(10),
+    );
     assert!(said.starts_with("acknowledged"), "{said}");
-    assert!(child.wait().unwrap().success());
-    let exited_s = sent.elapsed().as_secs_f64();
-    // The robot stands still, short of the goal it was sent to.
-    let stopped = flange_xyz(&mut robot);
-    std::thread::sleep(Duration::from_millis(500));
-    let later = flange_xyz(&mut robot);
+    assert!(s.child.wait().unwrap().success());
+    let exited = sent.elapsed();
+    let (from_home, short) = s.standing_short();
     eprintln!(
-        "SIGTERM {exited_s:.3} s after the command: {said}; flange {:.1} mm from home, {:.1} mm short of the goal ({:.1} mm away)",
-        (stopped - home).norm(),
-        (goal - stopped).norm(),
-        (goal - home).norm()
+        "SIGTERM: motion stopped {:.0} ms after the signal, process exited after {:.0} ms ({said}); flange {from_home:.1} mm from home, {short:.1} mm short of the goal ({:.1} mm away)",
+        stopped.as_secs_f64() * 1e3,
+        exited.as_secs_f64() * 1e3,
+        (s.goal - s.home).norm()
     );
+}
+
+#[test]
+fn sigkill_mid_motion_the_heartbeat_stops_the_robot_within_its_timeout() {
+    let mut s = WireSession::start("sigkill");
+    // SIGKILL: no handler runs, no stop is sent; only the heartbeat's silence stops it.
+    let killed = std::time::Instant::now();
+    s.signal("-KILL");
+    let stopped = s.motion_over(killed);
+    s.child.wait().unwrap();
+    let (from_home, short) = s.standing_short();
+    eprintln!(
+        "SIGKILL: the heartbeat (200 ms) stopped the motion {:.0} ms after the kill; flange {from_home:.1} mm from home, {short:.1} mm short of the goal",
+        stopped.as_secs_f64() * 1e3
+    );
+    // The last beat left at most a step (10 ms) before the kill; the emulator looks every
+    // 10 ms: 200 ms and two polls, with some room for a loaded machine.
     assert!(
-        (later - stopped).norm() < 1e-6,
-        "still moving: {stopped} → {later}"
+        stopped >= Duration::from_millis(150) && stopped < Duration::from_millis(320),
+        "stopped {stopped:?} after the kill"
     );
-    assert!(
-        (goal - stopped).norm() > 1.0,
-        "the robot reached its goal: the stop came too late"
+}
+
+#[test]
+fn a_lost_slicer_mid_motion_stops_the_robot_and_is_told_when_back() {
+    let mut s = WireSession::start("slicer-lost");
+    let lost = std::time::Instant::now();
+    drop(s.peer.take());
+    let stopped = s.motion_over(lost);
+    wait_for(
+        &s.rx,
+        "STATUS 15: navigation on hold: Slicer link lost",
+        Duration::from_secs(5),
     );
-    kvp.kill().unwrap();
-    kvp.wait().unwrap();
+    let (from_home, short) = s.standing_short();
+    eprintln!(
+        "Slicer lost: motion stopped {:.0} ms after the peer closed; flange {from_home:.1} mm from home, {short:.1} mm short of the goal",
+        stopped.as_secs_f64() * 1e3
+    );
+    assert!(stopped < Duration::from_secs(1), "{stopped:?}");
+    // Slicer back: it hears that navigation is ready again, and the target is not resumed.
+    let back = IgtlClient::connect(s.slicer_addr, Duration::from_secs(2)).unwrap();
+    let deadline = std::time::Instant::now() + Duration::from_secs(5);
+    let told = loop {
+        let left = deadline.saturating_duration_since(std::time::Instant::now());
+        let Some(m) = back.recv_timeout(left) else {
+            break None;
+        };
+        if let Content::Status(st) = m.content
+            && st.message.contains("was: Slicer link lost")
+        {
+            break Some(st.code);
+        }
+    };
+    assert_eq!(told, Some(1), "no STATUS 1 to the Slicer that came back");
+    assert_eq!(
+        s.robot.read("COM_ACTION").unwrap(),
+        "0",
+        "the target was resumed"
+    );
+    s.signal("-TERM");
+    assert!(s.child.wait().unwrap().success());
 }
 
 #[test]

@@ -272,6 +272,15 @@ impl KukaVarProxyClient {
         }
     }
 
+    /// [`Self::write`] whose reply is not handed to the reply tap (a heartbeat: nothing a
+    /// replay reads).
+    pub fn write_untapped(&mut self, name: &str, value: &str) -> Result<String, KvpError> {
+        let tap = self.tap.take();
+        let result = self.write(name, value);
+        self.tap = tap;
+        result
+    }
+
     /// Reads and parses a typed value.
     pub fn read_value<T: KrlValue>(&mut self, name: &str) -> Result<T, KvpError> {
         let text = self.read(name)?;

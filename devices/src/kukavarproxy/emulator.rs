@@ -7,6 +7,13 @@
 //! robot's `state()` every `poll_interval_ms` (this is what advances a robot whose time
 //! follows the wall clock, and what returns `COM_ACTION` to 0 when a motion ends). All
 //! share the robot behind one mutex, so requests are served one at a time, as by the proxy.
+//!
+//! The heartbeat rule of the motion program (docs/kukavarproxy.md): once a client has
+//! written the heartbeat variable, a motion runs only while that value keeps changing. When
+//! it has not changed for `heartbeat_timeout_ms` (200 ms), the poller stops the robot and
+//! clears `COM_ACTION` (the commanding process died or hangs), and a trigger is refused
+//! until it changes again. A client that never writes it (a py-openshowvar script) is not
+//! watched.
 
 use super::codec::{self, MODE_READ, MODE_WRITE, Reply, RequestKind};
 use super::robot::{ACTION_LIN_E6POS, ACTION_PTP_E6AXIS, ACTION_PTP_E6POS, KrcVariables};
@@ -42,7 +49,13 @@ pub struct EmulatorConfig {
     pub max_clients: usize,
     /// A connection idle this long is closed (ms; the proxy uses 30 s).
     pub idle_timeout_ms: u64,
+    /// A motion stops when the heartbeat variable has not changed for this long (ms; 0:
+    /// not watched). Watched from the first write of the heartbeat on.
+    pub heartbeat_timeout_ms: u64,
 }
+
+/// Default of [`EmulatorConfig::heartbeat_timeout_ms`], as the KRL sketch's `HB_TIMEOUT_MS`.
+pub const DEFAULT_HEARTBEAT_TIMEOUT_MS: u64 = 200;
 
 impl Default for EmulatorConfig {
     fn default() -> Self {
@@ -53,6 +66,7 @@ impl Default for EmulatorConfig {
             poll_interval_ms: 10,
             max_clients: 10,
             idle_timeout_ms: 30_000,
+            heartbeat_timeout_ms: DEFAULT_HEARTBEAT_TIMEOUT_MS,
         }
     }
 }
@@ -67,6 +81,12 @@ struct Controller {
     com_e6axis: E6Axis,
     com_action: i32,
     ov_pro: i32,
+    /// The heartbeat's value and when it last changed (`None`: never written, not watched).
+    heartbeat: (i32, Option<Instant>),
+    /// The heartbeat limit (`None`: not watched).
+    heartbeat_timeout: Option<Duration>,
+    /// Motions the heartbeat rule stopped.
+    heartbeat_stops: u64,
 }
 
 fn is(name: &str, var: &str) -> bool {
@@ -83,8 +103,30 @@ fn turn_bits(joints: &Joints) -> u8 {
 }
 
 impl Controller {
-    /// Polls the robot; a finished motion clears `COM_ACTION`.
+    /// True when the heartbeat is watched and has not changed for its timeout.
+    fn heartbeat_lost(&self) -> Option<Duration> {
+        let (Some(limit), (_, Some(changed))) = (self.heartbeat_timeout, self.heartbeat) else {
+            return None;
+        };
+        let silent = changed.elapsed();
+        (silent > limit).then_some(silent)
+    }
+
+    /// Polls the robot; a finished motion clears `COM_ACTION`, and a motion whose heartbeat
+    /// stopped is stopped.
     fn refresh(&mut self) -> Option<RobotState> {
+        if self.com_action != 0
+            && let Some(silent) = self.heartbeat_lost()
+        {
+            let stopped = self.robot.stop();
+            self.com_action = 0;
+            self.heartbeat_stops += 1;
+            tracing::warn!(
+                silent_ms = silent.as_millis(),
+                ?stopped,
+                "KukaVarProxy emulator: heartbeat lost, motion stopped"
+            );
+        }
         if let Ok(s) = self.robot.state() {
             if !s.moving {
                 self.com_action = 0;
@@ -127,6 +169,8 @@ impl Controller {
             Some(self.com_action.to_string())
         } else if is(name, &v.com_stop) {
             Some("FALSE".into())
+        } else if is(name, &v.heartbeat) {
+            Some(self.heartbeat.0.to_string())
         } else {
             None
         }
@@ -149,6 +193,14 @@ impl Controller {
         } else if is(name, &v.com_e6axis) {
             match E6Axis::parse_krl(value) {
                 Ok(a) => self.com_e6axis = a,
+                Err(_) => return false,
+            }
+        } else if is(name, &v.heartbeat) {
+            match i32::parse_krl(value) {
+                Ok(b) if self.heartbeat.1.is_none() || b != self.heartbeat.0 => {
+                    self.heartbeat = (b, Some(Instant::now()));
+                }
+                Ok(_) => {}
                 Err(_) => return false,
             }
         } else if is(name, &v.com_action) {
@@ -176,7 +228,7 @@ impl Controller {
             return true;
         }
         self.refresh();
-        if self.com_action != 0 {
+        if self.com_action != 0 || self.heartbeat_lost().is_some() {
             return false;
         }
         let cmd = match action {
@@ -270,6 +322,10 @@ impl KukaVarProxyEmulator {
             com_e6axis: E6Axis::default(),
             com_action: 0,
             ov_pro: 100,
+            heartbeat: (0, None),
+            heartbeat_timeout: (config.heartbeat_timeout_ms > 0)
+                .then(|| Duration::from_millis(config.heartbeat_timeout_ms)),
+            heartbeat_stops: 0,
         };
         if let Some(s) = controller.refresh() {
             controller.com_e6axis = E6Axis::from_joints(&s.joints).unwrap_or_default();
@@ -338,6 +394,11 @@ impl EmulatorHandle {
     /// Connections currently open.
     pub fn client_count(&self) -> usize {
         self.shared.clients.load(Ordering::Relaxed)
+    }
+
+    /// Motions stopped because the heartbeat stopped changing.
+    pub fn heartbeat_stops(&self) -> u64 {
+        self.shared.lock().heartbeat_stops
     }
 
     /// Blocks until the emulator stops (for a command-line `emulate` that runs until killed).
@@ -448,5 +509,113 @@ fn serve(mut stream: TcpStream, shared: &Shared) {
                 _ => return,
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kukavarproxy::client::{ClientConfig, KukaVarProxyClient};
+    use navtwin_core::{DeviceError, Pose};
+
+    /// Moves from a command until stopped; counts the stops.
+    #[derive(Clone, Default)]
+    struct Mover(Arc<Mutex<(bool, usize)>>);
+
+    impl Robot for Mover {
+        fn command(&mut self, _: &MotionCommand) -> Result<(), DeviceError> {
+            self.0.lock().unwrap().0 = true;
+            Ok(())
+        }
+        fn state(&mut self) -> Result<RobotState, DeviceError> {
+            Ok(RobotState {
+                joints: [0.0, -1.5, 1.5, 0.0, 1.0, 0.0],
+                r_t_f: Pose::identity(),
+                moving: self.0.lock().unwrap().0,
+                time_s: 0.0,
+            })
+        }
+        fn wait_idle(&mut self, _: f64) -> Result<RobotState, DeviceError> {
+            self.state()
+        }
+        fn stop(&mut self) -> Result<(), DeviceError> {
+            let mut g = self.0.lock().unwrap();
+            g.0 = false;
+            g.1 += 1;
+            Ok(())
+        }
+    }
+
+    fn start(robot: &Mover) -> (EmulatorHandle, KukaVarProxyClient) {
+        let emu = KukaVarProxyEmulator::bind(
+            EmulatorConfig {
+                port: 0,
+                ..EmulatorConfig::default()
+            },
+            Box::new(robot.clone()),
+        )
+        .and_then(KukaVarProxyEmulator::spawn)
+        .unwrap();
+        let client = KukaVarProxyClient::new(ClientConfig {
+            port: emu.local_addr().port(),
+            ..ClientConfig::default()
+        });
+        (emu, client)
+    }
+
+    /// Beats once, then every 20 ms for `d`.
+    fn beat_for(c: &mut KukaVarProxyClient, n: &mut i32, d: Duration) {
+        let end = Instant::now() + d;
+        loop {
+            *n += 1;
+            c.write("COM_HEARTBEAT", &n.to_string()).unwrap();
+            if Instant::now() >= end {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    #[test]
+    fn a_motion_stops_when_its_heartbeat_stops_and_waits_for_it_to_start() {
+        let robot = Mover::default();
+        let (emu, mut c) = start(&robot);
+        let mut n = 0;
+        beat_for(&mut c, &mut n, Duration::ZERO);
+        c.write("COM_ACTION", "2").unwrap();
+        // Beating: the motion goes on well past the timeout.
+        beat_for(&mut c, &mut n, Duration::from_millis(400));
+        assert_eq!(c.read("COM_ACTION").unwrap(), "2");
+        assert_eq!(*robot.0.lock().unwrap(), (true, 0));
+        // Silent from the last beat on: stopped after the timeout, within a few polls.
+        beat_for(&mut c, &mut n, Duration::ZERO);
+        let silent = Instant::now();
+        while c.read("COM_ACTION").unwrap() != "0" {
+            assert!(silent.elapsed() < Duration::from_secs(2), "never stopped");
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        let after = silent.elapsed();
+        assert!(
+            after >= Duration::from_millis(DEFAULT_HEARTBEAT_TIMEOUT_MS),
+            "{after:?}"
+        );
+        assert_eq!(*robot.0.lock().unwrap(), (false, 1));
+        assert_eq!(emu.heartbeat_stops(), 1);
+        // No new motion on a stale heartbeat; one again once it beats.
+        assert!(c.write("COM_ACTION", "2").is_err());
+        beat_for(&mut c, &mut n, Duration::ZERO);
+        c.write("COM_ACTION", "2").unwrap();
+        emu.stop();
+    }
+
+    #[test]
+    fn a_client_that_never_beats_is_not_watched() {
+        let robot = Mover::default();
+        let (emu, mut c) = start(&robot);
+        c.write("COM_ACTION", "2").unwrap();
+        std::thread::sleep(Duration::from_millis(400));
+        assert_eq!(c.read("COM_ACTION").unwrap(), "2");
+        assert_eq!(emu.heartbeat_stops(), 0);
+        emu.stop();
     }
 }

@@ -11,6 +11,8 @@ pub mod values;
 
 pub use client::{ClientConfig, KukaVarProxyClient, KvpError};
 pub use codec::{CodecError, Reply, Request, RequestKind};
-pub use emulator::{EmulatorConfig, EmulatorHandle, KukaVarProxyEmulator, StatusFn};
+pub use emulator::{
+    DEFAULT_HEARTBEAT_TIMEOUT_MS, EmulatorConfig, EmulatorHandle, KukaVarProxyEmulator, StatusFn,
+};
 pub use robot::{KrcVariables, KukaRobot, KukaRobotConfig};
 pub use values::{E6Axis, E6Pos, KrlFrame, KrlValue, ValueError};

@@ -37,6 +37,9 @@ pub struct KrcVariables {
     pub com_action: String,
     /// Stop request, BOOL: TRUE makes the program's interrupt brake and clear `com_action`.
     pub com_stop: String,
+    /// Heartbeat, INT: a counter the adapter writes at every state read and command; the
+    /// program stops a motion when it has not changed for its timeout (200 ms by default).
+    pub heartbeat: String,
 }
 
 impl Default for KrcVariables {
@@ -49,6 +52,7 @@ impl Default for KrcVariables {
             com_e6axis: "COM_E6AXIS".into(),
             com_action: "COM_ACTION".into(),
             com_stop: "COM_STOP".into(),
+            heartbeat: "COM_HEARTBEAT".into(),
         }
     }
 }
@@ -86,6 +90,8 @@ pub struct KukaRobot {
     client: KukaVarProxyClient,
     config: KukaRobotConfig,
     started: Instant,
+    /// The heartbeat's last value written.
+    beat: i32,
 }
 
 fn value_error(name: &str) -> impl Fn(ValueError) -> DeviceError + '_ {
@@ -99,7 +105,25 @@ impl KukaRobot {
             client: KukaVarProxyClient::new(config.client.clone()),
             config,
             started: Instant::now(),
+            beat: 0,
         }
+    }
+
+    /// Writes the next heartbeat value (1, 2, …, wrapping past `i32::MAX` to 1). Its reply
+    /// is not handed to the reply tap: it carries nothing a replay uses (a failure is the
+    /// failure of the call that wrote it).
+    fn heartbeat(&mut self) -> Result<(), DeviceError> {
+        self.beat = self.beat.checked_add(1).unwrap_or(1);
+        let name = self.config.variables.heartbeat.clone();
+        self.client
+            .write_untapped(&name, &self.beat.to_string())
+            .map(|_| ())
+            .map_err(Into::into)
+    }
+
+    /// The heartbeat's last value written (0 before the first).
+    pub fn heartbeat_value(&self) -> i32 {
+        self.beat
     }
 
     /// The proxy client (e.g. to install a reply tap or read other variables).
@@ -190,6 +214,7 @@ impl KukaRobot {
 
 impl Robot for KukaRobot {
     fn command(&mut self, cmd: &MotionCommand) -> Result<(), DeviceError> {
+        self.heartbeat()?;
         let vars = self.config.variables.clone();
         let busy = self.action()?;
         if busy != 0 {
@@ -217,7 +242,10 @@ impl Robot for KukaRobot {
         self.trigger(action, cmd)
     }
 
+    /// Writes the heartbeat first (the service reads the state once per step, so the
+    /// counter changes every step while the service runs).
     fn state(&mut self) -> Result<RobotState, DeviceError> {
+        self.heartbeat()?;
         let vars = self.config.variables.clone();
         let axes: E6Axis = self.client.read_value(&vars.axis_act)?;
         let pos: E6Pos = self.client.read_value(&vars.pos_act)?;
@@ -237,6 +265,7 @@ impl Robot for KukaRobot {
         let deadline = Instant::now() + timeout;
         let period = Duration::from_millis(self.config.poll_interval_ms.max(1));
         loop {
+            self.heartbeat()?;
             if self.action()? == 0 {
                 return self.state();
             }
