@@ -229,3 +229,56 @@ fn the_readme_lab_in_a_box_navigates_to_the_corners_over_the_wire() {
     std::thread::sleep(Duration::from_millis(500));
     assert!((tool_tip(&truth) - before).norm() < 0.05, "the robot moved");
 }
+
+/// A free UDP port on 127.0.0.1 (for the data stream of a second emulated lab).
+fn free_udp_port() -> u16 {
+    std::net::UdpSocket::bind("127.0.0.1:0")
+        .and_then(|s| s.local_addr())
+        .map(|a| a.port())
+        .unwrap()
+}
+
+#[test]
+fn the_emulated_lab_records_its_world_for_rerun() {
+    let rrd = std::env::temp_dir().join(format!("navtwin-lab-{}.rrd", std::process::id()));
+    let data = format!("127.0.0.1:{}", free_udp_port());
+    let out = navtwin(&[
+        "emulate",
+        "lab",
+        "config/lab-in-a-box.toml",
+        "--rrd",
+        rrd.to_str().unwrap(),
+        "--duration",
+        "2",
+        "--command-port",
+        "0",
+        "--unicast",
+        &data,
+        "--kvp-port",
+        "0",
+        "--operator",
+        "127.0.0.1:0",
+    ])
+    .output()
+    .unwrap();
+    let said = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{said}");
+    assert!(
+        said.contains("µs per frame"),
+        "the cost is reported: {said}"
+    );
+    let chunks = navtwin_viz::readback::read_chunks(&rrd).unwrap();
+    for entity in [
+        "world/cameras/cam0",
+        "world/mockup",
+        "world/robot",
+        "world/tracker/bodies/Reference",
+        "world/navigation/reached",
+    ] {
+        assert!(
+            navtwin_viz::readback::has_data(&chunks, entity),
+            "{entity} not in the recording"
+        );
+    }
+    let _ = std::fs::remove_file(&rrd);
+}

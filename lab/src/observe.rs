@@ -31,6 +31,32 @@ pub trait Observer: Send + Sync {
     fn registration_grid(&self, _measured_k: &[Point3<f64>], _residuals_mm: &[f64]) {}
     /// A named figure at the current time.
     fn scalar(&self, _name: &str, _value: f64) {}
+    /// A pose of the navigated tool in the recording's world (W simulated, K live).
+    fn tool_pose(&self, _which: ToolPose, _world_t_tool: &Pose) {}
+    /// A STATUS message the navigation service sent to Slicer.
+    fn status(&self, _code: u16, _text: &str) {}
+}
+
+/// Which pose of the navigated tool.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ToolPose {
+    /// Where Slicer asked the tool to go.
+    Target,
+    /// Where the robot was commanded to take it.
+    Commanded,
+    /// Where it is (the robot's report live; the truth in an emulated lab).
+    Reached,
+}
+
+impl ToolPose {
+    /// Its name (`target`, `commanded`, `reached`).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Target => "target",
+            Self::Commanded => "commanded",
+            Self::Reached => "reached",
+        }
+    }
 }
 
 thread_local! {

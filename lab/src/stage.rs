@@ -13,7 +13,7 @@ use crate::bench::{Act, Operator, Step};
 use crate::error::{LabError, Result};
 use crate::scenes::ToolScene;
 use nalgebra::Point3;
-use navtwin_core::Pose;
+use navtwin_core::{Joints, Pose};
 use navtwin_sim::controller::TrajectoryHandle;
 use navtwin_sim::kr6::Kr6;
 use navtwin_sim::scene::{Sphere, SphereScene};
@@ -34,11 +34,17 @@ pub struct FlangeView {
 }
 
 impl FlangeView {
-    /// `W_T_F` now: the set-point's joints through the as-built kinematics, plus the
-    /// set-point's repeatability offset.
-    pub fn w_t_f(&self) -> Pose {
+    /// The joints now and `W_T_F`: the set-point's joints through the as-built kinematics,
+    /// plus the set-point's repeatability offset.
+    pub fn now(&self) -> (Joints, Pose) {
         let s = self.trajectory.at(self.start.elapsed().as_secs_f64());
-        self.w_t_r * Pose::from_translation(s.offset_mm) * self.physical.fk(&s.joints)
+        let w_t_f = self.w_t_r * Pose::from_translation(s.offset_mm) * self.physical.fk(&s.joints);
+        (s.joints, w_t_f)
+    }
+
+    /// `W_T_F` now ([`FlangeView::now`]).
+    pub fn w_t_f(&self) -> Pose {
+        self.now().1
     }
 }
 
@@ -62,6 +68,8 @@ pub struct StageTruth {
     pub hand_tip_w: Option<Point3<f64>>,
     /// `W_T_F`, if a robot stands on the stage.
     pub w_t_f: Option<Pose>,
+    /// The robot's joints, if a robot stands on the stage.
+    pub joints: Option<Joints>,
 }
 
 /// The emulated lab's stage, shared between the tracker that films it and the operator
@@ -134,12 +142,14 @@ impl Stage {
     /// What is true on the stage at tracker time `t_s`.
     pub fn truth(&self, t_s: f64) -> StageTruth {
         let s = self.lock();
+        let robot = s.flange.as_ref().map(FlangeView::now);
         StageTruth {
             hand_tip_w: s
                 .hand
                 .as_ref()
                 .map(|(scene, since)| scene.tip_w(t_s - since.unwrap_or(t_s))),
-            w_t_f: s.flange.as_ref().map(FlangeView::w_t_f),
+            w_t_f: robot.map(|r| r.1),
+            joints: robot.map(|r| r.0),
         }
     }
 }

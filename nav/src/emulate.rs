@@ -7,15 +7,16 @@
 
 use crate::config::LiveConfig;
 use crate::error::{LiveError, Result};
-use nalgebra::Point3;
+use nalgebra::{Point3, Vector3};
 use navtwin_core::{DeviceError, Pose, Tracker, TrackerFrame};
 use navtwin_devices::kukavarproxy::{
     EmulatorConfig as KvpEmulatorConfig, EmulatorHandle, KukaVarProxyEmulator,
 };
 use navtwin_devices::natnet::{EmulatorConfig, MotiveEmulator, run_motive_emulator};
 use navtwin_lab::bench::Act;
+use navtwin_lab::observe::{Observer, ToolPose};
 use navtwin_lab::procedures::fiducials::MockupStation;
-use navtwin_lab::stage::Stage;
+use navtwin_lab::stage::{Stage, StageTruth};
 use navtwin_lab::stand_in::StandInServer;
 use navtwin_lab::world::{SimLab, WallClockRobot};
 use navtwin_sim::tracker::SimTracker;
@@ -24,6 +25,8 @@ use std::io::Write;
 use std::net::{Ipv4Addr, SocketAddr, SocketAddrV4};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
 
 /// The simulated lab of a live configuration's `[sim]` section.
 /// `seed`, when given, replaces the section's seed.
@@ -71,7 +74,7 @@ pub fn start_kukavarproxy(lab: &SimLab, bind: &str, port: u16) -> Result<Emulato
 }
 
 /// Where `navtwin emulate lab` serves its devices (all on loopback by default).
-#[derive(Debug, Clone)]
+#[derive(Clone)]
 pub struct LabServers {
     /// The Motive stand-in: command socket, data destination (unicast or multicast).
     pub motive: EmulatorConfig,
@@ -83,6 +86,9 @@ pub struct LabServers {
     pub operator: SocketAddr,
     /// The ground-truth log (JSON lines), if any.
     pub truth: Option<PathBuf>,
+    /// Who watches the world (a Rerun recording), if anyone: the cameras and the mock-up
+    /// once, then per frame the robot, the markers and the reached tool pose.
+    pub observer: Option<Arc<dyn Observer>>,
 }
 
 impl Default for LabServers {
@@ -98,6 +104,7 @@ impl Default for LabServers {
             kvp_port: 7000,
             operator: SocketAddr::from((Ipv4Addr::LOCALHOST, 7001)),
             truth: None,
+            observer: None,
         }
     }
 }
@@ -125,8 +132,29 @@ fn rows(p: &Pose) -> [[f64; 4]; 4] {
     std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)]))
 }
 
+/// What watching the emulated lab cost, per frame logged (the observer's calls).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct WatchCost {
+    /// Frames handed to the observer.
+    pub frames: u64,
+    /// Their total time.
+    pub total: Duration,
+    /// The longest.
+    pub max: Duration,
+}
+
+impl WatchCost {
+    /// Mean time per frame (µs).
+    pub fn mean_us(&self) -> f64 {
+        if self.frames == 0 {
+            return 0.0;
+        }
+        self.total.as_secs_f64() * 1e6 / self.frames as f64
+    }
+}
+
 /// The emulated lab's tracker: films the stage and, with a truth log, writes one
-/// [`TruthLine`] per frame.
+/// [`TruthLine`] per frame; with an observer, shows it the world per frame.
 struct FilmingTracker {
     tracker: SimTracker<Stage>,
     stage: Stage,
@@ -135,14 +163,43 @@ struct FilmingTracker {
     k_t_r: Pose,
     k_t_m: Pose,
     tool_length_mm: f64,
+    watch: Option<Watch>,
+}
+
+/// The observer of an emulated lab and what it needs to draw the robot.
+struct Watch {
+    observer: Arc<dyn Observer>,
+    kr6: navtwin_sim::kr6::Kr6,
+    w_t_r: Pose,
+    first: bool,
+    cost: Arc<Mutex<WatchCost>>,
+}
+
+impl Watch {
+    fn show(&mut self, f: &TrackerFrame, truth: &StageTruth, f_t_tool: &Pose) {
+        let start = Instant::now();
+        if let Some(q) = &truth.joints {
+            self.observer.robot_joints(&self.kr6, &self.w_t_r, q);
+        }
+        self.observer
+            .tracker_frame(f, std::mem::take(&mut self.first));
+        if let Some(w_t_f) = &truth.w_t_f {
+            self.observer
+                .tool_pose(ToolPose::Reached, &(*w_t_f * *f_t_tool));
+        }
+        let took = start.elapsed();
+        let mut c = self.cost.lock().unwrap_or_else(|p| p.into_inner());
+        c.frames += 1;
+        c.total += took;
+        c.max = c.max.max(took);
+    }
 }
 
 impl FilmingTracker {
-    fn write_truth(&mut self, t_s: f64) {
+    fn write_truth(&mut self, t_s: f64, truth: &StageTruth) {
         let Some((w, path)) = &mut self.truth else {
             return;
         };
-        let truth = self.stage.truth(t_s);
         let tool = truth.w_t_f.map_or(Point3::origin(), |w_t_f| {
             w_t_f.transform_point(&Point3::new(0.0, 0.0, self.tool_length_mm))
         });
@@ -174,7 +231,14 @@ impl FilmingTracker {
 impl Tracker for FilmingTracker {
     fn next_frame(&mut self) -> std::result::Result<TrackerFrame, DeviceError> {
         let f = self.tracker.next_frame()?;
-        self.write_truth(f.timestamp_s);
+        if self.truth.is_some() || self.watch.is_some() {
+            let truth = self.stage.truth(f.timestamp_s);
+            self.write_truth(f.timestamp_s, &truth);
+            let f_t_tool = Pose::from_translation(Vector3::new(0.0, 0.0, self.tool_length_mm));
+            if let Some(w) = &mut self.watch {
+                w.show(&f, &truth, &f_t_tool);
+            }
+        }
         Ok(f)
     }
     fn frame_rate_hz(&self) -> f64 {
@@ -192,6 +256,7 @@ pub struct LabEmulator {
     kvp: EmulatorHandle,
     operator: StandInServer,
     stage: Stage,
+    watch_cost: Arc<Mutex<WatchCost>>,
 }
 
 impl LabEmulator {
@@ -211,7 +276,20 @@ impl LabEmulator {
             lab.station.mount,
         )))?;
         let robot = WallClockRobot::new(lab.robot()?);
-        stage.set_flange(robot.flange_view(lab.cell.w_t_r));
+        let flange = robot.flange_view(lab.cell.w_t_r);
+        stage.set_flange(flange.clone());
+        let watch_cost = Arc::new(Mutex::new(WatchCost::default()));
+        let watch = servers.observer.as_ref().map(|o| {
+            o.tracker(&lab.tracker.truth, &lab.tracker.k_t_w);
+            o.mockup_fiducials(&lab.w_t_m(), &lab.station.mockup, &[]);
+            Watch {
+                observer: Arc::clone(o),
+                kr6: (*flange.physical).clone(),
+                w_t_r: flange.w_t_r,
+                first: true,
+                cost: Arc::clone(&watch_cost),
+            }
+        });
         let truth = match &servers.truth {
             Some(path) => {
                 if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
@@ -234,6 +312,7 @@ impl LabEmulator {
             k_t_r: k_t_w * lab.cell.w_t_r,
             k_t_m: k_t_w * w_t_m,
             tool_length_mm: config.navigation.tool_length_mm,
+            watch,
         };
         let kvp_cfg = KvpEmulatorConfig {
             bind: servers.kvp_bind.clone(),
@@ -255,6 +334,7 @@ impl LabEmulator {
             kvp,
             operator,
             stage,
+            watch_cost,
         })
     }
 
@@ -278,9 +358,11 @@ impl LabEmulator {
         &self.stage
     }
 
-    /// Stops the servers; returns the frames Motive sent.
-    pub fn stop(self) -> u64 {
+    /// Stops the servers; returns the frames Motive sent and what watching them cost.
+    pub fn stop(self) -> (u64, WatchCost) {
         self.kvp.stop();
-        self.motive.stop()
+        let sent = self.motive.stop();
+        let cost = *self.watch_cost.lock().unwrap_or_else(|p| p.into_inner());
+        (sent, cost)
     }
 }

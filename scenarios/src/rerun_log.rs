@@ -19,7 +19,7 @@
 use crate::error::{Result, ScenarioError};
 use nalgebra::Point3;
 use navtwin_core::{CoreError, Joints, PivotCalibration, Pose, TrackerFrame};
-use navtwin_lab::observe::{Observer, set_thread_observer};
+use navtwin_lab::observe::{Observer, ToolPose, set_thread_observer};
 use navtwin_sim::kr6::{Kr6, Primitive};
 use navtwin_sim::mockup::Mockup;
 use navtwin_sim::rig::Rig;
@@ -64,12 +64,18 @@ impl Recording {
     /// Opens the sinks of `options` for a run named `name`; `None` when no sink is asked
     /// for. `--viz-every 1` (the flag's default) becomes [`RUN_VIZ_EVERY`].
     pub fn open(name: &str, options: &VizOptions) -> Result<Option<Arc<Self>>> {
+        Self::open_sampled(name, options, RUN_VIZ_EVERY)
+    }
+
+    /// [`Recording::open`] with `every` in place of [`RUN_VIZ_EVERY`] (a live world logs
+    /// more often than a study).
+    pub fn open_sampled(name: &str, options: &VizOptions, every: u64) -> Result<Option<Arc<Self>>> {
         if !options.any_sink() {
             return Ok(None);
         }
         let mut options = options.clone();
         if options.every_nth_frame == 1 {
-            options.every_nth_frame = RUN_VIZ_EVERY;
+            options.every_nth_frame = every.max(1);
         }
         let viz = Viz::new(name, &options)?;
         Ok(Some(Arc::new(Self {
@@ -107,6 +113,19 @@ impl Recording {
         }
         state.viz.flush()?;
         out
+    }
+
+    /// Flushes the recording and reports the first logging error (for a recording that was
+    /// an observer without [`Recording::run`]: a live session, an emulated lab).
+    pub fn finish(&self) -> Result<()> {
+        let mut state = self
+            .state
+            .lock()
+            .map_err(|_| ScenarioError::invalid("--rrd", "a logging thread panicked"))?;
+        if let Some(e) = state.error.take() {
+            return Err(e.into());
+        }
+        Ok(state.viz.flush()?)
     }
 
     /// Runs `f` on the recording's state; keeps the first error for [`Recording::run`] to
@@ -316,5 +335,30 @@ impl Observer for Recording {
     /// An error series value `series/{name}` at the current time.
     fn scalar(&self, name: &str, value: f64) {
         self.with(|s| s.viz.log_scalar(name, value));
+    }
+
+    /// A navigation pose at `world/navigation/{target|commanded|reached}`: targets and
+    /// commands always, the reached pose on sampled frames only.
+    fn tool_pose(&self, which: ToolPose, world_t_tool: &Pose) {
+        self.with(|s| {
+            let sampled = s.viz.set_time(s.frame, s.time_s);
+            if which != ToolPose::Reached || sampled {
+                s.viz.log_tool_pose(which.as_str(), world_t_tool)?;
+            }
+            Ok(())
+        });
+    }
+
+    /// A STATUS sent to Slicer, as an event `events/status` (warn unless code 1, OK).
+    fn status(&self, code: u16, text: &str) {
+        let level = if code == 1 {
+            EventLevel::Info
+        } else {
+            EventLevel::Warn
+        };
+        self.with(|s| {
+            s.viz
+                .log_event(EventKind::Status, level, &format!("STATUS {code}: {text}"))
+        });
     }
 }

@@ -7,7 +7,9 @@
 
 use super::VerbResult;
 use navtwin_devices::natnet::EmulatorConfig;
+use navtwin_lab::observe::Observer;
 use navtwin_nav::emulate::{LabEmulator, LabServers, lab_of, run_motive, start_kukavarproxy};
+use navtwin_scenarios::rerun_log::Recording;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -75,6 +77,10 @@ enum Device {
         /// Write the ground truth, one JSON line per tracker frame, to this file.
         #[arg(long)]
         truth: Option<PathBuf>,
+        /// Rerun recording of the world (`--rrd FILE`, `--viewer`, `--connect URL`,
+        /// `--viz-every N`, default every 10th frame).
+        #[command(flatten)]
+        viz: navtwin_viz::VizOptions,
         /// Stop after this many seconds.
         #[arg(long)]
         duration: Option<f64>,
@@ -98,6 +104,10 @@ enum Device {
         duration: Option<f64>,
     },
 }
+
+/// Frames between two logged frames of a live world's recording when `--viz-every` is left
+/// at 1: 10 Hz of a 100 Hz tracker.
+pub const LIVE_VIZ_EVERY: u64 = 10;
 
 /// A stop flag raised after `duration` seconds (never without one), or at SIGINT/SIGTERM.
 fn stop_after(duration: Option<f64>) -> Arc<AtomicBool> {
@@ -151,6 +161,7 @@ pub fn run(a: Args) -> VerbResult {
             kvp_port,
             operator,
             truth,
+            viz,
             duration,
         } => {
             // Unicast to the loopback data port unless told otherwise.
@@ -166,12 +177,14 @@ pub fn run(a: Args) -> VerbResult {
             .map_err(navtwin_nav::LiveError::from)?;
             motive.command_port = command_port;
             let destination = motive.destination;
+            let recording = Recording::open_sampled("navtwin emulate lab", &viz, LIVE_VIZ_EVERY)?;
             let servers = LabServers {
                 motive,
                 kvp_bind,
                 kvp_port,
                 operator,
                 truth,
+                observer: recording.clone().map(|r| r as Arc<dyn Observer>),
             };
             let cfg = navtwin_nav::LiveConfig::load(&config)?;
             let lab = LabEmulator::start(&cfg, seed, &servers)?;
@@ -186,8 +199,17 @@ pub fn run(a: Args) -> VerbResult {
             while !stop.load(Ordering::Relaxed) {
                 std::thread::sleep(Duration::from_millis(20));
             }
-            let sent = lab.stop();
+            let (sent, cost) = lab.stop();
             eprintln!("navtwin emulate lab: stopped, {sent} frames sent");
+            if let Some(r) = recording {
+                r.finish()?;
+                eprintln!(
+                    "navtwin emulate lab: Rerun {:.0} µs per frame on average, {:.0} µs at most ({} frames)",
+                    cost.mean_us(),
+                    cost.max.as_secs_f64() * 1e6,
+                    cost.frames
+                );
+            }
         }
         Device::Kukavarproxy {
             bind,

@@ -15,6 +15,8 @@ pub enum EventKind {
     Breakaway,
     /// A tracked body went stale (not seen, or its data too old).
     StaleTracking,
+    /// A STATUS message the navigation service sent to Slicer.
+    Status,
     /// Anything else worth a line in the log.
     Note,
 }
@@ -27,6 +29,7 @@ impl EventKind {
             Self::Contact => "contact",
             Self::Breakaway => "breakaway",
             Self::StaleTracking => "stale_tracking",
+            Self::Status => "status",
             Self::Note => "note",
         }
     }
