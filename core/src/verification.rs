@@ -63,6 +63,41 @@ pub struct Verification {
     pub passed: bool,
     /// When it was measured (seconds since the Unix epoch, UTC).
     pub when_unix_s: u64,
+    /// SHA-256 of the reference calibration file (`reference_calib_trans.csv`, Mi_T_M) it
+    /// was saved with; a service refuses it beside another file. `None`: not bound yet (a
+    /// verification measured in process), written as 64 hex digits.
+    #[serde(default, skip_serializing_if = "Option::is_none", with = "hex32")]
+    pub reference_sha256: Option<[u8; 32]>,
+}
+
+/// `Option<[u8; 32]>` as a string of 64 hex digits.
+mod hex32 {
+    use serde::{Deserialize, Deserializer, Serializer, de::Error};
+
+    pub fn serialize<S: Serializer>(v: &Option<[u8; 32]>, s: S) -> Result<S::Ok, S::Error> {
+        match v {
+            Some(b) => s.serialize_str(&b.iter().map(|x| format!("{x:02x}")).collect::<String>()),
+            None => s.serialize_none(),
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Option<[u8; 32]>, D::Error> {
+        let text = String::deserialize(d)?;
+        let digits = text.as_bytes();
+        if digits.len() != 64 {
+            return Err(D::Error::custom(format!(
+                "reference_sha256: {} characters, not 64 hex digits",
+                digits.len()
+            )));
+        }
+        let mut out = [0u8; 32];
+        for (i, pair) in digits.chunks(2).enumerate() {
+            let pair = std::str::from_utf8(pair).map_err(D::Error::custom)?;
+            out[i] = u8::from_str_radix(pair, 16)
+                .map_err(|_| D::Error::custom(format!("reference_sha256: {pair:?} is not hex")))?;
+        }
+        Ok(Some(out))
+    }
 }
 
 fn within(value: f64, max: f64) -> bool {
@@ -88,6 +123,15 @@ impl Verification {
             thresholds,
             passed,
             when_unix_s,
+            reference_sha256: None,
+        }
+    }
+
+    /// The same verification bound to the reference file with this SHA-256.
+    pub fn bound_to(self, reference_sha256: [u8; 32]) -> Self {
+        Self {
+            reference_sha256: Some(reference_sha256),
+            ..self
         }
     }
 
@@ -120,14 +164,18 @@ impl Verification {
     /// True when the stored verdict is the one its errors and band give (a file whose flag
     /// disagrees is corrupt or edited by hand).
     pub fn is_consistent(&self) -> bool {
+        let judged = Self::judge(
+            self.fiducials,
+            self.fre_mm,
+            self.tre_mm,
+            self.thresholds,
+            self.when_unix_s,
+        );
         *self
-            == Self::judge(
-                self.fiducials,
-                self.fre_mm,
-                self.tre_mm,
-                self.thresholds,
-                self.when_unix_s,
-            )
+            == Self {
+                reference_sha256: self.reference_sha256,
+                ..judged
+            }
     }
 
     /// `Ok` when it passed and its errors are also within `limits` (the service's own);
@@ -295,5 +343,23 @@ mod tests {
         assert!(!v.passed, "{v:?}");
         let tampered = Verification { passed: true, ..v };
         assert!(!tampered.is_consistent());
+    }
+
+    #[test]
+    fn a_verification_bound_to_its_reference_file_keeps_its_verdict() {
+        let band = VerificationThresholds::default();
+        let digest: [u8; 32] = std::array::from_fn(|i| (i * 9) as u8);
+        let v = Verification::judge(36, 0.2, 0.25, band, 1_797_156_000);
+        assert_eq!(v.reference_sha256, None);
+        let bound = v.bound_to(digest);
+        assert_eq!(bound.reference_sha256, Some(digest));
+        assert!(bound.is_consistent());
+        assert!(
+            !Verification {
+                passed: false,
+                ..bound
+            }
+            .is_consistent()
+        );
     }
 }

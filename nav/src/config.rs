@@ -171,6 +171,9 @@ pub struct SafetyConfig {
     pub verification_fre_max_mm: f64,
     /// Largest TRE of the same verification (mm).
     pub verification_tre_max_mm: f64,
+    /// Oldest verification that lets `Mi_T_M` drive the robot (hours since it was
+    /// measured, `verification.toml`'s `when_unix_s`).
+    pub verification_max_age_h: f64,
     /// Take `RefCalib`/`StyCalib` from Slicer (default false: ignored, and Slicer told). A
     /// `RefCalib` taken replaces `Mi_T_M` and voids the verification: no motion until the
     /// tracker calibration is verified again.
@@ -179,6 +182,11 @@ pub struct SafetyConfig {
     /// dropped, a running motion stopped, and STATUS sent when Slicer is back.
     pub hold_on_slicer_loss: bool,
 }
+
+/// Default of [`SafetyConfig::verification_max_age_h`]: a day. Motive 1.7.2 has no
+/// continuous calibration and a knocked camera is only seen by the next verification
+/// (thesis §6.5), so each day of navigation starts with one.
+pub const DEFAULT_VERIFICATION_MAX_AGE_H: f64 = 24.0;
 
 /// Default of [`SafetyConfig::fresh_wall_ms`]: ten frame periods at 100 fps. A step whose
 /// robot or Slicer reads take longer than this (a link near its timeout) uses no pose.
@@ -216,6 +224,7 @@ impl Default for SafetyConfig {
             stop_on_hold: true,
             verification_fre_max_mm: band.fre_max_mm,
             verification_tre_max_mm: band.tre_max_mm,
+            verification_max_age_h: DEFAULT_VERIFICATION_MAX_AGE_H,
             accept_calibration_from_slicer: false,
             hold_on_slicer_loss: true,
         }
@@ -360,6 +369,12 @@ impl LiveConfig {
             return Err(format!(
                 "safety.fresh_wall_ms = {} must be > 0",
                 s.fresh_wall_ms
+            ));
+        }
+        if !(s.verification_max_age_h.is_finite() && s.verification_max_age_h > 0.0) {
+            return Err(format!(
+                "safety.verification_max_age_h = {} must be > 0",
+                s.verification_max_age_h
             ));
         }
         if !s.verification_limits().is_valid() {

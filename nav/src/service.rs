@@ -84,6 +84,9 @@ pub enum Refusal {
     /// `Mi_T_M` has no passed verification within the service's band.
     #[error(transparent)]
     Unverified(#[from] Unverified),
+    /// The verification is not bound to the reference file in use, or too old.
+    #[error("Mi_T_M unverified: {0}")]
+    VerificationRefused(String),
     /// `Mi_T_M` was replaced after its verification (a `RefCalib` from Slicer).
     #[error(
         "Mi_T_M unverified: replaced by a RefCalib from Slicer after its verification; verify the tracker calibration again (verification.toml) and restart"
@@ -101,6 +104,22 @@ pub enum Refusal {
     /// The KR6 cannot take the flange pose.
     #[error("target out of reach: {0}")]
     OutOfReach(#[from] IkError),
+}
+
+/// How the verification in use stands to the reference file in use (the session checks it
+/// at start: [`crate::session::verification_binding`]).
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub enum VerificationBinding {
+    /// Not checked: the calibration was not read from files (measured in process).
+    #[default]
+    Unchecked,
+    /// Bound to the reference file in use; usable until this time (s since the Unix epoch).
+    Valid {
+        /// When it becomes too old.
+        expires_unix_s: u64,
+    },
+    /// Not usable, and why (another reference file, unbound, too old).
+    Refused(String),
 }
 
 /// What the service needs besides the devices.
@@ -207,6 +226,8 @@ pub struct NavigationService {
     stop_tried: bool,
     /// `Mi_T_M` was replaced by Slicer after the verification: no motion.
     reference_replaced: bool,
+    /// The verification's binding to the reference file.
+    binding: VerificationBinding,
     /// The Slicer link is down (logged once when it is no hold).
     slicer_lost: bool,
 }
@@ -262,8 +283,20 @@ impl NavigationService {
             stop_owed: None,
             stop_tried: false,
             reference_replaced: false,
+            binding: VerificationBinding::Unchecked,
             slicer_lost: false,
         }
+    }
+
+    /// Sets how the verification stands to the reference file in use: a refused one, or
+    /// one past its expiry, refuses every target with the reason.
+    pub fn bind_verification(&mut self, binding: VerificationBinding) {
+        self.binding = binding;
+    }
+
+    /// The verification's binding.
+    pub fn verification_binding(&self) -> &VerificationBinding {
+        &self.binding
     }
 
     /// The calibration in use.
@@ -606,6 +639,22 @@ impl NavigationService {
         if self.reference_replaced {
             return Err(Refusal::ReferenceReplaced);
         }
+        match &self.binding {
+            VerificationBinding::Refused(why) => {
+                return Err(Refusal::VerificationRefused(why.clone()));
+            }
+            VerificationBinding::Valid { expires_unix_s } => {
+                let now = unix_now_s();
+                if now > *expires_unix_s {
+                    return Err(Refusal::VerificationRefused(format!(
+                        "verification.toml expired {:.1} h ago (safety.verification_max_age_h = {})",
+                        (now - expires_unix_s) as f64 / 3600.0,
+                        self.settings.safety.verification_max_age_h
+                    )));
+                }
+            }
+            VerificationBinding::Unchecked => {}
+        }
         self.calibration
             .verified(&self.settings.safety.verification_limits())?;
         let (k_t_mi, _, _) = self.reference.ok_or(Refusal::ReferenceNeverTracked)?;
@@ -660,6 +709,13 @@ impl NavigationService {
             }
         }
     }
+}
+
+/// Seconds since the Unix epoch now (0 for a clock before 1970).
+pub fn unix_now_s() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs())
 }
 
 /// Whether a reference pose `age_ms` old (tracker clock) may command the robot: seen, not
@@ -1073,5 +1129,47 @@ mod tests {
         s.step();
         s.set_target(Pose::identity());
         assert!(s.step().command.is_some());
+    }
+
+    #[test]
+    fn a_refused_or_expired_binding_refuses_every_target_with_its_reason() {
+        let frames = [(1, 0.00, true), (2, 0.01, true)];
+        let now = unix_now_s();
+        for (binding, refused) in [
+            (
+                VerificationBinding::Refused("another reference file".into()),
+                Some("another reference file"),
+            ),
+            (
+                VerificationBinding::Valid {
+                    expires_unix_s: now - 7200,
+                },
+                Some("expired 2.0 h ago"),
+            ),
+            (
+                VerificationBinding::Valid {
+                    expires_unix_s: now + 3600,
+                },
+                None,
+            ),
+            (VerificationBinding::Unchecked, None),
+        ] {
+            let mut s = service(&frames);
+            s.bind_verification(binding.clone());
+            s.step();
+            s.set_target(Pose::identity());
+            let r = s.step();
+            match refused {
+                Some(why) => {
+                    assert!(r.command.is_none(), "{binding:?}: {r:?}");
+                    let said = r.refused.unwrap_or_default();
+                    assert!(
+                        said.contains("Mi_T_M unverified") && said.contains(why),
+                        "{said}"
+                    );
+                }
+                None => assert!(r.command.is_some(), "{binding:?}: {r:?}"),
+            }
+        }
     }
 }

@@ -5,7 +5,9 @@
 use crate::config::{LiveConfig, StartupCalibration};
 use crate::error::{LiveError, Result};
 use crate::recording::{LoopbackSim, Recorded};
-use crate::service::{Kr6Reach, NavigationService, ServiceSettings, StepReport};
+use crate::service::{
+    Kr6Reach, NavigationService, ServiceSettings, StepReport, VerificationBinding, unix_now_s,
+};
 use navtwin_core::{CalibrationSet, DeviceError, Pose, Robot, SlicerLink, Tracker, Verification};
 use navtwin_devices::calibration_files::{read_calibration, write_calibration};
 use navtwin_devices::openigtlink::IgtlSlicerLink;
@@ -60,8 +62,16 @@ pub fn load_verification(path: &Path) -> Result<Verification> {
     Ok(v)
 }
 
-/// Writes a verification file (creating its folder).
+/// Writes a verification file (creating its folder) as it is: a verification that is not
+/// bound to a reference file ([`Verification::reference_sha256`] `None`) is written so, and
+/// a session refuses it; [`save_calibration`] binds it first.
 pub fn save_verification(path: &Path, v: &Verification) -> Result<()> {
+    if v.reference_sha256.is_none() {
+        tracing::warn!(
+            file = %path.display(),
+            "verification saved without its reference file's SHA-256: a session will refuse it"
+        );
+    }
     let err = |message: String| LiveError::Config {
         path: path.to_owned(),
         message,
@@ -101,7 +111,64 @@ pub fn load_calibration(cfg: &LiveConfig) -> Result<CalibrationSet> {
     })
 }
 
-/// Writes a calibration's known links and its verification to the configured files.
+/// SHA-256 of a file, `None` when it does not exist.
+pub fn file_sha256(path: &Path) -> Result<Option<[u8; 32]>> {
+    Ok(FileDigest::of_file("reference", path)?.map(|d| d.sha256))
+}
+
+fn hex(d: &[u8; 32]) -> String {
+    d.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// How the verification of `cal` (read from `cfg`'s files) stands to the reference file in
+/// use at `now_unix_s`: bound to that file's SHA-256 and at most
+/// `safety.verification_max_age_h` old, or refused with the reason. Unchecked without a
+/// verification or without a reference file (nothing to bind: the service refuses then
+/// for the missing link or verification).
+pub fn verification_binding(
+    cfg: &LiveConfig,
+    cal: &CalibrationSet,
+    now_unix_s: u64,
+) -> Result<VerificationBinding> {
+    let c = &cfg.calibration;
+    let (Some(v), Some(digest)) = (cal.verification, file_sha256(&c.reference)?) else {
+        return Ok(VerificationBinding::Unchecked);
+    };
+    let file = c.verification_file();
+    let (vf, rf) = (file.display(), c.reference.display());
+    let Some(recorded) = v.reference_sha256 else {
+        return Ok(VerificationBinding::Refused(format!(
+            "{vf} names no reference file (no reference_sha256): verify the tracker calibration again"
+        )));
+    };
+    if recorded != digest {
+        return Ok(VerificationBinding::Refused(format!(
+            "{vf} was measured with another reference file (SHA-256 {}…; {rf} is {}…): verify the tracker calibration again",
+            &hex(&recorded)[..12],
+            &hex(&digest)[..12]
+        )));
+    }
+    let max_age_s = (cfg.safety.verification_max_age_h * 3600.0) as u64;
+    let expires_unix_s = v.when_unix_s.saturating_add(max_age_s);
+    if now_unix_s > expires_unix_s {
+        return Ok(VerificationBinding::Refused(format!(
+            "{vf} is {:.1} h old (safety.verification_max_age_h = {}): verify the tracker calibration again",
+            now_unix_s.saturating_sub(v.when_unix_s) as f64 / 3600.0,
+            cfg.safety.verification_max_age_h
+        )));
+    }
+    if v.when_unix_s > now_unix_s.saturating_add(60) {
+        return Ok(VerificationBinding::Refused(format!(
+            "{vf} is dated in the future (when_unix_s = {}): check the clocks and verify again",
+            v.when_unix_s
+        )));
+    }
+    Ok(VerificationBinding::Valid { expires_unix_s })
+}
+
+/// Writes a calibration's known links and its verification to the configured files. The
+/// verification is bound to the reference file as written (its SHA-256 recorded; without a
+/// reference file it stays unbound) and dated now if it has no date.
 pub fn save_calibration(cfg: &LiveConfig, cal: &CalibrationSet) -> Result<()> {
     let c = &cfg.calibration;
     for (path, pose) in [
@@ -119,8 +186,14 @@ pub fn save_calibration(cfg: &LiveConfig, cal: &CalibrationSet) -> Result<()> {
             write_calibration(path, &p)?;
         }
     }
-    if let Some(v) = &cal.verification {
-        save_verification(&c.verification_file(), v)?;
+    if let Some(mut v) = cal.verification {
+        if v.when_unix_s == 0 {
+            v.when_unix_s = unix_now_s();
+        }
+        if let Some(digest) = file_sha256(&c.reference)? {
+            v = v.bound_to(digest);
+        }
+        save_verification(&c.verification_file(), &v)?;
     }
     Ok(())
 }
@@ -155,8 +228,8 @@ impl Session {
             Some(s) if cfg.uses_sim() => Some(SimLab::new(s)?),
             _ => None,
         };
-        let (startup, calibration) = match cfg.calibration.startup {
-            StartupCalibration::Files => (None, load_calibration(cfg)?),
+        let (startup, calibration, from_files) = match cfg.calibration.startup {
+            StartupCalibration::Files => (None, load_calibration(cfg)?, true),
             StartupCalibration::Sim => {
                 let lab = sim.as_ref().ok_or_else(|| LiveError::Config {
                     path: "[sim]".into(),
@@ -171,9 +244,18 @@ impl Session {
                 } else {
                     report.calibration
                 };
-                (Some(report), c)
+                (Some(report), c, cfg.calibration.save)
             }
         };
+        // A verification read from a file must be the reference file's, and recent.
+        let binding = if from_files {
+            verification_binding(cfg, &calibration, unix_now_s())?
+        } else {
+            VerificationBinding::Unchecked
+        };
+        if let VerificationBinding::Refused(why) = &binding {
+            tracing::warn!(%why, "tracker-calibration verification refused: no target will be commanded");
+        }
         // After the start-up calibration: the header has the files the session starts from.
         let recorder = record
             .map(|p| {
@@ -235,7 +317,7 @@ impl Session {
             _ => None,
         };
         let reach = Kr6Reach::load()?;
-        let service = NavigationService::new(
+        let mut service = NavigationService::new(
             tracker,
             robot,
             slicer,
@@ -243,6 +325,7 @@ impl Session {
             calibration,
             settings(cfg),
         );
+        service.bind_verification(binding);
         Ok(Self {
             service,
             sim,
@@ -382,4 +465,113 @@ fn sim_world(lab: Option<&SimLab>) -> Result<&SimLab> {
         path: "[sim]".into(),
         message: "a `sim` device needs a [sim] section".into(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Vector3;
+    use navtwin_core::VerificationThresholds;
+
+    fn config(dir: &Path) -> LiveConfig {
+        LiveConfig::parse(
+            "[tracker]\nkind = \"natnet\"\nserver = \"10.0.0.1\"\nlocal_address = \"10.0.0.2\"\n\
+             [robot]\nkind = \"kukavarproxy\"\nhost = \"10.0.0.3\"\n\
+             [calibration]\nstartup = \"files\"\nenvironment = \"e.csv\"\n\
+             reference = \"reference_calib_trans.csv\"\nstylus = \"s.csv\"\n",
+            dir,
+        )
+        .unwrap()
+    }
+
+    fn calibration(mi_x: f64, when_unix_s: u64) -> CalibrationSet {
+        CalibrationSet {
+            r_t_k: Some(Pose::identity()),
+            mi_t_m: Some(Pose::from_translation(Vector3::new(mi_x, 0.0, 0.0))),
+            i_t_u: None,
+            verification: Some(Verification::judge(
+                36,
+                0.2,
+                0.25,
+                VerificationThresholds::default(),
+                when_unix_s,
+            )),
+        }
+    }
+
+    #[test]
+    fn save_calibration_binds_the_verification_to_the_reference_file_and_dates_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let cfg = config(dir.path());
+        save_calibration(&cfg, &calibration(1.0, 0)).unwrap();
+        let text = std::fs::read_to_string(cfg.calibration.verification_file()).unwrap();
+        let digest = file_sha256(&cfg.calibration.reference).unwrap().unwrap();
+        assert!(
+            text.contains(&format!("reference_sha256 = \"{}\"", hex(&digest))),
+            "{text}"
+        );
+        let loaded = load_calibration(&cfg).unwrap();
+        let v = loaded.verification.unwrap();
+        assert_eq!(v.reference_sha256, Some(digest));
+        let now = unix_now_s();
+        assert!(v.when_unix_s > 0 && v.when_unix_s <= now);
+        assert!(matches!(
+            verification_binding(&cfg, &loaded, now).unwrap(),
+            VerificationBinding::Valid { expires_unix_s } if expires_unix_s == v.when_unix_s + 24 * 3600
+        ));
+    }
+
+    #[test]
+    fn a_verification_of_another_reference_file_or_too_old_or_unbound_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let cfg = config(dir.path());
+        let now = unix_now_s();
+        let refused = |why: &str| {
+            let cal = load_calibration(&cfg).unwrap();
+            match verification_binding(&cfg, &cal, now).unwrap() {
+                VerificationBinding::Refused(said) => assert!(said.contains(why), "{said}"),
+                other => panic!("not refused ({why}): {other:?}"),
+            }
+        };
+        // Another Mi_T_M written over the reference file (a RefCalib saved, a file copied).
+        save_calibration(&cfg, &calibration(1.0, now)).unwrap();
+        write_calibration(
+            &cfg.calibration.reference,
+            &Pose::from_translation(Vector3::new(2.0, 0.0, 0.0)),
+        )
+        .unwrap();
+        refused("measured with another reference file");
+        // Bound, but measured 25 h ago.
+        save_calibration(&cfg, &calibration(1.0, now - 25 * 3600)).unwrap();
+        refused("25.0 h old");
+        // Written without the binding.
+        let unbound = calibration(1.0, now).verification.unwrap();
+        save_verification(&cfg.calibration.verification_file(), &unbound).unwrap();
+        refused("names no reference file");
+        // Bound and recent: valid.
+        save_calibration(&cfg, &calibration(1.0, now)).unwrap();
+        let cal = load_calibration(&cfg).unwrap();
+        assert!(matches!(
+            verification_binding(&cfg, &cal, now).unwrap(),
+            VerificationBinding::Valid { .. }
+        ));
+    }
+
+    #[test]
+    fn a_verification_file_keeps_its_reference_digest_through_a_round_trip() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("verification.toml");
+        let digest: [u8; 32] = std::array::from_fn(|i| (i * 9) as u8);
+        let v = calibration(0.0, 1_797_156_000)
+            .verification
+            .unwrap()
+            .bound_to(digest);
+        save_verification(&path, &v).unwrap();
+        assert_eq!(load_verification(&path).unwrap(), v);
+        let text = std::fs::read_to_string(&path).unwrap();
+        let hexed = hex(&digest);
+        assert!(text.contains(&hexed), "{text}");
+        std::fs::write(&path, text.replace(&hexed, &format!("zz{}", &hexed[2..]))).unwrap();
+        assert!(load_verification(&path).is_err());
+    }
 }
