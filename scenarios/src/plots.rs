@@ -306,3 +306,65 @@ fn draw_histogram(
     }
     Ok(())
 }
+
+/// Dots per category (e.g. one per lens set, in the order given) against horizontal
+/// reference lines (a theory's prediction, a measured value) spanning the dots' x range:
+/// a [`Plot::Lines`] whose references are two-point line series.
+pub fn dots_against_references(
+    name: &str,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    dots: Vec<Series>,
+    references: &[(f64, String)],
+) -> Plot {
+    let (x0, x1) = dots
+        .iter()
+        .flat_map(|s| s.points.iter().map(|p| p.0))
+        .filter(|x| x.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
+            (a.min(x), b.max(x))
+        });
+    let (x0, x1) = if x0.is_finite() { (x0, x1) } else { (0.0, 1.0) };
+    let mut series: Vec<Series> = dots
+        .into_iter()
+        .map(|s| Series {
+            style: Style::Points,
+            ..s
+        })
+        .collect();
+    series.extend(references.iter().map(|(y, label)| Series {
+        label: label.clone(),
+        points: vec![(x0, *y), (x1, *y)],
+        style: Style::Line,
+    }));
+    Plot::Lines {
+        name: name.into(),
+        title: title.into(),
+        x_label: x_label.into(),
+        y_label: y_label.into(),
+        series,
+        marks: vec![],
+    }
+}
+
+/// A curve per series (e.g. a prediction against a parameter) with horizontal reference
+/// lines spanning the curves' x range (the measured value, its band's edges): a
+/// [`Plot::Lines`].
+pub fn curves_against_references(
+    name: &str,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    curves: Vec<Series>,
+    references: &[(f64, String)],
+) -> Plot {
+    let mut plot =
+        dots_against_references(name, title, x_label, y_label, curves.clone(), references);
+    if let Plot::Lines { series, .. } = &mut plot {
+        for (s, c) in series.iter_mut().zip(&curves) {
+            s.style = c.style;
+        }
+    }
+    plot
+}

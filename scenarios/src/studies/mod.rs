@@ -7,11 +7,13 @@ use serde::{Deserialize, Serialize};
 
 pub mod apparatus_length;
 pub mod fiducial_layout;
+pub mod lens_sets;
 pub mod mockup_verification;
 pub mod navigation;
 pub mod pointer_calibration;
 pub mod robot_registration;
 pub mod suite;
+pub mod tre_fre_ratio;
 pub mod variants;
 pub mod wand_calibration;
 
@@ -75,6 +77,8 @@ pub enum Study {
     Variants(variants::Variants),
     /// Several scenario files run as one (e.g. `thesis.toml`).
     Suite(suite::Suite),
+    /// TRE₁₈/FRE₃₆ of the full physics against FWM and the thesis, over lens sets.
+    TreFreRatio(tre_fre_ratio::TreFreRatio),
 }
 
 impl Study {
@@ -90,6 +94,7 @@ impl Study {
             Study::Navigation(s) => s.validate(),
             Study::Variants(s) => s.validate(),
             Study::Suite(s) => s.validate(),
+            Study::TreFreRatio(s) => s.validate(),
         }
     }
 
@@ -105,6 +110,7 @@ impl Study {
             Study::Navigation(s) => s.run(ctx),
             Study::Variants(s) => s.run(ctx),
             Study::Suite(s) => s.run(ctx),
+            Study::TreFreRatio(s) => s.run(ctx),
         }
     }
 }
