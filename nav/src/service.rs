@@ -13,9 +13,11 @@
 //! Safety: a target goes to the robot only when (1) this step got a tracker frame and the
 //! reference pose used is at most `fresh_tracking_ms` older than it and not newer (tracker
 //! clock; a tracker whose frame number or clock goes back — Motive restarted — forgets every
-//! pose seen before, and says so in the log), (2) the
-//! calibration chain is complete and its `Mi_T_M` rests on a passed tracker-calibration
-//! [`navtwin_core::Verification`] (mock-up FRE/TRE within the band, thesis §6.5), (3) the KR6 model reaches
+//! pose seen before, and says so in the log) and was received at most `fresh_wall_ms` before
+//! it is used (wall clock), (2) the calibration chain is complete and its `Mi_T_M` rests on a
+//! passed tracker-calibration [`navtwin_core::Verification`] (mock-up FRE/TRE within the
+//! band, thesis §6.5) that is bound to the reference file in use and recent enough
+//! ([`VerificationBinding`], set by the session), (3) the KR6 model reaches
 //! the pose from the current joints, and (4) the robot and Slicer links answered this step
 //! (a Slicer that was connected and is gone is a lost link: with `safety.hold_on_slicer_loss`
 //! the pending target is dropped, a running motion stopped, and STATUS sent when it is back).
