@@ -35,6 +35,9 @@ pub enum CoreError {
     /// A matrix that should be a rigid transform is not.
     #[error("not a rigid transform: {0}")]
     NotRigid(String),
+    /// A setting that cannot work (out of its range).
+    #[error("invalid setting: {0}")]
+    InvalidSetting(String),
     /// A calibration refused by its quality gates.
     #[error("calibration refused: {0}")]
     Refused(String),

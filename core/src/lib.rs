@@ -14,6 +14,7 @@ pub mod error_prediction;
 pub mod formats;
 pub mod frames;
 pub mod marker_design;
+pub mod marker_error_watch;
 pub mod mockup;
 pub mod navigation;
 pub mod pivot;

@@ -1,0 +1,29 @@
+//! `scenarios/knock_detection.toml` at CI size: the mean-error watch raises no alarm on
+//! intact sessions (its settings predict one false alarm in ~5·10⁵ frames per side, so
+//! P(any in 6 × 500 frames) ≈ 1 %), and it does react to the largest knock, which moves Mi's
+//! mean error by several of its standard deviations (0.12 → 0.26 mm on average at full
+//! size, σ ≈ 0.035 mm). The detection curve itself is a measurement (docs/live.md), not a
+//! pass mark.
+
+use navtwin_scenarios::{RunOptions, Size, run_scenario};
+use std::path::Path;
+
+#[test]
+fn the_watch_stays_quiet_when_intact_and_sees_a_large_knock() {
+    let tmp = tempfile::tempdir().unwrap();
+    let r = run_scenario(
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join("knock_detection.toml"),
+        &RunOptions {
+            out: Some(tmp.path().to_owned()),
+            size: Size::Ci,
+            ..RunOptions::default()
+        },
+    )
+    .unwrap();
+    let metric = |k: &str| r.trials.value(0, k).unwrap_or_else(|| panic!("no {k}"));
+    assert_eq!(metric("knock_0_false_alarm_pct"), 0.0);
+    assert!(metric("knock_0p5_detected_pct") > 0.0);
+    let table = std::fs::read_to_string(tmp.path().join("trial0/knock_detection.csv")).unwrap();
+    assert_eq!(table.lines().count(), 7, "{table}");
+    assert!(tmp.path().join("trial0/knock_detection.svg").exists());
+}
