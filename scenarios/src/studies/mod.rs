@@ -7,6 +7,7 @@ use serde::{Deserialize, Serialize};
 
 pub mod apparatus_length;
 pub mod fiducial_layout;
+pub mod knock_detection;
 pub mod lens_sets;
 pub mod mockup_verification;
 pub mod navigation;
@@ -77,6 +78,8 @@ pub enum Study {
     Variants(variants::Variants),
     /// Several scenario files run as one (e.g. `thesis.toml`).
     Suite(suite::Suite),
+    /// A knocked camera seen (or not) by the bodies' mean marker error while tracking.
+    KnockDetection(knock_detection::KnockDetection),
     /// TRE₁₈/FRE₃₆ of the full physics against FWM and the thesis, over lens sets.
     TreFreRatio(tre_fre_ratio::TreFreRatio),
 }
@@ -95,6 +98,7 @@ impl Study {
             Study::Variants(s) => s.validate(),
             Study::Suite(s) => s.validate(),
             Study::TreFreRatio(s) => s.validate(),
+            Study::KnockDetection(s) => s.validate(),
         }
     }
 
@@ -111,6 +115,7 @@ impl Study {
             Study::Variants(s) => s.run(ctx),
             Study::Suite(s) => s.run(ctx),
             Study::TreFreRatio(s) => s.run(ctx),
+            Study::KnockDetection(s) => s.run(ctx),
         }
     }
 }
