@@ -765,8 +765,10 @@ fn a_proxy_link_dropped_mid_move_holds_reconnects_and_never_repeats_the_motion()
 #[test]
 fn a_proxy_link_dropped_mid_move_stops_the_motion() {
     let cut = proxy_cut();
-    // Nothing passes the cut relay, so the stop reaches the robot only once the link is back.
-    assert_eq!(cut.stops_before_restore, 0, "{cut:?}");
+    // Nothing passes the cut relay: during the 300 ms cut the controller's own heartbeat
+    // watch (200 ms without a new COM_HEARTBEAT) stops the robot once, and the service's stop
+    // reaches it once the link is back.
+    assert_eq!(cut.stops_before_restore, 1, "{cut:?}");
     assert!(
         cut.stopped && cut.stops_after_restore > 0,
         "the stop must be delivered after the reconnect: {cut:?}"
