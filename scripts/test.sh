@@ -11,4 +11,11 @@ fi
 export NAVTWIN_PYTHON="$PWD/.venv/bin/python"
 cargo fmt --all --check
 cargo test --release --workspace --all-targets --locked
+# The Python package (python/, docs/python.md): its wheel built by maturin in release on the
+# build above (same target dir, --locked), installed into .venv, then its pytest suite.
+.venv/bin/pip install --quiet --disable-pip-version-check -r python/requirements-test.txt
+rm -rf target/wheels/navtwin
+.venv/bin/maturin build --release --locked --quiet -m python/Cargo.toml --out target/wheels/navtwin --interpreter .venv/bin/python
+.venv/bin/pip install --quiet --disable-pip-version-check --no-deps --force-reinstall target/wheels/navtwin/navtwin-*.whl
+.venv/bin/python -m pytest -q python/tests
 ./scripts/fuzz.sh

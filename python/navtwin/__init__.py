@@ -14,6 +14,8 @@ Example::
     R, t, fre = navtwin.register(fixed, moving)   # fixed ≈ R @ moving + t
     result = navtwin.run("scenarios/fixed_mockup.toml", size="ci")
     result.figures["fixed_fre36_mm"]["twin"]
+    lab = navtwin.Lab("scenarios/params.toml", seed=1)
+    frame = lab.frame(0.5)                         # rigid bodies and markers as arrays
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ import numpy as np
 from . import _native
 from ._native import (
     CalibrationRefused,
+    Lab,
     NavtwinError,
     fre_expected,
     marker_check,
@@ -41,6 +44,7 @@ from ._native import (
 
 __all__ = [
     "CalibrationRefused",
+    "Lab",
     "NavtwinError",
     "Result",
     "fre_expected",

@@ -100,3 +100,30 @@ def run_scenario_raw(
     scenario: str, seed: Optional[int], trials: int, size: str, out: Optional[str]
 ) -> Dict[str, Any]:
     """The raw pieces of :class:`navtwin.Result`; use :func:`navtwin.run`."""
+
+class RigidBody(TypedDict):
+    id: int
+    pose: F64
+    markers: F64
+    mean_error_mm: float
+    tracking_valid: bool
+
+class Frame(TypedDict):
+    frame_number: int
+    timestamp_s: float
+    latency_ms: float
+    rigid_bodies: Dict[str, RigidBody]
+    unlabelled: F64
+
+class Lab:
+    """The simulated lab frame by frame: the tracker filming the pointer on fiducial 0
+    and the mock-up's marker."""
+
+    def __init__(self, params: str, seed: int = 1, calibration: str = "wand") -> None: ...
+    @property
+    def seed(self) -> int: ...
+    @property
+    def next_time(self) -> float:
+        """Exposure time of the next frame (s)."""
+    def frame(self, t: Optional[float] = None) -> Frame:
+        """The first frame exposed at or after ``t`` (s), else the next frame."""

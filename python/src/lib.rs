@@ -15,7 +15,11 @@ use navtwin_core::{
     predict, register as core_register,
 };
 use navtwin_lab::LabError;
+use navtwin_lab::calibrated_tracker::CalibrationState;
+use navtwin_lab::scenes::ToolScene;
+use navtwin_lab::world::{SimLab, SimLabConfig};
 use navtwin_scenarios::{RunOptions, ScenarioError as RsScenarioError, Size, run_scenario};
+use navtwin_sim::tracker::SimTracker;
 use pyo3::create_exception;
 use pyo3::exceptions::{PyOSError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
@@ -478,6 +482,117 @@ fn run_scenario_raw<'py>(
     Ok(d)
 }
 
+/// The simulated lab, frame by frame: the wand-calibrated tracker filming the pointer
+/// resting on fiducial 0 and the mock-up's marker Mi (navtwin-lab's `SimLab` and its
+/// session tracker), for procedures written in Python.
+#[pyclass(module = "navtwin", unsendable)]
+struct Lab {
+    tracker: SimTracker<ToolScene>,
+    seed: u64,
+}
+
+#[pymethods]
+impl Lab {
+    /// Builds the world from a parameter file (`scenarios/params.toml`) and a seed;
+    /// `calibration` is "wand" (as the lab), "wand_then_bumped" or "perfect".
+    #[new]
+    #[pyo3(signature = (params, seed=1, calibration="wand"))]
+    fn new(py: Python<'_>, params: PathBuf, seed: u64, calibration: &str) -> PyResult<Self> {
+        let calibration_state = match calibration {
+            "wand" => CalibrationState::Wand,
+            "wand_then_bumped" => CalibrationState::WandThenBumped,
+            "perfect" => CalibrationState::Perfect,
+            other => {
+                return Err(PyValueError::new_err(format!(
+                    "calibration: expected \"wand\", \"wand_then_bumped\" or \"perfect\", got {other:?}"
+                )));
+            }
+        };
+        let cfg = SimLabConfig {
+            params,
+            seed,
+            calibration_state,
+            pace: false,
+            ..SimLabConfig::default()
+        };
+        let tracker = py
+            .detach(|| SimLab::new(&cfg).and_then(|lab| lab.tracker()))
+            .map_err(|e| scenario_err(RsScenarioError::Lab(e)))?;
+        Ok(Self { tracker, seed })
+    }
+
+    /// The seed the world was built with.
+    #[getter]
+    fn seed(&self) -> u64 {
+        self.seed
+    }
+
+    /// The exposure time of the next frame (s).
+    #[getter]
+    fn next_time(&self) -> f64 {
+        self.tracker.next_exposure_s()
+    }
+
+    /// The first frame exposed at or after `t` (s; frames in between are taken and
+    /// dropped, as a client that does not read them); without `t`, the next frame. A dict:
+    /// frame_number, timestamp_s, latency_ms, rigid_bodies ({name: {id, pose (4, 4)
+    /// K_T_body, markers (n, 3), mean_error_mm, tracking_valid}}), unlabelled (m, 3), mm.
+    #[pyo3(signature = (t=None))]
+    fn frame<'py>(&mut self, py: Python<'py>, t: Option<f64>) -> PyResult<Bound<'py, PyDict>> {
+        if let Some(t) = t {
+            let t = finite_arg("t", t)?;
+            let next = self.tracker.next_exposure_s();
+            if t - next > 3600.0 {
+                return Err(PyValueError::new_err(format!(
+                    "t: {t} s is more than an hour after the next frame ({next} s)"
+                )));
+            }
+            while self.tracker.next_exposure_s() < t - 1e-9 {
+                self.tracker
+                    .frame()
+                    .map_err(|e| NavtwinError::new_err(format!("tracker: {e}")))?;
+            }
+        }
+        let f = self
+            .tracker
+            .frame()
+            .map_err(|e| NavtwinError::new_err(format!("tracker: {e}")))?;
+        let bodies = PyDict::new(py);
+        for b in &f.rigid_bodies {
+            let d = PyDict::new(py);
+            d.set_item("id", b.id)?;
+            let m = b.pose.to_matrix4();
+            let v: Vec<f64> = (0..16).map(|k| m[(k / 4, k % 4)]).collect();
+            d.set_item("pose", array::new(py, &[4, 4], &v)?)?;
+            d.set_item("markers", points_array(py, &b.markers)?)?;
+            d.set_item("mean_error_mm", b.mean_error_mm)?;
+            d.set_item("tracking_valid", b.tracking_valid)?;
+            bodies.set_item(&b.name, d)?;
+        }
+        let out = PyDict::new(py);
+        out.set_item("frame_number", f.frame_number)?;
+        out.set_item("timestamp_s", f.timestamp_s)?;
+        out.set_item("latency_ms", f.latency_ms)?;
+        out.set_item("rigid_bodies", bodies)?;
+        out.set_item("unlabelled", points_array(py, &f.unlabelled)?)?;
+        Ok(out)
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "<navtwin.Lab seed {}, next frame at {:.4} s>",
+            self.seed,
+            self.tracker.next_exposure_s()
+        )
+    }
+}
+
+/// An (n, 3) float64 array of points.
+fn points_array<'py>(py: Python<'py>, p: &[Point3<f64>]) -> PyResult<Bound<'py, PyAny>> {
+    let v: Vec<f64> = p.iter().flat_map(|q| [q.x, q.y, q.z]).collect();
+    array::new(py, &[p.len(), 3], &v)
+}
+
 /// The extension module `navtwin._native`.
 #[pymodule]
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -494,5 +609,6 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(marker_check, m)?)?;
     m.add_function(wrap_pyfunction!(marker_design, m)?)?;
     m.add_function(wrap_pyfunction!(run_scenario_raw, m)?)?;
+    m.add_class::<Lab>()?;
     Ok(())
 }

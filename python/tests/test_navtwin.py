@@ -507,3 +507,47 @@ def test_docstrings_and_stubs():
     for name in ("register", "register_analytic", "fre_expected", "tre_expected", "pivot",
                  "spin", "marker_check", "marker_design", "run_scenario_raw"):
         assert f"def {name}(" in text, name
+    assert "class Lab:" in text and "class NavtwinError(ValueError)" in text
+
+
+# --- the simulated lab, frame by frame -------------------------------------------------
+
+
+def test_lab_frames():
+    lab = navtwin.Lab(str(ROOT / "scenarios" / "params.toml"), seed=1)
+    first = lab.frame()
+    assert first["rigid_bodies"], "the session tracker defines the pointer and Mi"
+    f = lab.frame(0.5)
+    assert f["timestamp_s"] >= 0.5 - 1e-9 and f["frame_number"] > first["frame_number"]
+    for name, b in f["rigid_bodies"].items():
+        pose = b["pose"]
+        assert pose.shape == (4, 4) and pose.dtype == np.float64
+        np.testing.assert_allclose(pose[:3, :3] @ pose[:3, :3].T, np.eye(3), atol=1e-9)
+        np.testing.assert_array_equal(pose[3], [0.0, 0.0, 0.0, 1.0])
+        assert b["markers"].ndim == 2 and b["markers"].shape[1] == 3
+        if b["tracking_valid"]:
+            # The reconstructed spheres sit on the body: within its mean fit error
+            # (tenths of a millimetre) of where the pose puts its centroid.
+            assert b["mean_error_mm"] < 1.0
+    assert f["unlabelled"].shape[1] == 3
+    assert lab.next_time > f["timestamp_s"]
+    # Same seed, same frames.
+    again = navtwin.Lab(str(ROOT / "scenarios" / "params.toml"), seed=1)
+    again.frame()
+    g = again.frame(0.5)
+    for name, b in f["rigid_bodies"].items():
+        np.testing.assert_array_equal(g["rigid_bodies"][name]["pose"], b["pose"])
+
+
+def test_lab_bad_input(tmp_path):
+    with pytest.raises(OSError):
+        navtwin.Lab(str(tmp_path / "missing.toml"))
+    with pytest.raises(ValueError):
+        navtwin.Lab(str(ROOT / "scenarios" / "params.toml"), calibration="bent")
+    lab = navtwin.Lab(str(ROOT / "scenarios" / "params.toml"))
+    with pytest.raises(ValueError):
+        lab.frame(float("nan"))
+    with pytest.raises(ValueError):
+        lab.frame(1e9)
+    with pytest.raises(TypeError):
+        lab.frame("soon")
