@@ -8,12 +8,14 @@ use serde::{Deserialize, Serialize};
 pub mod apparatus_length;
 pub mod fiducial_layout;
 pub mod knock_detection;
+pub mod lens_cross_validation;
 pub mod lens_sets;
 pub mod mockup_verification;
 pub mod navigation;
 pub mod pointer_calibration;
 pub mod robot_registration;
 pub mod suite;
+pub mod thesis_analysis;
 pub mod tre_fre_ratio;
 pub mod variants;
 pub mod wand_calibration;
@@ -82,6 +84,11 @@ pub enum Study {
     KnockDetection(knock_detection::KnockDetection),
     /// TRE₁₈/FRE₃₆ of the full physics against FWM and the thesis, over lens sets.
     TreFreRatio(tre_fre_ratio::TreFreRatio),
+    /// The thesis script's analysis (fixed half, best_sorted[:35], points2remove) beside the
+    /// twin's, on the same touches.
+    ThesisAnalysis(thesis_analysis::ThesisAnalysis),
+    /// The lens field identified from one figure, the other predicted (cross-validation).
+    LensCrossValidation(lens_cross_validation::LensCrossValidation),
 }
 
 impl Study {
@@ -99,6 +106,8 @@ impl Study {
             Study::Suite(s) => s.validate(),
             Study::TreFreRatio(s) => s.validate(),
             Study::KnockDetection(s) => s.validate(),
+            Study::ThesisAnalysis(s) => s.validate(),
+            Study::LensCrossValidation(s) => s.validate(),
         }
     }
 
@@ -116,6 +125,8 @@ impl Study {
             Study::Suite(s) => s.run(ctx),
             Study::TreFreRatio(s) => s.run(ctx),
             Study::KnockDetection(s) => s.run(ctx),
+            Study::ThesisAnalysis(s) => s.run(ctx),
+            Study::LensCrossValidation(s) => s.run(ctx),
         }
     }
 }
