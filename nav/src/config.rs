@@ -6,6 +6,7 @@
 
 use crate::error::{LiveError, Result};
 use navtwin_core::VerificationThresholds;
+use navtwin_core::marker_error_watch::WatchSettings;
 use navtwin_devices::openigtlink::{DEFAULT_MAX_PEERS, DEFAULT_MAX_QUEUED_BYTES, ServerLimits};
 use navtwin_lab::device_set::{DeviceSet, SlicerConfig, TrackerConfig};
 use navtwin_lab::params::read_table;
@@ -181,6 +182,12 @@ pub struct SafetyConfig {
     /// A lost Slicer (its peer gone, a client link down) is a hold: the pending target is
     /// dropped, a running motion stopped, and STATUS sent when Slicer is back.
     pub hold_on_slicer_loss: bool,
+    /// Watch the reference body's mean marker error for a change (a knocked camera, a moved
+    /// marker; core's `marker_error_watch`): once it alarms, navigation holds for the rest
+    /// of the session (`scenarios/knock_detection.toml` measures what it sees).
+    pub watch_marker_error: bool,
+    /// The watch's settings (`[safety.marker_error_watch]`, core's defaults).
+    pub marker_error_watch: WatchSettings,
 }
 
 /// Default of [`SafetyConfig::verification_max_age_h`]: a day. Motive 1.7.2 has no
@@ -227,6 +234,8 @@ impl Default for SafetyConfig {
             verification_max_age_h: DEFAULT_VERIFICATION_MAX_AGE_H,
             accept_calibration_from_slicer: false,
             hold_on_slicer_loss: true,
+            watch_marker_error: true,
+            marker_error_watch: WatchSettings::default(),
         }
     }
 }
@@ -371,6 +380,9 @@ impl LiveConfig {
                 s.fresh_wall_ms
             ));
         }
+        s.marker_error_watch
+            .validate()
+            .map_err(|e| format!("safety.marker_error_watch: {e}"))?;
         if !(s.verification_max_age_h.is_finite() && s.verification_max_age_h > 0.0) {
             return Err(format!(
                 "safety.verification_max_age_h = {} must be > 0",

@@ -34,6 +34,7 @@
 use crate::config::{MotionKind, NavigationConfig, SafetyConfig};
 use crate::error::LiveError;
 use nalgebra::Vector3;
+use navtwin_core::marker_error_watch::MeanErrorWatch;
 use navtwin_core::{CalibrationSet, CoreError, Unverified};
 use navtwin_core::{
     CartesianTarget, DeviceError, Joints, MotionCommand, NavigationChain, Pose, Robot, RobotState,
@@ -151,6 +152,9 @@ pub enum Hold {
     RobotLinkLost(String),
     /// The Slicer link failed.
     SlicerLinkLost(String),
+    /// The reference body's mean marker error changed (a knocked camera?): held for the
+    /// rest of the session.
+    MarkerErrorChanged(String),
 }
 
 impl std::fmt::Display for Hold {
@@ -167,6 +171,10 @@ impl std::fmt::Display for Hold {
             ),
             Self::RobotLinkLost(e) => write!(f, "robot link lost: {e}"),
             Self::SlicerLinkLost(e) => write!(f, "Slicer link lost: {e}"),
+            Self::MarkerErrorChanged(e) => write!(
+                f,
+                "{e}: a camera may have been knocked; verify the tracker calibration and restart"
+            ),
         }
     }
 }
@@ -232,6 +240,11 @@ pub struct NavigationService {
     binding: VerificationBinding,
     /// The Slicer link is down (logged once when it is no hold).
     slicer_lost: bool,
+    /// The watch over the reference body's mean marker error (none: switched off).
+    marker_watch: Option<MeanErrorWatch>,
+    /// The target of the last command sent, until a hold or a stop: Slicer re-sends an
+    /// unchanged `Target` whenever its parent transform moves, which is not a new target.
+    last_sent: Option<Pose>,
 }
 
 /// A stop owed to the robot since a hold began during a motion.
@@ -252,6 +265,7 @@ fn hold_code(h: &Hold) -> u16 {
     match h {
         Hold::TrackingStale(_) | Hold::TrackingLate(_) | Hold::TrackerLost(_) => STATUS_TIME_OUT,
         Hold::RobotLinkLost(_) | Hold::SlicerLinkLost(_) => status_code::DISABLED,
+        Hold::MarkerErrorChanged(_) => STATUS_NOT_READY,
     }
 }
 
@@ -273,7 +287,6 @@ impl NavigationService {
             slicer,
             reach,
             calibration,
-            settings,
             f_t_tool,
             reference: None,
             last_frame: None,
@@ -287,6 +300,16 @@ impl NavigationService {
             reference_replaced: false,
             binding: VerificationBinding::Unchecked,
             slicer_lost: false,
+            marker_watch: settings
+                .safety
+                .watch_marker_error
+                .then(|| MeanErrorWatch::new(settings.safety.marker_error_watch))
+                .and_then(|w| {
+                    w.map_err(|e| tracing::error!("marker error watch off: {e}"))
+                        .ok()
+                }),
+            last_sent: None,
+            settings,
         }
     }
 
@@ -347,6 +370,7 @@ impl NavigationService {
     /// under way is not resumed. `Err` when the robot did not acknowledge.
     pub fn stop_robot(&mut self) -> Result<(), DeviceError> {
         self.pending = None;
+        self.last_sent = None;
         self.robot.stop()?;
         self.in_motion = None;
         self.stop_owed = None;
@@ -370,6 +394,8 @@ impl NavigationService {
                 format!("navigation on hold: {hold}"),
             );
         }
+        // After a hold the same target, sent again, is a new request.
+        self.last_sent = None;
         let moving = self.in_motion.is_some() || self.robot_state.is_some_and(|s| s.moving);
         if entering && self.settings.safety.stop_on_hold && moving && self.stop_owed.is_none() {
             self.stop_owed = Some(OwedStop {
@@ -518,6 +544,26 @@ impl NavigationService {
             }
         }
         self.stream(k_t_mi, k_t_i);
+        if let Some(watch) = self.marker_watch.as_mut() {
+            let error = frame
+                .body(&self.settings.navigation.reference_body)
+                .filter(|b| b.tracking_valid)
+                .map(|b| b.mean_error_mm);
+            let alarm = error.and_then(|e| watch.observe(e)).or(watch.alarm());
+            if let Some(alarm) = alarm {
+                if self.hold.is_none() {
+                    tracing::error!(%alarm, "reference body's mean marker error changed: holding");
+                }
+                self.enter_hold(
+                    Hold::MarkerErrorChanged(format!(
+                        "{} {alarm}",
+                        self.settings.navigation.reference_body
+                    )),
+                    report,
+                );
+                return;
+            }
+        }
         let safety = &self.settings.safety;
         let age_ms = self
             .reference
@@ -556,6 +602,9 @@ impl NavigationService {
                 continue;
             };
             match name.as_str() {
+                // An unchanged Target re-sent (Slicer does so whenever its parent moves) is
+                // not a new request while its motion stands.
+                names::TARGET if self.last_sent.is_some_and(|p| same_target(&p, &pose)) => {}
                 names::TARGET => self.pending = Some(pose),
                 names::REF_CALIB | names::STY_CALIB if !accept => {
                     tracing::warn!(
@@ -686,6 +735,7 @@ impl NavigationService {
                 // hide a running one).
                 if !matches!(result, Err(DeviceError::Refused(_))) {
                     self.in_motion = Some(m_t_target);
+                    self.last_sent = Some(m_t_target);
                 }
                 let robot_refusal = result.err().map(|e| e.to_string());
                 if let Some(r) = &robot_refusal {
@@ -711,6 +761,13 @@ impl NavigationService {
             }
         }
     }
+}
+
+/// Two targets the same to the wire's float32 precision (0.1 µm at 1 m, a microradian):
+/// Slicer re-sending one, not a new one.
+fn same_target(a: &Pose, b: &Pose) -> bool {
+    let (angle, dist) = a.distance(b);
+    angle < 1e-6 && dist < 1e-4
 }
 
 /// Seconds since the Unix epoch now (0 for a clock before 1970).
@@ -923,6 +980,107 @@ mod tests {
         s.step();
         s.set_target(Pose::identity());
         s.step()
+    }
+
+    #[test]
+    fn an_unchanged_target_resent_by_slicer_is_not_a_new_motion_until_a_hold() {
+        let a = Pose::from_translation(Vector3::new(1.0, 2.0, 3.0));
+        let b = Pose::from_translation(Vector3::new(4.0, 2.0, 3.0));
+        let slicer = ScriptedSlicer::default();
+        for target in [a, a, a, b, b] {
+            slicer.then(Ok(vec![transform(names::TARGET, target)]));
+        }
+        // A gap in the reference (a hold), then `b` once more: a new request.
+        let mut frames: Vec<(u64, f64, bool)> =
+            (0..5).map(|i| (i, i as f64 * 0.01, true)).collect();
+        frames.extend([(5, 0.05, false), (6, 0.06, false), (7, 0.07, false)]);
+        frames.extend((8..12).map(|i| (i, i as f64 * 0.01, true)));
+        let mut s = service_with(&frames, Some(slicer.clone()), SafetyConfig::default());
+        for _ in 0..5 {
+            s.step();
+        }
+        let sent: Vec<Pose> = s.commands().iter().map(|c| c.m_t_target).collect();
+        assert_eq!(sent, vec![a, b], "one motion per target");
+        for _ in 0..4 {
+            s.step();
+        }
+        slicer.then(Ok(vec![transform(names::TARGET, b)]));
+        for _ in 0..3 {
+            s.step();
+        }
+        assert_eq!(
+            s.commands().len(),
+            3,
+            "after a hold the same target goes again"
+        );
+    }
+
+    /// Frames whose reference body has the given mean marker errors (mm), 100 Hz.
+    struct Errors(VecDeque<f64>, u64);
+
+    impl Tracker for Errors {
+        fn next_frame(&mut self) -> Result<TrackerFrame, DeviceError> {
+            let e = self
+                .0
+                .pop_front()
+                .ok_or_else(|| DeviceError::Disconnected("end".into()))?;
+            self.1 += 1;
+            Ok(TrackerFrame {
+                frame_number: self.1,
+                timestamp_s: self.1 as f64 * 0.01,
+                latency_ms: 10.0,
+                rigid_bodies: vec![RigidBodyState {
+                    id: 2,
+                    name: "Reference".into(),
+                    pose: Pose::identity(),
+                    markers: vec![],
+                    mean_error_mm: e,
+                    tracking_valid: true,
+                }],
+                unlabelled: vec![],
+            })
+        }
+        fn frame_rate_hz(&self) -> f64 {
+            100.0
+        }
+    }
+
+    #[test]
+    fn a_change_of_the_references_mean_marker_error_holds_navigation_for_good() {
+        // 0.12 ± 0.02 mm for 1.5 s (the baseline is the first second), then 0.5 mm.
+        let mut errors: VecDeque<f64> = (0..150)
+            .map(|i| if i % 2 == 0 { 0.10 } else { 0.14 })
+            .collect();
+        errors.extend(std::iter::repeat_n(0.5, 50));
+        errors.extend(std::iter::repeat_n(0.12, 50));
+        let slicer = ScriptedSlicer::default();
+        let mut s = NavigationService::new(
+            Box::new(Errors(errors, 0)),
+            Box::new(Still(0)),
+            Some(Box::new(slicer.clone())),
+            Box::new(Reaches),
+            service(&[]).calibration,
+            ServiceSettings {
+                navigation: NavigationConfig::default(),
+                safety: SafetyConfig::default(),
+                reference_file: None,
+                stylus_file: None,
+            },
+        );
+        for _ in 0..150 {
+            assert!(s.step().hold.is_none());
+        }
+        let r = s.step();
+        assert!(matches!(r.hold, Some(Hold::MarkerErrorChanged(_))), "{r:?}");
+        assert!(slicer.said("camera may have been knocked"));
+        // Back to its old value, the error does not lift the hold: the camera may still be off.
+        for _ in 0..98 {
+            s.step();
+        }
+        s.set_target(Pose::identity());
+        let r = s.step();
+        assert!(r.command.is_none() && r.refused.is_some(), "{r:?}");
+        assert!(matches!(r.hold, Some(Hold::MarkerErrorChanged(_))));
     }
 
     #[test]
