@@ -1,5 +1,6 @@
 //! navtwin-sim: the lab in software — cameras, reconstruction, rigid-body tracking, wand
-//! calibration, the KR6 R900 sixx, the tools, the mock-up and the collision world.
+//! calibration, the KR6 R900 sixx, the tools, the mock-up, the collision world and
+//! the moving parts as rapier bodies ([`physics`]).
 //! Every random draw comes from a seed passed in.
 
 #![warn(missing_docs)]
@@ -12,6 +13,7 @@ pub mod ik;
 pub mod kr6;
 pub mod lens_residual;
 pub mod mockup;
+pub mod physics;
 pub mod reconstruction;
 pub mod rig;
 pub mod rigid_body;

@@ -17,7 +17,9 @@
 //! phase may also recycle a pair's manifolds while the relative pose drifts less than a
 //! threshold, which blurs the sub-millimetre depths the penalty model needs. So each
 //! set-point is checked with parry3d's exact contact query (rapier's own geometry layer),
-//! with a per-part and whole-mock-up AABB cull.
+//! with a per-part and whole-mock-up AABB cull. When the mock-up itself moves (a bumped
+//! table, a patient), [`crate::physics`] makes it a rapier dynamic body and takes the
+//! contacts from rapier's solver instead ([`World::physical_robot`]).
 
 use crate::controller::{
     ContactEvent, ControllerConfig, MotionGuard, Sample, SimRobot, TrajectoryHandle,
@@ -94,14 +96,14 @@ fn from_parry(v: PVec) -> Point3<f64> {
     Point3::new(v.x as f64, v.y as f64, v.z as f64)
 }
 
-/// A solid attached to a moving frame: `frame_T_shape` and the parry shape.
-struct Part {
-    name: String,
-    frame_t_shape: Pose,
-    shape: Box<dyn Shape>,
+/// A solid attached to a moving frame: `frame_T_shape` and the parry shape (mm).
+pub(crate) struct Part {
+    pub(crate) name: String,
+    pub(crate) frame_t_shape: Pose,
+    pub(crate) shape: Box<dyn Shape>,
     stiffness_n_per_mm: f64,
-    stop_n: f64,
-    breakable: bool,
+    pub(crate) stop_n: f64,
+    pub(crate) breakable: bool,
 }
 
 /// parry's cylinder lies along Y; URDF's along Z: turn Y onto Z.
@@ -114,7 +116,7 @@ fn y_to_z() -> Pose {
     }
 }
 
-fn primitive_shape(p: &Primitive) -> (Box<dyn Shape>, Pose) {
+pub(crate) fn primitive_shape(p: &Primitive) -> (Box<dyn Shape>, Pose) {
     match *p {
         Primitive::Cuboid { half_extents: h } => (
             Box::new(Cuboid::new(PVec::new(h.x as f32, h.y as f32, h.z as f32))),
@@ -154,7 +156,7 @@ fn axial_capsule(name: &str, z0: f64, z1: f64, radius: f64) -> Part {
 }
 
 /// The solids of a tool, in F.
-fn tool_parts(tool: &FlangeTool) -> Vec<Part> {
+pub(crate) fn tool_parts(tool: &FlangeTool) -> Vec<Part> {
     match tool {
         FlangeTool::None => Vec::new(),
         FlangeTool::Apparatus(a) => vec![
@@ -340,10 +342,10 @@ pub struct World {
 /// What the cameras look at: a cheap, `Send + Sync` handle on the world's moving state.
 #[derive(Debug, Clone)]
 pub struct WorldScene {
-    kr6: Arc<Kr6>,
-    mockup: Arc<Mockup>,
-    state: Arc<Mutex<SceneState>>,
-    trajectory: TrajectoryHandle,
+    pub(crate) kr6: Arc<Kr6>,
+    pub(crate) mockup: Arc<Mockup>,
+    pub(crate) state: Arc<Mutex<SceneState>>,
+    pub(crate) trajectory: TrajectoryHandle,
 }
 
 impl World {
@@ -382,6 +384,23 @@ impl World {
         )?;
         r.set_guard(Box::new(Guard(self.collider.clone())));
         Ok(r)
+    }
+
+    /// The robot controller without the penalty guard, for a world whose contacts rapier
+    /// computes while it steps ([`crate::physics::Physics`]: the mock-up a dynamic body).
+    /// Its clock starts at 0 and the trajectory is reset to `q0`.
+    pub fn physical_robot(
+        &self,
+        cfg: ControllerConfig,
+        q0: Joints,
+    ) -> Result<SimRobot, DeviceError> {
+        SimRobot::new(
+            self.kr6.clone(),
+            self.ik.clone(),
+            cfg,
+            q0,
+            self.trajectory.clone(),
+        )
     }
 
     /// The sphere source for the optical tracker.
