@@ -180,14 +180,22 @@ fn the_readme_lab_in_a_box_navigates_to_the_corners_over_the_wire() {
     }
     assert!(files.join("verification.toml").exists());
 
-    // 5. Live, and a Slicer peer.
-    let mut live = navtwin(&["live", config, "--duration", "120"])
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    // 5. Live (recorded for Rerun), and a Slicer peer.
+    let rrd = std::env::temp_dir().join(format!("navtwin-live-{}.rrd", std::process::id()));
+    let mut live = navtwin(&[
+        "live",
+        config,
+        "--duration",
+        "120",
+        "--rrd",
+        rrd.to_str().unwrap(),
+    ])
+    .stdout(Stdio::null())
+    .stderr(Stdio::piped())
+    .spawn()
+    .unwrap();
     let live_err = lines_of(live.stderr.take().unwrap());
-    let _live = Running(live);
+    let mut live = Running(live);
     wait_for(&live_err, "OpenIGTLink server on", Duration::from_secs(60));
     let mut peer = Command::new(python)
         .arg(workspace().join("tests/peers/slicer_peer.py"))
@@ -228,6 +236,38 @@ fn the_readme_lab_in_a_box_navigates_to_the_corners_over_the_wire() {
     assert!(status.contains("out of reach"), "{status}");
     std::thread::sleep(Duration::from_millis(500));
     assert!((tool_tip(&truth) - before).norm() < 0.05, "the robot moved");
+
+    // The session ends on SIGTERM (the robot stopped, the recording closed): it holds the
+    // tracked bodies, the targets, the commands, the reached poses and the STATUS events.
+    let sent = Command::new("kill")
+        .args(["-TERM", &live.0.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(sent.success());
+    wait_for(
+        &live_err,
+        "robot stop acknowledged",
+        Duration::from_secs(10),
+    );
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while live.0.try_wait().unwrap().is_none() {
+        assert!(Instant::now() < deadline, "navtwin live did not exit");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let chunks = navtwin_viz::readback::read_chunks(&rrd).unwrap();
+    for entity in [
+        "world/tracker/bodies/Reference",
+        "world/navigation/target",
+        "world/navigation/commanded",
+        "world/navigation/reached",
+        "events/status",
+    ] {
+        assert!(
+            navtwin_viz::readback::has_data(&chunks, entity),
+            "{entity} not in the live recording"
+        );
+    }
+    let _ = std::fs::remove_file(&rrd);
 }
 
 /// A free UDP port on 127.0.0.1 (for the data stream of a second emulated lab).

@@ -49,12 +49,13 @@ impl WatchSettings {
     /// Refuses settings that cannot watch anything.
     pub fn validate(&self) -> Result<()> {
         let positive = |v: f64| v.is_finite() && v > 0.0;
-        if self.baseline_frames < 2
-            || !(self.k_sigma.is_finite() && self.k_sigma >= 0.0)
-            || !positive(self.h_sigma)
-            || !positive(self.min_sigma_mm)
-            || !positive(self.absolute_max_mm)
-        {
+        let usable = self.baseline_frames >= 2
+            && self.k_sigma.is_finite()
+            && self.k_sigma >= 0.0
+            && positive(self.h_sigma)
+            && positive(self.min_sigma_mm)
+            && positive(self.absolute_max_mm);
+        if !usable {
             return Err(CoreError::InvalidSetting(format!(
                 "mean-error watch: baseline_frames ≥ 2, k ≥ 0 and h, min_sigma_mm, \
                  absolute_max_mm > 0 are needed, got {self:?}"

@@ -42,6 +42,7 @@ use navtwin_core::{
 };
 use navtwin_devices::calibration_files::{ThesisCalibration, write_calibration};
 use navtwin_devices::openigtlink::{names, status_code};
+use navtwin_lab::observe::{ToolPose, notify};
 use navtwin_sim::ik::IkError;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -355,6 +356,7 @@ impl NavigationService {
     }
 
     fn status(&mut self, report: &mut StepReport, code: u16, message: String) {
+        notify(|o| o.status(code, &message));
         if let Some(s) = self.slicer.as_mut()
             && let Err(e) = s.send_status(&self.settings.navigation.status_name, code, &message)
         {
@@ -484,6 +486,8 @@ impl NavigationService {
         };
         let received = Instant::now();
         report.frame_number = Some(frame.frame_number);
+        let first = self.last_frame.is_none();
+        notify(|o| o.tracker_frame(&frame, first));
         // A tracker whose frame number or clock goes back (Motive restarted, a replayed or
         // forged stream) makes every pose seen before meaningless: forget the reference.
         if let Some((n, t)) = self.last_frame
@@ -535,6 +539,10 @@ impl NavigationService {
             Ok(s) => {
                 if !s.moving {
                     self.in_motion = None;
+                }
+                if let Some(r_t_k) = self.calibration.r_t_k {
+                    let k_t_tool = r_t_k.inverse() * s.r_t_f * self.f_t_tool;
+                    notify(|o| o.tool_pose(ToolPose::Reached, &k_t_tool));
                 }
                 self.robot_state = Some(s);
             }
@@ -605,7 +613,15 @@ impl NavigationService {
                 // An unchanged Target re-sent (Slicer does so whenever its parent moves) is
                 // not a new request while its motion stands.
                 names::TARGET if self.last_sent.is_some_and(|p| same_target(&p, &pose)) => {}
-                names::TARGET => self.pending = Some(pose),
+                names::TARGET => {
+                    if let (Some((k_t_mi, _, _)), Some(mi_t_m)) =
+                        (self.reference, self.calibration.mi_t_m)
+                    {
+                        let k_t_target = k_t_mi * mi_t_m * pose;
+                        notify(|o| o.tool_pose(ToolPose::Target, &k_t_target));
+                    }
+                    self.pending = Some(pose);
+                }
                 names::REF_CALIB | names::STY_CALIB if !accept => {
                     tracing::warn!(
                         name,
@@ -736,6 +752,12 @@ impl NavigationService {
                 if !matches!(result, Err(DeviceError::Refused(_))) {
                     self.in_motion = Some(m_t_target);
                     self.last_sent = Some(m_t_target);
+                    if let (MotionCommand::Ptp(t) | MotionCommand::Lin(t), Some(r_t_k)) =
+                        (&command, self.calibration.r_t_k)
+                    {
+                        let k_t_tool = r_t_k.inverse() * t.r_t_f * self.f_t_tool;
+                        notify(|o| o.tool_pose(ToolPose::Commanded, &k_t_tool));
+                    }
                 }
                 let robot_refusal = result.err().map(|e| e.to_string());
                 if let Some(r) = &robot_refusal {

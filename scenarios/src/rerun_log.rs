@@ -33,6 +33,10 @@ use std::sync::{Arc, Mutex};
 /// in this many (the recording stays within 20 % of the run's time, docs/viz.md "Cost").
 pub const RUN_VIZ_EVERY: u64 = 100;
 
+/// `--viz-every` of a live world (`navtwin live`, `navtwin emulate lab`) when the flag is
+/// left at 1: one frame in ten, 10 Hz of a 100 Hz tracker.
+pub const LIVE_VIZ_EVERY: u64 = 10;
+
 /// Largest error (mm) of the colour scales: fiducials and grid points at or above it are red.
 pub const ERROR_SCALE_MM: f64 = 1.0;
 

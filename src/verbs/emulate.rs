@@ -9,7 +9,7 @@ use super::VerbResult;
 use navtwin_devices::natnet::EmulatorConfig;
 use navtwin_lab::observe::Observer;
 use navtwin_nav::emulate::{LabEmulator, LabServers, lab_of, run_motive, start_kukavarproxy};
-use navtwin_scenarios::rerun_log::Recording;
+use navtwin_scenarios::rerun_log::{LIVE_VIZ_EVERY, Recording};
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -104,10 +104,6 @@ enum Device {
         duration: Option<f64>,
     },
 }
-
-/// Frames between two logged frames of a live world's recording when `--viz-every` is left
-/// at 1: 10 Hz of a 100 Hz tracker.
-pub const LIVE_VIZ_EVERY: u64 = 10;
 
 /// A stop flag raised after `duration` seconds (never without one), or at SIGINT/SIGTERM.
 fn stop_after(duration: Option<f64>) -> Arc<AtomicBool> {

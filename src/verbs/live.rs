@@ -3,11 +3,13 @@
 //! JSON line on stdout; start-up figures and the STATUS messages sent to Slicer go to stderr.
 //! However the session ends — its duration over, SIGINT or SIGTERM, an error — the robot is
 //! stopped and the acknowledgement awaited (at most 2 s) before the process exits, and
-//! stderr says so.
+//! stderr says so. `--rrd FILE | --viewer` records the session for Rerun.
 
 use super::VerbResult;
+use navtwin_lab::observe::{Observer, set_thread_observer};
 use navtwin_nav::LiveConfig;
 use navtwin_nav::session::{HALT_TIMEOUT, Session};
+use navtwin_scenarios::rerun_log::{LIVE_VIZ_EVERY, Recording};
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -23,6 +25,11 @@ pub struct Args {
     /// Record everything the session receives into this file (replay with `navtwin replay`).
     #[arg(long)]
     record: Option<PathBuf>,
+    /// Rerun recording of the session in the tracker frame K (`--rrd FILE`, `--viewer`,
+    /// `--connect URL`, `--viz-every N`, default every 10th frame): the tracked bodies and
+    /// markers, the targets, the commanded and the reached tool poses, STATUS events.
+    #[command(flatten)]
+    viz: navtwin_viz::VizOptions,
 }
 
 /// Runs the verb.
@@ -39,6 +46,9 @@ pub fn run(a: Args) -> VerbResult {
         }
     }
     let mut session = Session::from_config_file(&cfg, Some(&a.config), a.record.as_deref())?;
+    // The service reports to the observer of the thread it runs on: this one.
+    let recording = Recording::open_sampled("navtwin live", &a.viz, LIVE_VIZ_EVERY)?;
+    set_thread_observer(recording.clone().map(|r| r as Arc<dyn Observer>));
     if let Some(r) = &session.startup {
         eprintln!(
             "navtwin live: start-up calibration: pivot mean {:.3} mm, mock-up FRE {:.3} mm, robot FRE {:.3} mm",
@@ -73,6 +83,10 @@ pub fn run(a: Args) -> VerbResult {
                 HALT_TIMEOUT.as_secs()
             ),
         }
+    }
+    set_thread_observer(None);
+    if let Some(r) = recording {
+        r.finish()?;
     }
     ran?;
     Ok(())
