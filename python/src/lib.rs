@@ -26,6 +26,7 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 use rand::SeedableRng;
 use std::path::PathBuf;
+use std::sync::Mutex;
 
 mod array;
 
@@ -485,9 +486,9 @@ fn run_scenario_raw<'py>(
 /// The simulated lab, frame by frame: the wand-calibrated tracker filming the pointer
 /// resting on fiducial 0 and the mock-up's marker Mi (navtwin-lab's `SimLab` and its
 /// session tracker), for procedures written in Python.
-#[pyclass(module = "navtwin", unsendable)]
+#[pyclass(module = "navtwin")]
 struct Lab {
-    tracker: SimTracker<ToolScene>,
+    tracker: Mutex<SimTracker<ToolScene>>,
     seed: u64,
 }
 
@@ -518,7 +519,10 @@ impl Lab {
         let tracker = py
             .detach(|| SimLab::new(&cfg).and_then(|lab| lab.tracker()))
             .map_err(|e| scenario_err(RsScenarioError::Lab(e)))?;
-        Ok(Self { tracker, seed })
+        Ok(Self {
+            tracker: Mutex::new(tracker),
+            seed,
+        })
     }
 
     /// The seed the world was built with.
@@ -530,7 +534,7 @@ impl Lab {
     /// The exposure time of the next frame (s).
     #[getter]
     fn next_time(&self) -> f64 {
-        self.tracker.next_exposure_s()
+        self.lock().next_exposure_s()
     }
 
     /// The first frame exposed at or after `t` (s; frames in between are taken and
@@ -538,25 +542,33 @@ impl Lab {
     /// frame_number, timestamp_s, latency_ms, rigid_bodies ({name: {id, pose (4, 4)
     /// K_T_body, markers (n, 3), mean_error_mm, tracking_valid}}), unlabelled (m, 3), mm.
     #[pyo3(signature = (t=None))]
-    fn frame<'py>(&mut self, py: Python<'py>, t: Option<f64>) -> PyResult<Bound<'py, PyDict>> {
-        if let Some(t) = t {
-            let t = finite_arg("t", t)?;
-            let next = self.tracker.next_exposure_s();
-            if t - next > 3600.0 {
-                return Err(PyValueError::new_err(format!(
-                    "t: {t} s is more than an hour after the next frame ({next} s)"
-                )));
-            }
-            while self.tracker.next_exposure_s() < t - 1e-9 {
-                self.tracker
-                    .frame()
-                    .map_err(|e| NavtwinError::new_err(format!("tracker: {e}")))?;
-            }
-        }
-        let f = self
-            .tracker
-            .frame()
-            .map_err(|e| NavtwinError::new_err(format!("tracker: {e}")))?;
+    fn frame<'py>(&self, py: Python<'py>, t: Option<f64>) -> PyResult<Bound<'py, PyDict>> {
+        let t = t.map(|t| finite_arg("t", t)).transpose()?;
+        // The frames are computed with the GIL released; the lock keeps two Python
+        // threads from stepping one tracker at once.
+        let f = py
+            .detach(|| {
+                let mut tracker = self.lock();
+                if let Some(t) = t {
+                    let next = tracker.next_exposure_s();
+                    if t - next > 3600.0 {
+                        return Err(format!(
+                            "t: {t} s is more than an hour after the next frame ({next} s)"
+                        ));
+                    }
+                    while tracker.next_exposure_s() < t - 1e-9 {
+                        tracker.frame().map_err(|e| format!("tracker: {e}"))?;
+                    }
+                }
+                tracker.frame().map_err(|e| format!("tracker: {e}"))
+            })
+            .map_err(|m| {
+                if m.starts_with("t: ") {
+                    PyValueError::new_err(m)
+                } else {
+                    NavtwinError::new_err(m)
+                }
+            })?;
         let bodies = PyDict::new(py);
         for b in &f.rigid_bodies {
             let d = PyDict::new(py);
@@ -582,8 +594,16 @@ impl Lab {
         format!(
             "<navtwin.Lab seed {}, next frame at {:.4} s>",
             self.seed,
-            self.tracker.next_exposure_s()
+            self.lock().next_exposure_s()
         )
+    }
+}
+
+impl Lab {
+    /// The tracker (a panic while it was held leaves no broken invariant: the next frame
+    /// starts from the tracker's state as it is).
+    fn lock(&self) -> std::sync::MutexGuard<'_, SimTracker<ToolScene>> {
+        self.tracker.lock().unwrap_or_else(|p| p.into_inner())
     }
 }
 

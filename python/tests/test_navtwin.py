@@ -443,26 +443,33 @@ def test_run_trials_is_a_dataframe_with_pandas_else_the_structured_array():
 
 def test_run_releases_the_gil():
     scenario = ROOT / "scenarios" / "fixed_mockup.toml"
-    t0 = time.perf_counter()
-    navtwin.run(scenario, trials=4, size="ci")
-    alone = time.perf_counter() - t0
-    done = threading.Event()
-    ticks = 0
+    # How fast this loop spins with nothing else running.
+    never = threading.Event()
+    free, t0 = 0, time.perf_counter()
+    while not never.is_set() and time.perf_counter() - t0 < 0.2:
+        free += 1
+    free_rate = free / (time.perf_counter() - t0)
+    started, done = threading.Event(), threading.Event()
 
     def work():
-        navtwin.run(scenario, trials=4, size="ci")
+        started.set()
+        navtwin.run(scenario, trials=8, size="ci")
         done.set()
 
     th = threading.Thread(target=work)
     th.start()
-    start = time.perf_counter()
-    while not done.is_set():
+    started.wait()
+    ticks, t0 = 0, time.perf_counter()
+    while not done.is_set() and time.perf_counter() - t0 < 600.0:
         ticks += 1
+    elapsed = time.perf_counter() - t0
     th.join()
-    # With the GIL held for the whole native run the loop would stall for `alone`
-    # seconds; it keeps spinning (millions of ticks a second when free). The bound is
-    # 10^4 ticks a second of run, two orders below what a free loop does here.
-    assert ticks > 1e4 * max(alone, time.perf_counter() - start) * 0.5
+    # Held for the whole native run, the GIL would let this loop spin only for the
+    # thread's Python parts and a switch interval or two (~10 ms of a run of ~1 s: ~1 %
+    # of its free rate); released, it keeps a core share (2 cores, rayon on both: about a
+    # third). 10 % lies between the two.
+    assert elapsed > 0.1, "the run is too short to tell"
+    assert ticks > 0.10 * free_rate * elapsed, (ticks, free_rate, elapsed)
 
 
 @pytest.mark.parametrize(
@@ -551,3 +558,13 @@ def test_lab_bad_input(tmp_path):
         lab.frame(1e9)
     with pytest.raises(TypeError):
         lab.frame("soon")
+
+
+def test_lab_from_another_thread():
+    lab = navtwin.Lab(str(ROOT / "scenarios" / "params.toml"), seed=2)
+    got = []
+    th = threading.Thread(target=lambda: got.append(lab.frame(0.2)))
+    th.start()
+    th.join()
+    assert got and got[0]["timestamp_s"] >= 0.2 - 1e-9
+    assert lab.frame()["frame_number"] == got[0]["frame_number"] + 1
