@@ -441,35 +441,46 @@ def test_run_trials_is_a_dataframe_with_pandas_else_the_structured_array():
         assert list(res.trials.columns) == ["trial", "seed", *res.metrics]
 
 
-def test_run_releases_the_gil():
-    scenario = ROOT / "scenarios" / "fixed_mockup.toml"
-    # How fast this loop spins with nothing else running.
-    never = threading.Event()
-    free, t0 = 0, time.perf_counter()
-    while not never.is_set() and time.perf_counter() - t0 < 0.2:
-        free += 1
-    free_rate = free / (time.perf_counter() - t0)
-    started, done = threading.Event(), threading.Event()
+def longest_stall(fn):
+    """Runs fn in a thread while this one ticks; the longest stretch of fn's call with no tick."""
+    window = {}
+    done = threading.Event()
 
     def work():
-        started.set()
-        navtwin.run(scenario, trials=8, size="ci")
+        window["start"] = time.perf_counter()
+        fn()
+        window["end"] = time.perf_counter()
         done.set()
 
+    ticks = []
     th = threading.Thread(target=work)
     th.start()
-    started.wait()
-    ticks, t0 = 0, time.perf_counter()
-    while not done.is_set() and time.perf_counter() - t0 < 600.0:
-        ticks += 1
-    elapsed = time.perf_counter() - t0
+    while not done.is_set():
+        ticks.append(time.perf_counter())
     th.join()
-    # Held for the whole native run, the GIL would let this loop spin only for the
-    # thread's Python parts and a switch interval or two (~10 ms of a run of ~1 s: ~1 %
-    # of its free rate); released, it keeps a core share (2 cores, rayon on both: about a
-    # third). 10 % lies between the two.
-    assert elapsed > 0.1, "the run is too short to tell"
-    assert ticks > 0.10 * free_rate * elapsed, (ticks, free_rate, elapsed)
+    a, b = window["start"], window["end"]
+    inside = [a] + [t for t in ticks if a < t < b] + [b]
+    return max(y - x for x, y in zip(inside, inside[1:])), b - a
+
+
+def test_run_releases_the_gil():
+    scenario = ROOT / "scenarios" / "fixed_mockup.toml"
+    stall, length = longest_stall(lambda: navtwin.run(scenario, trials=8, size="ci"))
+    # With the GIL held for the native run this thread could not tick at all during the
+    # call (stall ≈ length: 93-97 % measured for register on 2e6 points, which holds it);
+    # released, it ticks throughout (longest stall measured 0.11 s of a 1.6 s run on the
+    # shared 2-core machine, rayon on both cores). Half the call lies between the two.
+    assert length > 0.2, "the run is too short to tell"
+    assert stall < 0.5 * length, (stall, length)
+
+
+def test_register_holds_the_gil_so_the_stall_check_can_fail():
+    # The check above is able to fail: a call that keeps the GIL stalls this thread for
+    # nearly all of it (93-97 % measured; the rest is the handover before the call).
+    p = rng(12).uniform(-50.0, 50.0, (2_000_000, 3))
+    q = p + 1.0
+    stall, length = longest_stall(lambda: navtwin.register(p, q))
+    assert stall > 0.75 * length
 
 
 @pytest.mark.parametrize(
