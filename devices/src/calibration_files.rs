@@ -295,8 +295,9 @@ fn read_text(path: &Path) -> Result<String> {
     Ok(text)
 }
 
-/// Writes through a temporary file and a rename, so the target is whole or untouched.
-fn write_text(path: &Path, text: &str) -> Result<()> {
+/// Writes through a temporary file (synced) and a rename, so the target is whole or
+/// untouched (the calibration files here, and the verification file beside them).
+pub fn write_text(path: &Path, text: &str) -> Result<()> {
     let mut tmp = path.as_os_str().to_owned();
     tmp.push(".tmp");
     let tmp = PathBuf::from(tmp);

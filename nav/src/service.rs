@@ -210,6 +210,10 @@ pub struct StepReport {
     pub stopped: bool,
     /// True when the tracker reported the end of its stream (a replay ran out).
     pub ended: bool,
+    /// From the frame's arrival at the service to the tracked transforms sent to Slicer.
+    pub streamed_after: Option<std::time::Duration>,
+    /// From the frame's arrival to the robot command sent (a step that commanded).
+    pub commanded_after: Option<std::time::Duration>,
 }
 
 /// The navigation service over any tracker, robot and Slicer link.
@@ -515,6 +519,8 @@ impl NavigationService {
         if let Some(p) = k_t_mi {
             self.reference = Some((p, frame.timestamp_s, received));
         }
+        self.stream_tracked(k_t_mi, k_t_i);
+        report.streamed_after = Some(received.elapsed());
         match self.receive(report) {
             Ok(()) => self.slicer_lost = false,
             Err(e) if self.settings.safety.hold_on_slicer_loss => {
@@ -551,7 +557,7 @@ impl NavigationService {
                 return;
             }
         }
-        self.stream(k_t_mi, k_t_i);
+        self.stream_current();
         if let Some(watch) = self.marker_watch.as_mut() {
             let error = frame
                 .body(&self.settings.navigation.reference_body)
@@ -593,6 +599,9 @@ impl NavigationService {
             && let Some(target) = self.pending.take()
         {
             self.send_target(frame.frame_number, target, report);
+            if report.command.is_some() {
+                report.commanded_after = Some(received.elapsed());
+            }
         }
     }
 
@@ -668,13 +677,14 @@ impl NavigationService {
         Ok(())
     }
 
-    /// Streams the tracked and calibrated transforms and the robot's pose to Slicer.
-    fn stream(&mut self, k_t_mi: Option<Pose>, k_t_i: Option<Pose>) {
+    /// Streams the tracked and calibrated transforms to Slicer (before any robot read: the
+    /// tracker → Slicer path does not wait on the robot's link).
+    fn stream_tracked(&mut self, k_t_mi: Option<Pose>, k_t_i: Option<Pose>) {
         let Some(slicer) = self.slicer.as_mut() else {
             return;
         };
         let c = self.calibration;
-        let mut out: Vec<(&str, Pose)> = Vec::with_capacity(5);
+        let mut out: Vec<(&str, Pose)> = Vec::with_capacity(4);
         if let Some(p) = k_t_mi {
             out.push((names::REFERENCE_TO_TRACKER, p));
             if let (Some(r_t_k), Some(mi_t_m)) = (c.r_t_k, c.mi_t_m) {
@@ -687,12 +697,16 @@ impl NavigationService {
                 out.push((names::STYLUS, r_t_k * p * i_t_u));
             }
         }
-        if let Some(s) = self.robot_state {
-            out.push((names::CURRENT, s.r_t_f * self.f_t_tool));
-        }
         for (name, pose) in out {
             // A server with no Slicer connected drops the message; that is not a hold.
             let _ = slicer.send_transform(name, &pose);
+        }
+    }
+
+    /// Streams the robot's tool pose (`Current`) to Slicer, once the robot answered.
+    fn stream_current(&mut self) {
+        if let (Some(slicer), Some(s)) = (self.slicer.as_mut(), self.robot_state) {
+            let _ = slicer.send_transform(names::CURRENT, &(s.r_t_f * self.f_t_tool));
         }
     }
 

@@ -80,9 +80,9 @@ pub fn save_verification(path: &Path, v: &Verification) -> Result<()> {
     if let Some(dir) = path.parent() {
         std::fs::create_dir_all(dir).map_err(|e| err(e.to_string()))?;
     }
-    std::fs::write(
+    navtwin_devices::calibration_files::write_text(
         path,
-        format!(
+        &format!(
             "# navtwin: tracker-calibration verification on the mock-up (docs/live.md)\n{text}"
         ),
     )

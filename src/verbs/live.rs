@@ -58,7 +58,10 @@ pub fn run(a: Args) -> VerbResult {
     if let Some(addr) = session.slicer_addr {
         eprintln!("navtwin live: OpenIGTLink server on {addr}");
     }
+    let (mut streamed, mut commanded) = (Vec::new(), Vec::new());
     let ran = session.run(a.duration, |report| {
+        streamed.extend(report.streamed_after);
+        commanded.extend(report.commanded_after);
         for (code, message) in &report.statuses {
             eprintln!("navtwin live: STATUS {code}: {message}");
         }
@@ -84,10 +87,34 @@ pub fn run(a: Args) -> VerbResult {
             ),
         }
     }
+    for (what, mut took) in [
+        ("tracked transforms to Slicer", streamed),
+        ("robot command", commanded),
+    ] {
+        if let Some(line) = latency_line(&mut took) {
+            eprintln!("navtwin live: frame arrival → {what}: {line}");
+        }
+    }
     set_thread_observer(None);
     if let Some(r) = recording {
         r.finish()?;
     }
     ran?;
     Ok(())
+}
+
+/// p50 / p99 / max of step latencies, in µs, and how many; none when there are none.
+fn latency_line(took: &mut [std::time::Duration]) -> Option<String> {
+    if took.is_empty() {
+        return None;
+    }
+    took.sort();
+    let at = |q: f64| took[((took.len() - 1) as f64 * q).round() as usize].as_secs_f64() * 1e6;
+    Some(format!(
+        "p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs over {}",
+        at(0.5),
+        at(0.99),
+        at(1.0),
+        took.len()
+    ))
 }

@@ -7,6 +7,7 @@ use serde::{Deserialize, Serialize};
 
 pub mod apparatus_length;
 pub mod fiducial_layout;
+pub mod identification;
 pub mod knock_detection;
 pub mod lens_cross_validation;
 pub mod lens_sets;
@@ -89,6 +90,8 @@ pub enum Study {
     ThesisAnalysis(thesis_analysis::ThesisAnalysis),
     /// The lens field identified from one figure, the other predicted (cross-validation).
     LensCrossValidation(lens_cross_validation::LensCrossValidation),
+    /// The lens field's identification rerun: scan, fit, medoid lens set.
+    Identification(identification::Identification),
 }
 
 impl Study {
@@ -108,6 +111,7 @@ impl Study {
             Study::KnockDetection(s) => s.validate(),
             Study::ThesisAnalysis(s) => s.validate(),
             Study::LensCrossValidation(s) => s.validate(),
+            Study::Identification(s) => s.validate(),
         }
     }
 
@@ -127,6 +131,7 @@ impl Study {
             Study::KnockDetection(s) => s.run(ctx),
             Study::ThesisAnalysis(s) => s.run(ctx),
             Study::LensCrossValidation(s) => s.run(ctx),
+            Study::Identification(s) => s.run(ctx),
         }
     }
 }
