@@ -38,6 +38,7 @@ pub mod grid;
 pub mod measure;
 pub mod observe;
 pub mod params;
+pub mod patient_motion;
 pub mod placement;
 pub mod procedures;
 pub mod robot_cell;

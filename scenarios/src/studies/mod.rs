@@ -13,6 +13,7 @@ pub mod lens_cross_validation;
 pub mod lens_sets;
 pub mod mockup_verification;
 pub mod navigation;
+pub mod patient_motion;
 pub mod pointer_calibration;
 pub mod robot_registration;
 pub mod suite;
@@ -77,6 +78,8 @@ pub enum Study {
     WandCalibration(wand_calibration::WandCalibration),
     /// Navigation to the corner fiducials through the whole calibration chain (§8).
     Navigation(Box<navigation::Navigation>),
+    /// Navigation to the corner fiducials while the mock-up is nudged (follow; issue 19).
+    PatientMotion(Box<patient_motion::PatientMotion>),
     /// One scenario re-run with overrides (error budget, markers, camera layouts).
     Variants(variants::Variants),
     /// Several scenario files run as one (e.g. `thesis.toml`).
@@ -105,6 +108,7 @@ impl Study {
             Study::MockupVerification(s) => s.validate(),
             Study::WandCalibration(s) => s.validate(),
             Study::Navigation(s) => s.validate(),
+            Study::PatientMotion(s) => s.validate(),
             Study::Variants(s) => s.validate(),
             Study::Suite(s) => s.validate(),
             Study::TreFreRatio(s) => s.validate(),
@@ -125,6 +129,7 @@ impl Study {
             Study::MockupVerification(s) => s.run(ctx),
             Study::WandCalibration(s) => s.run(ctx),
             Study::Navigation(s) => s.run(ctx),
+            Study::PatientMotion(s) => s.run(ctx),
             Study::Variants(s) => s.run(ctx),
             Study::Suite(s) => s.run(ctx),
             Study::TreFreRatio(s) => s.run(ctx),

@@ -1,0 +1,285 @@
+//! Navigation while the mock-up moves: the lab's in-process chain (`K_T_R`, the newest
+//! `K_T_Mi`, `Mi_T_M`, the end-effector) driving the KR6 to a target in M while the mock-up,
+//! a rapier dynamic body ([`navtwin_sim::physics`]), is nudged. Every tracker frame the
+//! flange command is recomputed from that frame's `K_T_Mi` (core's `NavigationChain`;
+//! the newest `average_frames` commands averaged) and
+//! the rule of [`policy`] decides (follow only here: the service's hold is
+//! not measured by this loop); a re-target stops the running PTP and plans a new one from
+//! where the robot is. Arrival is the robot standing still on a command that has not
+//! changed for `settle_frames` frames after the nudge; the tip error is then the true
+//! point (the as-built flange with its repeatability, the end-effector's length) against
+//! the target where rapier has the mock-up.
+
+pub mod policy;
+
+use crate::calibrated_tracker::CalibratedTracker;
+use crate::error::{LabError, Result};
+use crate::measure::MOCKUP_BODY;
+use crate::placement::w_t_m;
+use crate::procedures::fiducials::MockupStation;
+use crate::robot_cell::RobotCell;
+use crate::seeds::stage_seed;
+use nalgebra::{Point3, Vector3};
+use navtwin_core::navigation::NavigationChain;
+use navtwin_core::{CartesianTarget, MotionCommand, Pose, Robot};
+use navtwin_sim::controller::ControllerConfig;
+use navtwin_sim::physics::{Physics, PhysicsConfig};
+use navtwin_sim::tools::{FlangeTool, NavigationTip};
+use navtwin_sim::world::{World, WorldConfig};
+use policy::{MotionDecision, MotionObservation, MotionPolicy, MotionState, decide, mi_speed_mm_s};
+use std::sync::Arc;
+
+/// The mean of poses: translations averaged, unit quaternions summed on the first one's
+/// hemisphere and normalised (Markley et al. 2007's average for nearby rotations). The
+/// identity for none.
+fn mean_pose(poses: &std::collections::VecDeque<Pose>) -> Pose {
+    let Some(first) = poses.front() else {
+        return Pose::identity();
+    };
+    let q0 = first.iso.rotation.into_inner();
+    let (mut t, mut q) = (
+        Vector3::zeros(),
+        nalgebra::Quaternion::new(0.0, 0.0, 0.0, 0.0),
+    );
+    for p in poses {
+        t += p.translation();
+        let qi = p.iso.rotation.into_inner();
+        q += if qi.dot(&q0) < 0.0 { -qi } else { qi };
+    }
+    let n = poses.len() as f64;
+    Pose {
+        iso: nalgebra::Isometry3::from_parts(
+            nalgebra::Translation3::from(t / n),
+            nalgebra::UnitQuaternion::new_normalize(q),
+        ),
+    }
+}
+
+/// One nudge of the mock-up during an approach.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NudgeSpec {
+    /// When, as a fraction of the first motion's planned duration (0: as it starts, 1: as
+    /// it would arrive, above 1: after arrival).
+    pub phase: f64,
+    /// Slide length it is sized for (mm, Coulomb sliding).
+    pub distance_mm: f64,
+    /// Direction in W's horizontal plane (rad from +x).
+    pub direction_rad: f64,
+}
+
+/// How the approach is run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FollowSettings {
+    /// The end-effector's length, flange face to point (mm).
+    pub tool_length_mm: f64,
+    /// The decision rule.
+    pub policy: MotionPolicy,
+    /// The command is the mean of the newest this many frames' commands: a frame's
+    /// `K_T_Mi` moves the corner points by ~0.1 mm (1σ), ten frames (0.1 s at 100 Hz)
+    /// bring that to ~0.03 mm, well under the dead band.
+    pub average_frames: usize,
+    /// Frames the command must stay unchanged, the robot still, to count as arrived.
+    pub settle_frames: usize,
+    /// Give up after this much simulated time (s).
+    pub timeout_s: f64,
+    /// Robot repeatability (mm, 1σ per axis).
+    pub repeatability_mm: f64,
+    /// The mock-up's physics.
+    pub physics: PhysicsConfig,
+}
+
+impl Default for FollowSettings {
+    fn default() -> Self {
+        Self {
+            tool_length_mm: 100.0,
+            policy: MotionPolicy::follow_only(),
+            average_frames: 10,
+            settle_frames: 30,
+            timeout_s: 20.0,
+            repeatability_mm: 0.03,
+            physics: PhysicsConfig::default(),
+        }
+    }
+}
+
+/// What one approach measured.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FollowResult {
+    /// Distance of the true point from the true (moved) target at arrival (mm).
+    pub tip_error_mm: f64,
+    /// How far the target moved in W (mm): the nudge's true effect.
+    pub target_moved_mm: f64,
+    /// Where the point would be from the target had the command not followed (mm): the
+    /// first command's point against the moved target.
+    pub unfollowed_error_mm: f64,
+    /// The first motion's planned duration (s).
+    pub approach_s: f64,
+    /// When the nudge hit, from the first command (s).
+    pub nudge_s: f64,
+    /// Arrival, from the first command (s).
+    pub arrival_s: f64,
+    /// Commands sent (1 without re-targeting).
+    pub commands: usize,
+}
+
+/// The calibrated chain the approach navigates with.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Chain {
+    /// `K_T_R` (robot registration).
+    pub k_t_r: Pose,
+    /// `Mi_T_M` (mock-up registration).
+    pub mi_t_m: Pose,
+}
+
+#[allow(clippy::too_many_arguments)]
+/// Drives the tool's point to `m_t_target` (M) from the cell's home, nudging the mock-up
+/// once as `nudge` says, following it (module docs). `seed` draws the tracker's noise and
+/// the robot's repeatability.
+pub fn approach(
+    tracker: &CalibratedTracker,
+    station: &MockupStation,
+    cell: &RobotCell,
+    chain: &Chain,
+    m_t_target: &Pose,
+    nudge: &NudgeSpec,
+    settings: &FollowSettings,
+    seed: u64,
+) -> Result<FollowResult> {
+    let reference = station
+        .reference
+        .clone()
+        .ok_or_else(|| LabError::procedure("patient motion", "the mock-up must be mobile"))?;
+    let tool = NavigationTip {
+        length_mm: settings.tool_length_mm,
+        ..NavigationTip::default()
+    };
+    let world = World::new(
+        WorldConfig {
+            w_t_r: cell.w_t_r,
+            w_t_m: w_t_m(station.mount),
+            tool: FlangeTool::Navigation(tool),
+        },
+        station.mockup.clone(),
+        cell.home,
+    )?;
+    let ctl = ControllerConfig {
+        repeatability_mm: settings.repeatability_mm,
+        seed: stage_seed(seed, "follow/robot"),
+        ..ControllerConfig::default()
+    };
+    let mut robot = world
+        .physical_robot(ctl, cell.home)
+        .map_err(LabError::device("robot"))?
+        .with_physical(Arc::new(cell.as_built().clone()));
+    let physics_err = |e: navtwin_sim::physics::PhysicsError| {
+        LabError::procedure("patient motion physics", e.to_string())
+    };
+    let mut physics = Physics::new(&world, &robot, settings.physics).map_err(physics_err)?;
+    let mut tr = tracker.tracker(world.scene(), stage_seed(seed, "follow/tracker"))?;
+    tr.define_rigid_body(reference)?;
+    let f_t_tool = Pose::from_translation(Vector3::new(0.0, 0.0, settings.tool_length_mm));
+    let target_m = Point3::from(m_t_target.translation());
+    let tool_f = Point3::new(0.0, 0.0, settings.tool_length_mm);
+    let target_w0 = physics.w_t_m().transform_point(&target_m);
+    let mut state = MotionState::Idle;
+    let mut last: Option<(f64, Pose)> = None;
+    let mut first: Option<(f64, Pose)> = None;
+    let mut approach_s = 0.0;
+    let mut nudge_at = f64::INFINITY;
+    let mut commands = 0;
+    let mut still = 0;
+    let mut recent = std::collections::VecDeque::new();
+    loop {
+        let t = tr.next_exposure_s();
+        if t > settings.timeout_s {
+            return Err(LabError::procedure(
+                "patient motion",
+                format!(
+                    "not arrived after {:.1} s ({commands} commands, robot {})",
+                    settings.timeout_s,
+                    if robot.motion_end_s() > robot.now_s() {
+                        "moving"
+                    } else {
+                        "still"
+                    }
+                ),
+            ));
+        }
+        physics.drive(&mut robot, t).map_err(physics_err)?;
+        let frame = tr.frame()?;
+        let Some(k_t_mi) = frame
+            .body(MOCKUP_BODY)
+            .filter(|b| b.tracking_valid)
+            .map(|b| b.pose)
+        else {
+            still = 0;
+            continue;
+        };
+        let chain_now = NavigationChain::new(chain.k_t_r, k_t_mi, chain.mi_t_m, f_t_tool)?;
+        recent.push_back(chain_now.flange_command(m_t_target)?);
+        if recent.len() > settings.average_frames.max(1) {
+            recent.pop_front();
+        }
+        let command = mean_pose(&recent);
+        let k_t_m = k_t_mi * chain.mi_t_m;
+        let speed = last.map_or(0.0, |(t0, p0)| mi_speed_mm_s(&p0, t0, &k_t_m, t, &target_m));
+        last = Some((t, k_t_m));
+        let obs = MotionObservation {
+            t_s: t,
+            command,
+            tool_point_f: tool_f,
+            mi_speed_mm_s: speed,
+            tool_to_model_mm: f64::INFINITY,
+        };
+        let (next, decision) = decide(&settings.policy, state, &obs);
+        state = next;
+        match decision {
+            MotionDecision::Retarget(r_t_f) => {
+                robot.stop().map_err(LabError::device("robot"))?;
+                robot
+                    .command(&MotionCommand::Ptp(CartesianTarget {
+                        r_t_f,
+                        status: None,
+                        turn: None,
+                    }))
+                    .map_err(LabError::device("robot"))?;
+                commands += 1;
+                still = 0;
+                if first.is_none() {
+                    first = Some((t, r_t_f));
+                    approach_s = robot.motion_end_s() - t;
+                    nudge_at = t + nudge.phase.max(0.0) * approach_s;
+                    let dir =
+                        Vector3::new(nudge.direction_rad.cos(), nudge.direction_rad.sin(), 0.0);
+                    if let Some(n) = physics.sliding_nudge(nudge_at, dir, nudge.distance_mm) {
+                        physics.nudge(n);
+                    }
+                }
+            }
+            MotionDecision::Hold => {
+                robot.stop().map_err(LabError::device("robot"))?;
+                still = 0;
+            }
+            MotionDecision::Keep | MotionDecision::Held => {
+                let idle = robot.motion_end_s() <= robot.now_s();
+                still = if idle && t > nudge_at { still + 1 } else { 0 };
+            }
+        }
+        if still >= settings.settle_frames {
+            let (t0, first_cmd) = first.unwrap_or((0.0, command));
+            let w_t_r = cell.w_t_r;
+            let tip_w = w_t_r.transform_point(&robot.physical_r_t_f().transform_point(&tool_f));
+            let target_w = physics.w_t_m().transform_point(&target_m);
+            let first_tip = w_t_r.transform_point(&first_cmd.transform_point(&tool_f));
+            return Ok(FollowResult {
+                tip_error_mm: (tip_w - target_w).norm(),
+                target_moved_mm: (target_w - target_w0).norm(),
+                unfollowed_error_mm: (first_tip - target_w).norm(),
+                approach_s,
+                nudge_s: nudge_at - t0,
+                arrival_s: t - t0,
+                commands,
+            });
+        }
+    }
+}
