@@ -12,7 +12,6 @@
 //! procedure one per step), so the tolerances are statistical, derived in each test.
 
 use nalgebra::Point3;
-use navtwin_core::Pose;
 use navtwin_devices::kukavarproxy::{EmulatorConfig as KvpConfig, KukaVarProxyEmulator};
 use navtwin_devices::natnet::{EmulatorConfig, MotiveEmulator, RigidBodyDescription};
 use navtwin_lab::bench::{Act, LiveDevices, Optics};
