@@ -193,8 +193,10 @@ pub struct IssuedCommand {
     pub robot_refusal: Option<String>,
 }
 
-/// What one step did.
-#[derive(Debug, Clone, PartialEq, Default)]
+/// What one step did. Two reports are equal when the steps decided and said the same:
+/// the timings (wall-clock measurements of this run) are left out, so a replay equals the
+/// session it replays.
+#[derive(Debug, Clone, Default)]
 pub struct StepReport {
     /// The tracker frame of the step (none when the tracker failed).
     pub frame_number: Option<u64>,
@@ -214,6 +216,18 @@ pub struct StepReport {
     pub streamed_after: Option<std::time::Duration>,
     /// From the frame's arrival to the robot command sent (a step that commanded).
     pub commanded_after: Option<std::time::Duration>,
+}
+
+impl PartialEq for StepReport {
+    fn eq(&self, other: &Self) -> bool {
+        self.frame_number == other.frame_number
+            && self.hold == other.hold
+            && self.command == other.command
+            && self.refused == other.refused
+            && self.statuses == other.statuses
+            && self.stopped == other.stopped
+            && self.ended == other.ended
+    }
 }
 
 /// The navigation service over any tracker, robot and Slicer link.

@@ -131,9 +131,11 @@ impl Robot for IdleRobot {
     }
 }
 
-/// A Slicer that sends the same target at every poll and keeps the statuses it gets.
+/// A Slicer that sends a target at every poll — moved 1 µm along x each time, so that each
+/// is a new request (an unchanged target re-sent is not) — and keeps the statuses it gets.
 struct StreamingSlicer {
     target: Pose,
+    polls: u32,
     statuses: Arc<Mutex<Vec<(u16, String)>>>,
 }
 
@@ -152,9 +154,15 @@ impl SlicerLink for StreamingSlicer {
         Ok(())
     }
     fn poll(&mut self) -> Result<Vec<SlicerMessage>, DeviceError> {
+        self.polls += 1;
+        let step = Pose::from_translation(nalgebra::Vector3::new(
+            1e-3 * f64::from(self.polls),
+            0.0,
+            0.0,
+        ));
         Ok(vec![SlicerMessage::Transform {
             name: "Target".into(),
-            pose: self.target,
+            pose: self.target * step,
         }])
     }
 }
@@ -198,6 +206,7 @@ fn service_with_link(
     let statuses = Arc::new(Mutex::new(Vec::new()));
     let slicer = StreamingSlicer {
         target,
+        polls: 0,
         statuses: statuses.clone(),
     };
     let s = NavigationService::new(
@@ -285,6 +294,7 @@ fn a_hold_stops_a_running_motion() {
     let statuses = Arc::new(Mutex::new(Vec::new()));
     let slicer = StreamingSlicer {
         target: over_fiducial(35, 10.0),
+        polls: 0,
         statuses,
     };
     let mut s = NavigationService::new(
