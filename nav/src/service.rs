@@ -1133,6 +1133,80 @@ mod tests {
         assert!(matches!(r.hold, Some(Hold::MarkerErrorChanged(_))));
     }
 
+    /// When the Slicer link got `Reference` and when the robot was asked its state.
+    #[derive(Clone, Default)]
+    struct Order(std::sync::Arc<std::sync::Mutex<Vec<&'static str>>>);
+
+    struct OrderedSlicer(Order);
+
+    impl SlicerLink for OrderedSlicer {
+        fn send_transform(&mut self, name: &str, _: &Pose) -> Result<(), DeviceError> {
+            if name == names::REFERENCE_TO_TRACKER {
+                self.0.0.lock().unwrap().push("reference sent");
+            }
+            Ok(())
+        }
+        fn send_points(&mut self, _: &str, _: &[nalgebra::Point3<f64>]) -> Result<(), DeviceError> {
+            Ok(())
+        }
+        fn send_status(&mut self, _: &str, _: u16, _: &str) -> Result<(), DeviceError> {
+            Ok(())
+        }
+        fn poll(&mut self) -> Result<Vec<SlicerMessage>, DeviceError> {
+            Ok(vec![])
+        }
+    }
+
+    struct OrderedRobot(Order);
+
+    impl Robot for OrderedRobot {
+        fn command(&mut self, _: &MotionCommand) -> Result<(), DeviceError> {
+            Ok(())
+        }
+        fn state(&mut self) -> Result<RobotState, DeviceError> {
+            self.0.0.lock().unwrap().push("robot read");
+            Still(0).state()
+        }
+        fn wait_idle(&mut self, _: f64) -> Result<RobotState, DeviceError> {
+            self.state()
+        }
+        fn stop(&mut self) -> Result<(), DeviceError> {
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn the_tracked_transforms_leave_before_the_robot_is_read() {
+        let order = Order::default();
+        let mut s = NavigationService::new(
+            Box::new(Script(
+                [(1, 0.0, true), (2, 0.01, true)].into_iter().collect(),
+            )),
+            Box::new(OrderedRobot(order.clone())),
+            Some(Box::new(OrderedSlicer(order.clone()))),
+            Box::new(Reaches),
+            service(&[]).calibration,
+            ServiceSettings {
+                navigation: NavigationConfig::default(),
+                safety: SafetyConfig::default(),
+                reference_file: None,
+                stylus_file: None,
+            },
+        );
+        let r = s.step();
+        assert!(r.streamed_after.is_some());
+        s.step();
+        assert_eq!(
+            *order.0.lock().unwrap(),
+            [
+                "reference sent",
+                "robot read",
+                "reference sent",
+                "robot read"
+            ]
+        );
+    }
+
     #[test]
     fn a_fresh_reference_lets_a_target_go() {
         let r = second_step_with_a_target(&[(1, 0.00, true), (2, 0.01, true)]);
