@@ -3,21 +3,12 @@
 //! the stated rule applied to the medians it reports. The full-size figures are in
 //! docs/fidelity.md (`scripts/identify.sh`).
 
-use navtwin_scenarios::{RunOptions, Size, run_scenario};
-use std::path::Path;
+mod common;
 
 #[test]
 fn the_identification_reruns_its_scan_fit_and_medoid() {
     let tmp = tempfile::tempdir().unwrap();
-    let r = run_scenario(
-        &Path::new(env!("CARGO_MANIFEST_DIR")).join("identification.toml"),
-        &RunOptions {
-            out: Some(tmp.path().to_owned()),
-            size: Size::Ci,
-            ..RunOptions::default()
-        },
-    )
-    .unwrap();
+    let r = common::run_ci("identification.toml", tmp.path());
     let m = |k: &str| {
         r.trials
             .value(0, k)

@@ -5,21 +5,12 @@
 //! size, σ ≈ 0.035 mm). The detection curve itself is a measurement (docs/live.md), not a
 //! pass mark.
 
-use navtwin_scenarios::{RunOptions, Size, run_scenario};
-use std::path::Path;
+mod common;
 
 #[test]
 fn the_watch_stays_quiet_when_intact_and_sees_a_large_knock() {
     let tmp = tempfile::tempdir().unwrap();
-    let r = run_scenario(
-        &Path::new(env!("CARGO_MANIFEST_DIR")).join("knock_detection.toml"),
-        &RunOptions {
-            out: Some(tmp.path().to_owned()),
-            size: Size::Ci,
-            ..RunOptions::default()
-        },
-    )
-    .unwrap();
+    let r = common::run_ci("knock_detection.toml", tmp.path());
     let metric = |k: &str| r.trials.value(0, k).unwrap_or_else(|| panic!("no {k}"));
     assert_eq!(metric("knock_0_false_alarm_pct"), 0.0);
     assert!(metric("knock_0p5_detected_pct") > 0.0);

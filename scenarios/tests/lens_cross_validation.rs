@@ -4,21 +4,12 @@
 //! length from one figure, the other figure is predicted there, and running that point
 //! reproduces the interpolated prediction — not where the prediction lands.
 
-use navtwin_scenarios::{RunOptions, Size, run_scenario};
-use std::path::Path;
+mod common;
 
 #[test]
 fn one_figure_identifies_the_rms_per_length_and_the_other_is_predicted() {
     let tmp = tempfile::tempdir().unwrap();
-    let r = run_scenario(
-        &Path::new(env!("CARGO_MANIFEST_DIR")).join("lens_cross_validation.toml"),
-        &RunOptions {
-            out: Some(tmp.path().to_owned()),
-            size: Size::Ci,
-            ..RunOptions::default()
-        },
-    )
-    .unwrap();
+    let r = common::run_ci("lens_cross_validation.toml", tmp.path());
     let m = |k: &str| {
         r.trials
             .value(0, k)

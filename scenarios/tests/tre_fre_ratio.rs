@@ -4,21 +4,13 @@
 //! is a reported result (docs/fidelity.md), not asserted.
 
 use navtwin_scenarios::studies::tre_fre_ratio::thesis_ratios;
-use navtwin_scenarios::{RunOptions, Size, run_scenario};
-use std::path::Path;
+
+mod common;
 
 #[test]
 fn the_ratio_study_reports_twin_theory_and_thesis_side_by_side() {
     let tmp = tempfile::tempdir().unwrap();
-    let r = run_scenario(
-        &Path::new(env!("CARGO_MANIFEST_DIR")).join("tre_fre_ratio.toml"),
-        &RunOptions {
-            out: Some(tmp.path().to_owned()),
-            size: Size::Ci,
-            ..RunOptions::default()
-        },
-    )
-    .unwrap();
+    let r = common::run_ci("tre_fre_ratio.toml", tmp.path());
     let m = |k: &str| {
         r.trials
             .value(0, k)
