@@ -133,7 +133,17 @@ impl MeanErrorWatch {
     /// A watch that first learns its baseline.
     pub fn new(settings: WatchSettings) -> Result<Self> {
         settings.validate()?;
-        Ok(Self {
+        Ok(Self::learning(settings))
+    }
+
+    /// Forgets the baseline and the alarm (after a recalibration).
+    pub fn reset(&mut self) {
+        *self = Self::learning(self.settings);
+    }
+
+    /// A watch with nothing seen yet (settings already checked).
+    fn learning(settings: WatchSettings) -> Self {
+        Self {
             settings,
             n: 0,
             sum: 0.0,
@@ -142,21 +152,7 @@ impl MeanErrorWatch {
             s_hi: 0.0,
             s_lo: 0.0,
             alarm: None,
-        })
-    }
-
-    /// Forgets the baseline and the alarm (after a recalibration).
-    pub fn reset(&mut self) {
-        *self = Self {
-            settings: self.settings,
-            n: 0,
-            sum: 0.0,
-            sum_sq: 0.0,
-            baseline: None,
-            s_hi: 0.0,
-            s_lo: 0.0,
-            alarm: None,
-        };
+        }
     }
 
     /// The baseline (mean, standard deviation, mm) once learned.

@@ -997,6 +997,21 @@ mod tests {
         slicer: Option<ScriptedSlicer>,
         safety: SafetyConfig,
     ) -> NavigationService {
+        service_over(
+            Box::new(Script(frames.iter().copied().collect())),
+            Box::new(Still(0)),
+            slicer.map(|s| Box::new(s) as Box<dyn SlicerLink + Send>),
+            safety,
+        )
+    }
+
+    /// A service over these devices with a complete, verified identity calibration.
+    fn service_over(
+        tracker: Box<dyn Tracker + Send>,
+        robot: Box<dyn Robot + Send>,
+        slicer: Option<Box<dyn SlicerLink + Send>>,
+        safety: SafetyConfig,
+    ) -> NavigationService {
         let calibration = CalibrationSet {
             r_t_k: Some(Pose::identity()),
             mi_t_m: Some(Pose::identity()),
@@ -1010,9 +1025,9 @@ mod tests {
             )),
         };
         NavigationService::new(
-            Box::new(Script(frames.iter().copied().collect())),
-            Box::new(Still(0)),
-            slicer.map(|s| Box::new(s) as Box<dyn SlicerLink + Send>),
+            tracker,
+            robot,
+            slicer,
             Box::new(Reaches),
             calibration,
             ServiceSettings {
@@ -1104,18 +1119,11 @@ mod tests {
         errors.extend(std::iter::repeat_n(0.5, 50));
         errors.extend(std::iter::repeat_n(0.12, 50));
         let slicer = ScriptedSlicer::default();
-        let mut s = NavigationService::new(
+        let mut s = service_over(
             Box::new(Errors(errors, 0)),
             Box::new(Still(0)),
             Some(Box::new(slicer.clone())),
-            Box::new(Reaches),
-            service(&[]).calibration,
-            ServiceSettings {
-                navigation: NavigationConfig::default(),
-                safety: SafetyConfig::default(),
-                reference_file: None,
-                stylus_file: None,
-            },
+            SafetyConfig::default(),
         );
         for _ in 0..150 {
             assert!(s.step().hold.is_none());
@@ -1178,20 +1186,13 @@ mod tests {
     #[test]
     fn the_tracked_transforms_leave_before_the_robot_is_read() {
         let order = Order::default();
-        let mut s = NavigationService::new(
+        let mut s = service_over(
             Box::new(Script(
                 [(1, 0.0, true), (2, 0.01, true)].into_iter().collect(),
             )),
             Box::new(OrderedRobot(order.clone())),
             Some(Box::new(OrderedSlicer(order.clone()))),
-            Box::new(Reaches),
-            service(&[]).calibration,
-            ServiceSettings {
-                navigation: NavigationConfig::default(),
-                safety: SafetyConfig::default(),
-                reference_file: None,
-                stylus_file: None,
-            },
+            SafetyConfig::default(),
         );
         let r = s.step();
         assert!(r.streamed_after.is_some());
