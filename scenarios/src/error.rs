@@ -19,6 +19,9 @@ pub enum ScenarioError {
     /// The Rerun recording (`--rrd`, `--viewer`, `--connect`) failed.
     #[error("--rrd: {0}")]
     Viz(#[from] navtwin_viz::VizError),
+    /// A priors file (`scenarios/priors.toml`) that cannot be drawn from.
+    #[error("priors: {0}")]
+    Prior(#[from] crate::studies::parameter_intervals::PriorError),
     /// Shard outputs that do not fit together.
     #[error("merge: {0}")]
     Merge(String),

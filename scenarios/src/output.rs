@@ -106,7 +106,8 @@ impl Trials {
             .collect()
     }
 
-    /// The thesis figures present among the metrics (twin = mean over trials).
+    /// The thesis figures present among the metrics (twin = mean over trials; with the
+    /// interval over trials for more than one).
     pub fn figures(&self) -> Vec<Figure> {
         let summaries = self.summaries();
         FIGURES
@@ -115,7 +116,7 @@ impl Trials {
                 summaries
                     .iter()
                     .find(|(n, _)| n == f.key)
-                    .map(|(_, s)| f.with_twin(s.mean))
+                    .map(|(_, s)| f.over_trials(s))
             })
             .collect()
     }
@@ -333,6 +334,9 @@ fn report(
         }
         s.push('\n');
     }
+    if figures.iter().any(|f| f.interval.is_some()) {
+        s.push_str(&interval_table(figures));
+    }
     s.push_str("## Metrics\n\n| metric | n | mean | sd | p5 | p50 | p95 |\n|---|---|---|---|---|---|---|\n");
     for (name, m) in summaries {
         let _ = writeln!(
@@ -363,6 +367,56 @@ fn report(
         }
     }
     Ok(s)
+}
+
+/// What a figure's interval over trials says, by basis: only a `predicted` figure's
+/// interval is judged against the thesis' band ("overlaps" or "misses by GAP"); fitted,
+/// tied and twin-band figures are reported.
+pub fn interval_verdict(f: &Figure) -> String {
+    match (&f.interval, &f.basis) {
+        (None, _) => String::new(),
+        (Some(i), crate::thesis::Basis::Predicted) if i.overlaps => "overlaps".into(),
+        (Some(i), crate::thesis::Basis::Predicted) => format!(
+            "**misses** ({} the band by {:.5})",
+            if i.gap > 0.0 { "above" } else { "below" },
+            i.gap.abs()
+        ),
+        (Some(_), b) => format!("reported ({})", b.kind()),
+    }
+}
+
+/// The report's table of the figures' intervals over trials (5–95 %, extremes, median)
+/// next to the thesis' bands and bases.
+fn interval_table(figures: &[Figure]) -> String {
+    let mut s = String::from(
+        "## Intervals over the trials\n\nEach figure over the run's trials (for \
+         `parameter_intervals.toml`, one draw of the unsourced parameters a trial): the \
+         5–95 % interval, the extremes and the median, next to the thesis' band. Only a \
+         `predicted` figure is judged (its 5–95 % interval overlaps the band or misses it); \
+         fitted, tied and twin-band figures are reported.\n\n\
+         | key | thesis | 5–95 % | min–max | median | n | basis | verdict |\n\
+         |---|---|---|---|---|---|---|---|\n",
+    );
+    for f in figures {
+        let Some(i) = &f.interval else { continue };
+        let _ = writeln!(
+            s,
+            "| `{}` | {:.5}–{:.5} | {:.5}–{:.5} | {:.5}–{:.5} | {:.5} | {} | {} | {} |",
+            f.key,
+            f.thesis[0],
+            f.thesis[1],
+            i.p5,
+            i.p95,
+            i.min,
+            i.max,
+            i.p50,
+            i.n,
+            f.basis,
+            interval_verdict(f)
+        );
+    }
+    s.push('\n');
+    s
 }
 
 /// Writes `notes.txt` (one note a line) into trial 0's detail directory.

@@ -12,6 +12,7 @@
 //! `predicted` figure in its band is a test of the model. The bases are decided from the
 //! parameter file's history (docs/fidelity.md, "Which parameter came from which figure").
 
+use crate::stats::Summary;
 use serde::{Deserialize, Serialize};
 use std::borrow::Cow;
 use std::fmt;
@@ -220,6 +221,55 @@ pub struct Figure {
     /// Whether a parameter came from this figure: `{"kind": "fitted", "parameters": [...]}`,
     /// `{"kind": "tied", "to": KEY}`, `{"kind": "predicted"}` or `{"kind": "twin band"}`.
     pub basis: Basis,
+    /// The figure's spread over the run's trials, for a run of more than one trial (e.g.
+    /// the parameter draws of `parameter_intervals.toml`); absent for a single trial.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub interval: Option<Interval>,
+}
+
+/// A figure's spread over a run's trials, next to its thesis band.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Interval {
+    /// Trials.
+    pub n: usize,
+    /// Smallest value.
+    pub min: f64,
+    /// 5th percentile.
+    pub p5: f64,
+    /// Median.
+    pub p50: f64,
+    /// 95th percentile.
+    pub p95: f64,
+    /// Largest value.
+    pub max: f64,
+    /// Whether the 5–95 % interval meets the thesis' band.
+    pub overlaps: bool,
+    /// Signed distance from the 5–95 % interval to the band (mm): 0 when they overlap,
+    /// `p5 − hi` (> 0) when the interval lies above the band, `p95 − lo` (< 0) below it.
+    pub gap: f64,
+}
+
+impl Interval {
+    /// The 5–95 % interval (and extremes) of `s` against `band`.
+    pub fn of(s: &Summary, band: [f64; 2]) -> Self {
+        let gap = if s.p5 > band[1] {
+            s.p5 - band[1]
+        } else if s.p95 < band[0] {
+            s.p95 - band[0]
+        } else {
+            0.0
+        };
+        Self {
+            n: s.n,
+            min: s.min,
+            p5: s.p5,
+            p50: s.p50,
+            p95: s.p95,
+            max: s.max,
+            overlaps: s.p5 <= band[1] && band[0] <= s.p95,
+            gap,
+        }
+    }
 }
 
 impl ThesisFigure {
@@ -233,6 +283,16 @@ impl ThesisFigure {
             within: twin >= self.band[0] && twin <= self.band[1],
             note: self.note.map(str::to_owned),
             basis: self.basis.clone(),
+            interval: None,
+        }
+    }
+
+    /// The figure over a run's trials: the mean as the twin's value and, for more than one
+    /// trial, the [`Interval`].
+    pub fn over_trials(&self, s: &Summary) -> Figure {
+        Figure {
+            interval: (s.n > 1).then(|| Interval::of(s, self.band)),
+            ..self.with_twin(s.mean)
         }
     }
 }

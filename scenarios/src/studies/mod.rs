@@ -13,6 +13,7 @@ pub mod lens_cross_validation;
 pub mod lens_sets;
 pub mod mockup_verification;
 pub mod navigation;
+pub mod parameter_intervals;
 pub mod patient_motion;
 pub mod pointer_calibration;
 pub mod robot_registration;
@@ -95,6 +96,8 @@ pub enum Study {
     LensCrossValidation(lens_cross_validation::LensCrossValidation),
     /// The lens field's identification rerun: scan, fit, medoid lens set.
     Identification(identification::Identification),
+    /// The thesis suite over draws of the unsourced parameters (one draw a trial).
+    ParameterIntervals(parameter_intervals::ParameterIntervals),
 }
 
 impl Study {
@@ -116,6 +119,7 @@ impl Study {
             Study::ThesisAnalysis(s) => s.validate(),
             Study::LensCrossValidation(s) => s.validate(),
             Study::Identification(s) => s.validate(),
+            Study::ParameterIntervals(s) => s.validate(),
         }
     }
 
@@ -137,6 +141,7 @@ impl Study {
             Study::ThesisAnalysis(s) => s.run(ctx),
             Study::LensCrossValidation(s) => s.run(ctx),
             Study::Identification(s) => s.run(ctx),
+            Study::ParameterIntervals(s) => s.run(ctx),
         }
     }
 }

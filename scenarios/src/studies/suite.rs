@@ -47,22 +47,29 @@ impl Suite {
 
     /// Runs every member once.
     pub fn run(&self, ctx: &Context) -> Result<Outcome> {
-        let members = self.members(ctx.scenario)?;
-        let outcomes: Vec<Result<Outcome>> = members
-            .par_iter()
-            .map(|m| {
-                let sub = Context {
-                    scenario: m,
-                    seed: stage_seed(ctx.seed, &m.file.name),
-                    size: ctx.size,
-                };
-                m.file.study.run(&sub)
-            })
-            .collect();
-        let mut all = Outcome::default();
-        for o in outcomes {
-            all.extend(o?);
-        }
-        Ok(all)
+        run_members(ctx, &self.members(ctx.scenario)?)
     }
+}
+
+/// Runs `members` as one suite trial of `ctx`: each with its own seed derived from the
+/// trial's seed and the member's name, in parallel, outcomes concatenated in member order.
+/// [`Suite::run`] runs its files so; a study that re-runs the suite's members with other
+/// parameters (e.g. [`super::parameter_intervals`]) passes them here to get the same seeds.
+pub fn run_members(ctx: &Context, members: &[Scenario]) -> Result<Outcome> {
+    let outcomes: Vec<Result<Outcome>> = members
+        .par_iter()
+        .map(|m| {
+            let sub = Context {
+                scenario: m,
+                seed: stage_seed(ctx.seed, &m.file.name),
+                size: ctx.size,
+            };
+            m.file.study.run(&sub)
+        })
+        .collect();
+    let mut all = Outcome::default();
+    for o in outcomes {
+        all.extend(o?);
+    }
+    Ok(all)
 }
