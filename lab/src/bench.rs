@@ -23,9 +23,11 @@ use navtwin_core::{
     CartesianTarget, MotionCommand, Pose, Robot, RobotState, Tracker, TrackerFrame,
 };
 use navtwin_sim::controller::SimRobot;
+use navtwin_sim::geometric_errors::ThermalDriftParams;
 use navtwin_sim::rigid_body::RigidBodyDef;
 use serde::{Deserialize, Serialize};
 use std::io::BufRead;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
@@ -521,18 +523,26 @@ pub struct SimArm {
     robot: Mutex<SimRobot>,
     w_t_r: Pose,
     true_mm: f64,
+    thermal: ThermalDriftParams,
+    motions: AtomicUsize,
 }
 
 impl SimArm {
     /// The simulated robot of `robot` (the as-built KR6, its repeatability, the rod of
-    /// `apparatus_true_mm`) at its home pose, its repeatability drawn from `seed`'s stream
-    /// one motion after another.
+    /// `apparatus_true_mm`, its thermal growth from this arm's first motion on) at its
+    /// home pose, its repeatability drawn from `seed`'s stream one motion after another.
     pub fn new(robot: &RobotParams, seed: u64) -> Result<Self> {
         let cell = RobotCell::lab_as_built(&robot.geometric, robot.as_built_seed)?;
+        robot
+            .thermal
+            .validate()
+            .map_err(|e| LabError::invalid("robot.thermal", e.to_string()))?;
         Ok(Self {
             robot: Mutex::new(cell.controller(robot.repeatability_mm, seed)?),
             w_t_r: cell.w_t_r,
             true_mm: robot.apparatus_true_mm,
+            thermal: robot.thermal,
+            motions: AtomicUsize::new(0),
         })
     }
 
@@ -542,9 +552,11 @@ impl SimArm {
     }
 
     /// Runs a PTP to the flange pose `r_t_f` to its end; returns where the robot reports
-    /// itself and the physical flange `R_T_F` (the sim's ground truth).
+    /// itself and the physical flange `R_T_F` (the sim's ground truth, grown by the arm's
+    /// warming over the motions before this one, `robot.thermal`).
     pub fn reach(&self, r_t_f: &Pose) -> Result<(RobotState, Pose)> {
         let mut robot = lock(&self.robot);
+        let before = self.motions.fetch_add(1, Ordering::SeqCst);
         robot
             .command(&MotionCommand::Ptp(CartesianTarget {
                 r_t_f: *r_t_f,
@@ -556,7 +568,7 @@ impl SimArm {
             .wait_idle(MOTION_TIMEOUT_S)
             .map_err(LabError::device("robot"))?;
         crate::observe::notify(|o| o.robot_joints(robot.model(), &self.w_t_r, &state.joints));
-        Ok((state, robot.physical_r_t_f()))
+        Ok((state, self.thermal.grown(&robot.physical_r_t_f(), before)))
     }
 }
 

@@ -5,9 +5,10 @@
 //! documents where each value comes from. There is no per-experiment fudge factor.
 
 use crate::error::{LabError, Result};
-use navtwin_sim::geometric_errors::GeometricErrorParams;
+use navtwin_sim::geometric_errors::{GeometricErrorParams, ThermalDriftParams};
 use navtwin_sim::lens_residual::LensResidualParams;
 use navtwin_sim::rig::RigLayout;
+use navtwin_sim::tools::Pointer;
 use navtwin_sim::tracker::TrackerParams;
 use navtwin_sim::wand_calibration::WandingParams;
 use serde::{Deserialize, Serialize};
@@ -24,6 +25,40 @@ pub struct BrokenCalibrationParams {
     pub rotation_rad: [f64; 3],
     /// Translation of the bump (mm).
     pub translation_mm: [f64; 3],
+    /// A drifting extrinsic instead of (or after) a one-off knock: how much further the
+    /// camera turns per try of a verification, about its own axes (radians). Try `t`
+    /// (counted from 0) sees `rotation_rad + t · drift_rotation_rad_per_try` (see
+    /// [`BrokenCalibrationParams::at_try`]); a creeping tripod or a mount warming up drifts
+    /// so. Default none: the knock stands still.
+    #[serde(default)]
+    pub drift_rotation_rad_per_try: [f64; 3],
+    /// The same for the camera's position (mm per try, camera frame). Default none.
+    #[serde(default)]
+    pub drift_translation_mm_per_try: [f64; 3],
+}
+
+impl BrokenCalibrationParams {
+    /// Whether the break drifts from try to try.
+    pub fn drifts(&self) -> bool {
+        self.drift_rotation_rad_per_try
+            .iter()
+            .chain(&self.drift_translation_mm_per_try)
+            .any(|v| *v != 0.0)
+    }
+
+    /// The break as it stands during try `t` (from 0): the knock plus `t` tries of drift,
+    /// with no further drift.
+    pub fn at_try(&self, t: usize) -> Self {
+        let k = t as f64;
+        let add = |a: [f64; 3], d: [f64; 3]| [a[0] + k * d[0], a[1] + k * d[1], a[2] + k * d[2]];
+        Self {
+            camera: self.camera,
+            rotation_rad: add(self.rotation_rad, self.drift_rotation_rad_per_try),
+            translation_mm: add(self.translation_mm, self.drift_translation_mm_per_try),
+            drift_rotation_rad_per_try: [0.0; 3],
+            drift_translation_mm_per_try: [0.0; 3],
+        }
+    }
 }
 
 /// A hand holding the pointer (pivot and spin by hand, touching fiducials).
@@ -52,6 +87,26 @@ pub struct PointerParams {
     /// calibration error off, for the error budget). Default false.
     #[serde(default)]
     pub perfect_calibration: bool,
+    /// The lever: the marker centroid to tip distance (mm). The thesis' drawing of the
+    /// redesigned pointer (Figure 6.23) did not survive the OCR; default 110 mm, the sim's
+    /// pointer (`navtwin_sim::tools::Pointer`). Honoured by the pointer-calibration and
+    /// mock-up-verification studies (the rival-model study scans it).
+    #[serde(default = "default_tip_distance_mm")]
+    pub tip_distance_mm: f64,
+}
+
+fn default_tip_distance_mm() -> f64 {
+    Pointer::default().tip_distance_mm
+}
+
+impl PointerParams {
+    /// The sim's pointer with this lever.
+    pub fn pointer(&self) -> Pointer {
+        Pointer {
+            tip_distance_mm: self.tip_distance_mm,
+            ..Pointer::default()
+        }
+    }
 }
 
 /// The CNC mock-up.
@@ -82,6 +137,10 @@ pub struct RobotParams {
     /// robot, so every scenario sharing this file meets the same one.
     #[serde(default)]
     pub as_built_seed: u64,
+    /// Thermal growth of the arm over a session (the links expanding as the motors warm);
+    /// absent: none.
+    #[serde(default)]
+    pub thermal: ThermalDriftParams,
 }
 
 /// The three V100:R2 lenses as built: what they displace beyond their Brown–Conrady model.
@@ -209,6 +268,10 @@ impl ErrorParams {
             ("pointer.tip_seat_mm", self.pointer.tip_seat_mm),
             ("mockup.cnc_tolerance_mm", self.mockup.cnc_tolerance_mm),
             ("robot.repeatability_mm", self.robot.repeatability_mm),
+            (
+                "robot.thermal.strain_per_motion",
+                self.robot.thermal.strain_per_motion,
+            ),
         ];
         for (what, v) in non_negative {
             if !(v.is_finite() && v >= 0.0) {
@@ -221,6 +284,7 @@ impl ErrorParams {
                 self.robot.apparatus_nominal_mm,
             ),
             ("robot.apparatus_true_mm", self.robot.apparatus_true_mm),
+            ("pointer.tip_distance_mm", self.pointer.tip_distance_mm),
         ];
         for (what, v) in positive {
             if !(v.is_finite() && v > 0.0) {
@@ -241,6 +305,8 @@ impl ErrorParams {
             .rotation_rad
             .iter()
             .chain(&self.broken_calibration.translation_mm)
+            .chain(&self.broken_calibration.drift_rotation_rad_per_try)
+            .chain(&self.broken_calibration.drift_translation_mm_per_try)
             .all(|v| v.is_finite());
         if !finite {
             return Err(LabError::invalid("broken_calibration", "non-finite value"));

@@ -87,6 +87,37 @@ impl GeometricErrorParams {
     }
 }
 
+/// Thermal growth of the arm during a session: as the motors and gears warm, the cast
+/// links lengthen by the strain `α·ΔT` (aluminium castings α ≈ 23·10⁻⁶/K), the joints'
+/// directions unchanged. Every link translation scaled by `1 + ε` scales the flange position
+/// in R by exactly `1 + ε` (the tool carried is not scaled); the strain grows by
+/// `strain_per_motion` with every motion of the session, a linear warm-up. Default none.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+#[serde(default, deny_unknown_fields)]
+pub struct ThermalDriftParams {
+    /// Strain added per motion (dimensionless). E.g. 10 K over the 1728 visits of the
+    /// thesis' grid: 23·10⁻⁶ × 10 / 1728 ≈ 1.3·10⁻⁷.
+    pub strain_per_motion: f64,
+}
+
+impl ThermalDriftParams {
+    /// Refuses a negative or non-finite rate.
+    pub fn validate(&self) -> Result<(), TrackingError> {
+        check_positive("strain_per_motion", self.strain_per_motion, false)
+    }
+
+    /// The strain after `motions` motions.
+    pub fn strain_after(&self, motions: usize) -> f64 {
+        self.strain_per_motion * motions as f64
+    }
+
+    /// The flange pose `R_T_F` of the arm grown by `motions` motions' warming, from the
+    /// pose of the arm as it was at the start: the position scaled about R's origin.
+    pub fn grown(&self, r_t_f: &Pose, motions: usize) -> Pose {
+        Pose::from_translation(r_t_f.translation() * self.strain_after(motions)) * *r_t_f
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -152,5 +183,29 @@ mod tests {
             ..GeometricErrorParams::default()
         };
         assert!(bad.as_built(&nominal, &mut rng).is_err());
+    }
+
+    #[test]
+    fn thermal_growth_scales_the_flange_position_and_none_changes_nothing() {
+        let pose = Pose::from_parts(
+            Rotation3::from_axis_angle(&Vector3::z_axis(), 0.3),
+            Vector3::new(500.0, -100.0, 300.0),
+        );
+        let none = ThermalDriftParams::default();
+        assert_eq!(none.grown(&pose, 1000), pose);
+        let warm = ThermalDriftParams {
+            strain_per_motion: 1e-7,
+        };
+        let grown = warm.grown(&pose, 1000);
+        let expected = pose.translation() * (1.0 + 1e-4);
+        assert!((grown.translation() - expected).norm() < 1e-9);
+        assert!((grown.rotation_matrix() - pose.rotation_matrix()).norm() < 1e-12);
+        assert!(
+            ThermalDriftParams {
+                strain_per_motion: f64::NAN
+            }
+            .validate()
+            .is_err()
+        );
     }
 }

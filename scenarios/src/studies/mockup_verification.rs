@@ -13,11 +13,12 @@ use crate::error::{Result, ScenarioError};
 use crate::outcome::{Outcome, nums};
 use crate::plots::Plot;
 use crate::stats::{mean, rms};
-use nalgebra::Point3;
-use navtwin_core::{random_half_study, register};
+use nalgebra::{Point3, Vector3};
+use navtwin_core::{Pose, random_half_study, register};
 use navtwin_lab::bench::{LiveDevices, Optics};
 use navtwin_lab::calibrated_tracker::CalibratedTracker;
 use navtwin_lab::observe::notify;
+use navtwin_lab::params::ErrorParams;
 use navtwin_lab::placement::w_t_m;
 use navtwin_lab::procedures::fiducials::{MockupStation, TouchSettings, touch_fiducials};
 use navtwin_lab::procedures::pointer::CalibratedPointer;
@@ -56,6 +57,10 @@ pub struct MockupVerification {
     /// Scale of the pointer's marker about its centroid (1 = the sim's design).
     #[serde(default = "one")]
     pub pointer_scale: f64,
+    /// Where the mock-up's marker Mi stands on its post, in M (mm; its tilt kept); absent:
+    /// the sim's mount beside the block at −x (`navtwin_sim::mockup::Mockup::m_t_mi`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mi_position_mm: Option<[f64; 3]>,
 }
 
 fn four() -> usize {
@@ -69,8 +74,13 @@ fn one() -> f64 {
 /// A verification bench: the tracker, the calibrated pointer and the mock-up on its mount
 /// (its marker defined when mobile).
 pub struct Bench {
-    /// The tracker (knocked when the study breaks it).
+    /// The tracker (knocked when the study breaks it; as during the first try when the
+    /// break drifts).
     pub lab: CalibratedTracker,
+    /// The tracker during each later try when the break drifts
+    /// (`broken_calibration.drift_*_per_try`): try `t ≥ 1` is `later[t - 1]`; empty when it
+    /// does not.
+    pub later: Vec<CalibratedTracker>,
     /// The tracker as wanded, before any knock (what calibrations made before the knock,
     /// such as the robot registration, saw).
     pub intact: CalibratedTracker,
@@ -91,6 +101,15 @@ struct Parts<'a> {
 }
 
 impl Bench {
+    /// The tracker of try `t`.
+    pub fn optics(&self, t: usize) -> Optics<'_> {
+        Optics::Sim(
+            t.checked_sub(1)
+                .and_then(|i| self.later.get(i))
+                .unwrap_or(&self.lab),
+        )
+    }
+
     fn parts(&self) -> Parts<'_> {
         Parts {
             pointer: &self.pointer,
@@ -110,6 +129,15 @@ impl MockupVerification {
             return Err(ScenarioError::invalid(
                 "mockup_verification.pointer",
                 "3 or 4 spheres, scale in (0.2, 5)",
+            ));
+        }
+        if self
+            .mi_position_mm
+            .is_some_and(|p| p.iter().any(|v| !v.is_finite()))
+        {
+            return Err(ScenarioError::invalid(
+                "mockup_verification.mi_position_mm",
+                "not finite",
             ));
         }
         if self.tries == 0 || self.tries_ci == 0 || self.halves == 0 {
@@ -156,9 +184,10 @@ impl MockupVerification {
         )?)
     }
 
-    /// The pointer: the sim's, its marker cut to `pointer_spheres` and scaled.
-    pub fn pointer(&self) -> Result<Pointer> {
-        let mut pointer = Pointer::default();
+    /// The pointer: the parameter set's (its lever `pointer.tip_distance_mm`), its marker
+    /// cut to `pointer_spheres` and scaled.
+    pub fn pointer(&self, params: &ErrorParams) -> Result<Pointer> {
+        let mut pointer = params.pointer.pointer();
         let design: Vec<[f64; 3]> = pointer
             .marker
             .spheres
@@ -173,11 +202,15 @@ impl MockupVerification {
     /// The mock-up as manufactured on this study's mount, its marker defined on `optics`
     /// when mobile.
     fn station_on(&self, ctx: &Context, optics: Optics) -> Result<MockupStation> {
-        let mockup = Mockup::new(
+        let mut mockup = Mockup::new(
             MockupVariant::CncTowers,
             ctx.scenario.params.mockup.cnc_tolerance_mm,
             stage_seed(ctx.seed, "mockup"),
         );
+        if let Some(p) = self.mi_position_mm {
+            let shift = Vector3::from(p) - mockup.m_t_mi.translation();
+            mockup.m_t_mi = Pose::from_translation(shift) * mockup.m_t_mi;
+        }
         Ok(MockupStation::place(optics, mockup, self.mount, ctx.seed)?)
     }
 
@@ -186,16 +219,26 @@ impl MockupVerification {
     pub fn bench(&self, ctx: &Context) -> Result<Bench> {
         let params = &ctx.scenario.params;
         let good = CalibratedTracker::new(params, params.calibration, ctx.seed)?;
-        let pointer = self.pointer()?;
+        let pointer = self.pointer(params)?;
         let cal = calibrate_pointer(ctx, Optics::Sim(&good), &pointer)?;
+        let b = &params.broken_calibration;
         let lab = if self.broken {
-            good.bumped(&params.broken_calibration)?
+            good.bumped(&b.at_try(0))?
         } else {
             good.clone()
+        };
+        let later = if self.broken && b.drifts() {
+            let tries = ctx.size.pick(self.tries, self.tries_ci);
+            (1..tries)
+                .map(|t| good.bumped(&b.at_try(t)))
+                .collect::<navtwin_lab::error::Result<Vec<_>>>()?
+        } else {
+            Vec::new()
         };
         let station = self.station_on(ctx, Optics::Sim(&lab))?;
         Ok(Bench {
             lab,
+            later,
             intact: good,
             pointer,
             cal,
@@ -206,14 +249,14 @@ impl MockupVerification {
     /// Measures the 36 fiducials once (try `t`) on a bench, in K or in Mi.
     pub fn measure(&self, ctx: &Context, bench: &Bench, t: usize) -> Result<Vec<Point3<f64>>> {
         Ok(self
-            .measure_try(ctx, Optics::Sim(&bench.lab), &bench.parts(), t)?
+            .measure_try(ctx, bench.optics(t), &bench.parts(), t)?
             .measured)
     }
 
     /// One trial on the simulated lab: calibrate, (break,) measure the tries, register.
     pub fn run(&self, ctx: &Context) -> Result<Outcome> {
         let bench = self.bench(ctx)?;
-        self.verify(ctx, Optics::Sim(&bench.lab), &bench.parts())
+        self.verify(ctx, &|t| bench.optics(t), &bench.parts())
     }
 
     /// One trial on live devices: define and pivot-calibrate the pointer, (define Mi,)
@@ -227,7 +270,7 @@ impl MockupVerification {
             ));
         }
         let optics = Optics::Live(live);
-        let pointer = self.pointer()?;
+        let pointer = self.pointer(&ctx.scenario.params)?;
         let cal = calibrate_pointer(ctx, optics, &pointer)?;
         let station = self.station_on(ctx, optics)?;
         let parts = Parts {
@@ -235,11 +278,17 @@ impl MockupVerification {
             cal: &cal,
             station: &station,
         };
-        self.verify(ctx, optics, &parts)
+        self.verify(ctx, &|_| optics, &parts)
     }
 
-    /// The tries and their registrations on a calibrated bench.
-    fn verify(&self, ctx: &Context, optics: Optics, parts: &Parts) -> Result<Outcome> {
+    /// The tries and their registrations on a calibrated bench, try `t` measured on
+    /// `optics(t)`.
+    fn verify<'o>(
+        &self,
+        ctx: &Context,
+        optics: &dyn Fn(usize) -> Optics<'o>,
+        parts: &Parts,
+    ) -> Result<Outcome> {
         let Parts { cal, station, .. } = *parts;
         let mockup = &station.mockup;
         let tries = ctx.size.pick(self.tries, self.tries_ci);
@@ -249,7 +298,7 @@ impl MockupVerification {
         let mut residual_sum = vec![0.0; mockup.nominal.len()];
         let mut reholds = 0;
         for t in 0..tries {
-            let tr = self.measure_try(ctx, optics, parts, t)?;
+            let tr = self.measure_try(ctx, optics(t), parts, t)?;
             reholds += tr.reholds;
             let all = register(&mockup.nominal, &tr.measured)?;
             notify(|o| o.scalar(&format!("{}/fre36_mm", self.prefix), all.fre_rms));

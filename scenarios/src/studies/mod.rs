@@ -16,6 +16,7 @@ pub mod navigation;
 pub mod parameter_intervals;
 pub mod patient_motion;
 pub mod pointer_calibration;
+pub mod rival_models;
 pub mod robot_registration;
 pub mod suite;
 pub mod thesis_analysis;
@@ -96,6 +97,8 @@ pub enum Study {
     LensCrossValidation(lens_cross_validation::LensCrossValidation),
     /// The lens field's identification rerun: scan, fit, medoid lens set.
     Identification(identification::Identification),
+    /// Rival explanations of the out-of-band figures, scored on the thesis' patterns.
+    RivalModels(Box<rival_models::RivalModels>),
     /// The thesis suite over draws of the unsourced parameters (one draw a trial).
     ParameterIntervals(parameter_intervals::ParameterIntervals),
 }
@@ -119,6 +122,7 @@ impl Study {
             Study::ThesisAnalysis(s) => s.validate(),
             Study::LensCrossValidation(s) => s.validate(),
             Study::Identification(s) => s.validate(),
+            Study::RivalModels(s) => s.validate(),
             Study::ParameterIntervals(s) => s.validate(),
         }
     }
@@ -141,6 +145,7 @@ impl Study {
             Study::ThesisAnalysis(s) => s.run(ctx),
             Study::LensCrossValidation(s) => s.run(ctx),
             Study::Identification(s) => s.run(ctx),
+            Study::RivalModels(s) => s.run(ctx),
             Study::ParameterIntervals(s) => s.run(ctx),
         }
     }

@@ -48,8 +48,36 @@ pub struct Variants {
     pub variants: Vec<Variant>,
 }
 
-fn key_safe(s: &str) -> bool {
+/// Whether `s` can be part of a metric key (letters, digits, `_`).
+pub(crate) fn key_safe(s: &str) -> bool {
     !s.is_empty() && s.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')
+}
+
+/// The single-study scenario `file` (relative to the scenario of `ctx`) on the simulated
+/// lab, with `params` overriding its parameter set and `study` its `[study]`, key by key;
+/// `what` names the setting in a refusal.
+pub fn overridden(
+    ctx: &Context,
+    file: &str,
+    params: &toml::Table,
+    study: &toml::Table,
+    what: &str,
+) -> Result<Scenario> {
+    let path = ctx.scenario.dir().join(file);
+    let mut table = read_table(&path)?;
+    let mut over = toml::Table::new();
+    over.insert("params".into(), toml::Value::Table(params.clone()));
+    over.insert("study".into(), toml::Value::Table(study.clone()));
+    merge_tables(&mut table, &over);
+    let s = Scenario::from_table(table, &path)?;
+    if matches!(
+        s.file.study,
+        super::Study::Variants(_) | super::Study::Suite(_)
+    ) {
+        return Err(ScenarioError::invalid(what, "must be a single study"));
+    }
+    s.devices.require_sim()?;
+    Ok(s)
 }
 
 impl Variants {
@@ -76,24 +104,13 @@ impl Variants {
 
     /// The base scenario with a variant's overrides.
     fn scenario(&self, ctx: &Context, v: &Variant) -> Result<Scenario> {
-        let path = ctx.scenario.dir().join(&self.scenario);
-        let mut table = read_table(&path)?;
-        let mut over = toml::Table::new();
-        over.insert("params".into(), toml::Value::Table(v.params.clone()));
-        over.insert("study".into(), toml::Value::Table(v.study.clone()));
-        merge_tables(&mut table, &over);
-        let s = Scenario::from_table(table, &path)?;
-        if matches!(
-            s.file.study,
-            super::Study::Variants(_) | super::Study::Suite(_)
-        ) {
-            return Err(ScenarioError::invalid(
-                "variants.scenario",
-                "must be a single study",
-            ));
-        }
-        s.devices.require_sim()?;
-        Ok(s)
+        overridden(
+            ctx,
+            &self.scenario,
+            &v.params,
+            &v.study,
+            "variants.scenario",
+        )
     }
 
     /// One trial: every variant × repeat, in parallel.
