@@ -16,6 +16,7 @@ pub mod frames;
 pub mod marker_design;
 pub mod marker_error_watch;
 pub mod mockup;
+pub mod motion_follow;
 pub mod navigation;
 pub mod pivot;
 pub mod pose;

@@ -1,16 +1,14 @@
 //! Navigation while the mock-up moves: the lab's in-process chain (`K_T_R`, the newest
 //! `K_T_Mi`, `Mi_T_M`, the end-effector) driving the KR6 to a target in M while the mock-up,
 //! a rapier dynamic body ([`navtwin_sim::physics`]), is nudged. Every tracker frame the
-//! flange command is recomputed from that frame's `K_T_Mi` (core's `NavigationChain`;
-//! the newest `average_frames` commands averaged) and
-//! the rule of [`policy`] decides (follow only here: the service's hold is
-//! not measured by this loop); a re-target stops the running PTP and plans a new one from
-//! where the robot is. Arrival is the robot standing still on a command that has not
+//! flange command is recomputed from the mean of the newest `average_frames` frames'
+//! `K_T_Mi` (core's `NavigationChain` and [`ReferenceWindow`]) and core's follow/hold rule
+//! ([`navtwin_core::motion_follow`], the navigation service's own) decides (follow only
+//! here: the service's hold is measured by its tests); a re-target stops the running PTP
+//! and plans a new one from where the robot is. Arrival is the robot standing still on a command that has not
 //! changed for `settle_frames` frames after the nudge; the tip error is then the true
 //! point (the as-built flange with its repeatability, the end-effector's length) against
 //! the target where rapier has the mock-up.
-
-pub mod policy;
 
 use crate::calibrated_tracker::CalibratedTracker;
 use crate::error::{LabError, Result};
@@ -20,40 +18,16 @@ use crate::procedures::fiducials::MockupStation;
 use crate::robot_cell::RobotCell;
 use crate::seeds::stage_seed;
 use nalgebra::{Point3, Vector3};
+use navtwin_core::motion_follow::{
+    MotionDecision, MotionObservation, MotionPolicy, MotionState, ReferenceWindow, decide,
+};
 use navtwin_core::navigation::NavigationChain;
 use navtwin_core::{CartesianTarget, MotionCommand, Pose, Robot};
 use navtwin_sim::controller::ControllerConfig;
 use navtwin_sim::physics::{Physics, PhysicsConfig};
 use navtwin_sim::tools::{FlangeTool, NavigationTip};
 use navtwin_sim::world::{World, WorldConfig};
-use policy::{MotionDecision, MotionObservation, MotionPolicy, MotionState, decide, mi_speed_mm_s};
 use std::sync::Arc;
-
-/// The mean of poses: translations averaged, unit quaternions summed on the first one's
-/// hemisphere and normalised (Markley et al. 2007's average for nearby rotations). The
-/// identity for none.
-fn mean_pose(poses: &std::collections::VecDeque<Pose>) -> Pose {
-    let Some(first) = poses.front() else {
-        return Pose::identity();
-    };
-    let q0 = first.iso.rotation.into_inner();
-    let (mut t, mut q) = (
-        Vector3::zeros(),
-        nalgebra::Quaternion::new(0.0, 0.0, 0.0, 0.0),
-    );
-    for p in poses {
-        t += p.translation();
-        let qi = p.iso.rotation.into_inner();
-        q += if qi.dot(&q0) < 0.0 { -qi } else { qi };
-    }
-    let n = poses.len() as f64;
-    Pose {
-        iso: nalgebra::Isometry3::from_parts(
-            nalgebra::Translation3::from(t / n),
-            nalgebra::UnitQuaternion::new_normalize(q),
-        ),
-    }
-}
 
 /// One nudge of the mock-up during an approach.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -72,12 +46,10 @@ pub struct NudgeSpec {
 pub struct FollowSettings {
     /// The end-effector's length, flange face to point (mm).
     pub tool_length_mm: f64,
-    /// The decision rule.
+    /// The decision rule and its window: a frame's `K_T_Mi` moves the corner points by
+    /// ~0.1 mm (1σ), the mean of ten frames (0.1 s at 100 Hz) by ~0.03 mm, well under the
+    /// dead band.
     pub policy: MotionPolicy,
-    /// The command is the mean of the newest this many frames' commands: a frame's
-    /// `K_T_Mi` moves the corner points by ~0.1 mm (1σ), ten frames (0.1 s at 100 Hz)
-    /// bring that to ~0.03 mm, well under the dead band.
-    pub average_frames: usize,
     /// Frames the command must stay unchanged, the robot still, to count as arrived.
     pub settle_frames: usize,
     /// Give up after this much simulated time (s).
@@ -93,7 +65,6 @@ impl Default for FollowSettings {
         Self {
             tool_length_mm: 100.0,
             policy: MotionPolicy::follow_only(),
-            average_frames: 10,
             settle_frames: 30,
             timeout_s: 20.0,
             repeatability_mm: 0.03,
@@ -181,14 +152,14 @@ pub fn approach(
     let target_m = Point3::from(m_t_target.translation());
     let tool_f = Point3::new(0.0, 0.0, settings.tool_length_mm);
     let target_w0 = physics.w_t_m().transform_point(&target_m);
+    let target_mi = chain.mi_t_m.transform_point(&target_m);
     let mut state = MotionState::Idle;
-    let mut last: Option<(f64, Pose)> = None;
     let mut first: Option<(f64, Pose)> = None;
     let mut approach_s = 0.0;
     let mut nudge_at = f64::INFINITY;
     let mut commands = 0;
     let mut still = 0;
-    let mut recent = std::collections::VecDeque::new();
+    let mut window = ReferenceWindow::new(settings.policy.average_frames);
     loop {
         let t = tr.next_exposure_s();
         if t > settings.timeout_s {
@@ -212,23 +183,19 @@ pub fn approach(
             .filter(|b| b.tracking_valid)
             .map(|b| b.pose)
         else {
+            window.clear();
             still = 0;
             continue;
         };
-        let chain_now = NavigationChain::new(chain.k_t_r, k_t_mi, chain.mi_t_m, f_t_tool)?;
-        recent.push_back(chain_now.flange_command(m_t_target)?);
-        if recent.len() > settings.average_frames.max(1) {
-            recent.pop_front();
-        }
-        let command = mean_pose(&recent);
-        let k_t_m = k_t_mi * chain.mi_t_m;
-        let speed = last.map_or(0.0, |(t0, p0)| mi_speed_mm_s(&p0, t0, &k_t_m, t, &target_m));
-        last = Some((t, k_t_m));
+        window.push(t, k_t_mi);
+        let mean = window.mean().unwrap_or(k_t_mi);
+        let command = NavigationChain::new(chain.k_t_r, mean, chain.mi_t_m, f_t_tool)?
+            .flange_command(m_t_target)?;
         let obs = MotionObservation {
             t_s: t,
-            command,
+            command: Some(command),
             tool_point_f: tool_f,
-            mi_speed_mm_s: speed,
+            speed_mm_s: window.speed_at(&target_mi),
             tool_to_model_mm: f64::INFINITY,
         };
         let (next, decision) = decide(&settings.policy, state, &obs);
@@ -260,7 +227,7 @@ pub fn approach(
                 robot.stop().map_err(LabError::device("robot"))?;
                 still = 0;
             }
-            MotionDecision::Keep | MotionDecision::Held => {
+            MotionDecision::Keep | MotionDecision::Held | MotionDecision::Settled => {
                 let idle = robot.motion_end_s() <= robot.now_s();
                 still = if idle && t > nudge_at { still + 1 } else { 0 };
             }

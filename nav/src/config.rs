@@ -7,6 +7,7 @@
 use crate::error::{LiveError, Result};
 use navtwin_core::VerificationThresholds;
 use navtwin_core::marker_error_watch::WatchSettings;
+use navtwin_core::motion_follow::MotionPolicy;
 use navtwin_devices::openigtlink::{DEFAULT_MAX_PEERS, DEFAULT_MAX_QUEUED_BYTES, ServerLimits};
 use navtwin_lab::device_set::{DeviceSet, SlicerConfig, TrackerConfig};
 use navtwin_lab::params::read_table;
@@ -265,6 +266,9 @@ pub struct NavigationConfig {
     pub motion: MotionKind,
     /// Device name of the STATUS messages sent to Slicer.
     pub status_name: String,
+    /// What navigation does when the reference moves (`[navigation.patient_motion]`,
+    /// core's [`MotionPolicy`]: follow and hold by default).
+    pub patient_motion: MotionPolicy,
 }
 
 impl Default for NavigationConfig {
@@ -275,6 +279,7 @@ impl Default for NavigationConfig {
             tool_length_mm: 100.0,
             motion: MotionKind::Ptp,
             status_name: "Navigation".into(),
+            patient_motion: MotionPolicy::default(),
         }
     }
 }
@@ -383,6 +388,10 @@ impl LiveConfig {
         s.marker_error_watch
             .validate()
             .map_err(|e| format!("safety.marker_error_watch: {e}"))?;
+        self.navigation
+            .patient_motion
+            .validate()
+            .map_err(|e| format!("navigation.patient_motion: {e}"))?;
         if !(s.verification_max_age_h.is_finite() && s.verification_max_age_h > 0.0) {
             return Err(format!(
                 "safety.verification_max_age_h = {} must be > 0",

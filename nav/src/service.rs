@@ -25,6 +25,17 @@
 //! while the robot moves waits, the newest replacing older ones, and goes when the robot is
 //! idle.
 //!
+//! Patient motion (`[navigation.patient_motion]`, core's [`navtwin_core::motion_follow`]):
+//! the command comes from the mean of the reference's newest `average_frames` poses, and a
+//! target goes only once that window is full (0.1 s of tracking after the reference
+//! appears). While a target is followed — from its command until a new target, a hold or a
+//! stop, the motion's end included — each frame recomputes its command from the window; one
+//! that moves the tool's point beyond the dead band re-targets the robot (stop, then the new
+//! command; STATUS OK says by how much). When the model moves faster than the limit at the
+//! tool's point while the tool is within the hold distance of the mock-up, navigation holds
+//! (STATUS 13, the running motion stopped, the target dropped) until the model has been
+//! calm for `settle_s`; then a new `Target` is needed.
+//!
 //! Entering a hold (stale tracking, lost link) while a motion runs owes the robot a stop:
 //! the service tries it once per step, for as long as it takes (a stop through a link that
 //! has just failed is lost; the client reconnects at the next request), and stays on hold
@@ -35,6 +46,9 @@ use crate::config::{MotionKind, NavigationConfig, SafetyConfig};
 use crate::error::LiveError;
 use nalgebra::Vector3;
 use navtwin_core::marker_error_watch::MeanErrorWatch;
+use navtwin_core::motion_follow::{
+    MotionDecision, MotionObservation, MotionState, ReferenceWindow, decide,
+};
 use navtwin_core::{CalibrationSet, CoreError, Unverified};
 use navtwin_core::{
     CartesianTarget, DeviceError, Joints, MotionCommand, NavigationChain, Pose, Robot, RobotState,
@@ -44,6 +58,7 @@ use navtwin_devices::calibration_files::{ThesisCalibration, write_calibration};
 use navtwin_devices::openigtlink::{names, status_code};
 use navtwin_lab::observe::{ToolPose, notify};
 use navtwin_sim::ik::IkError;
+use navtwin_sim::mockup::{Block, Mockup};
 use std::path::PathBuf;
 use std::time::Instant;
 use thiserror::Error;
@@ -156,6 +171,9 @@ pub enum Hold {
     /// The reference body's mean marker error changed (a knocked camera?): held for the
     /// rest of the session.
     MarkerErrorChanged(String),
+    /// The model moves fast near the tool (its speed at the tool's point, mm/s, when the
+    /// window is full enough to measure it): held until it has been calm for `settle_s`.
+    ReferenceMoving(Option<f64>),
 }
 
 impl std::fmt::Display for Hold {
@@ -176,6 +194,13 @@ impl std::fmt::Display for Hold {
                 f,
                 "{e}: a camera may have been knocked; verify the tracker calibration and restart"
             ),
+            Self::ReferenceMoving(Some(v)) => write!(
+                f,
+                "the model moves at {v:.0} mm/s near the tool; waiting for it to settle"
+            ),
+            Self::ReferenceMoving(None) => {
+                write!(f, "the model moved near the tool; waiting for it to settle")
+            }
         }
     }
 }
@@ -264,6 +289,15 @@ pub struct NavigationService {
     /// The target of the last command sent, until a hold or a stop: Slicer re-sends an
     /// unchanged `Target` whenever its parent transform moves, which is not a new target.
     last_sent: Option<Pose>,
+    /// The reference's newest poses (`K_T_Mi`), emptied when tracking goes stale.
+    window: ReferenceWindow,
+    /// The follow/hold rule's state.
+    motion: MotionState,
+    /// The target (`M_T_target`) being followed, from its command until a new target, a
+    /// hold or a stop.
+    following: Option<Pose>,
+    /// The mock-up's boxes (M): the hold distance is measured to them.
+    model: Vec<Block>,
 }
 
 /// A stop owed to the robot since a hold began during a motion.
@@ -284,7 +318,7 @@ fn hold_code(h: &Hold) -> u16 {
     match h {
         Hold::TrackingStale(_) | Hold::TrackingLate(_) | Hold::TrackerLost(_) => STATUS_TIME_OUT,
         Hold::RobotLinkLost(_) | Hold::SlicerLinkLost(_) => status_code::DISABLED,
-        Hold::MarkerErrorChanged(_) => STATUS_NOT_READY,
+        Hold::MarkerErrorChanged(_) | Hold::ReferenceMoving(_) => STATUS_NOT_READY,
     }
 }
 
@@ -328,6 +362,10 @@ impl NavigationService {
                         .ok()
                 }),
             last_sent: None,
+            window: ReferenceWindow::new(settings.navigation.patient_motion.average_frames),
+            motion: MotionState::Idle,
+            following: None,
+            model: Mockup::cnc(0).blocks,
             settings,
         }
     }
@@ -391,6 +429,7 @@ impl NavigationService {
     pub fn stop_robot(&mut self) -> Result<(), DeviceError> {
         self.pending = None;
         self.last_sent = None;
+        self.following = None;
         self.robot.stop()?;
         self.in_motion = None;
         self.stop_owed = None;
@@ -414,8 +453,14 @@ impl NavigationService {
                 format!("navigation on hold: {hold}"),
             );
         }
-        // After a hold the same target, sent again, is a new request.
+        // After a hold the same target, sent again, is a new request, and the one followed
+        // is dropped (its motion is stopped, not resumed). A patient-motion hold in force
+        // stays through another hold: it still needs its calm time.
         self.last_sent = None;
+        self.following = None;
+        if !matches!(self.motion, MotionState::Holding { .. }) {
+            self.motion = MotionState::Idle;
+        }
         let moving = self.in_motion.is_some() || self.robot_state.is_some_and(|s| s.moving);
         if entering && self.settings.safety.stop_on_hold && moving && self.stop_owed.is_none() {
             self.stop_owed = Some(OwedStop {
@@ -519,6 +564,7 @@ impl NavigationService {
                 "tracker frame number or timestamp went back: reference pose forgotten"
             );
             self.reference = None;
+            self.window.clear();
         }
         self.last_frame = Some((frame.frame_number, frame.timestamp_s));
         let nav = &self.settings.navigation;
@@ -532,6 +578,7 @@ impl NavigationService {
             .map(|b| b.pose);
         if let Some(p) = k_t_mi {
             self.reference = Some((p, frame.timestamp_s, received));
+            self.window.push(frame.timestamp_s, p);
         }
         self.stream_tracked(k_t_mi, k_t_i);
         report.streamed_after = Some(received.elapsed());
@@ -597,6 +644,8 @@ impl NavigationService {
             .reference
             .map(|(_, t, _)| (frame.timestamp_s - t) * 1000.0);
         if !fresh(age_ms, safety.fresh_tracking_ms) {
+            // The window starts afresh once the reference is back.
+            self.window.clear();
             self.enter_hold(Hold::TrackingStale(age_ms), report);
             return;
         }
@@ -608,8 +657,14 @@ impl NavigationService {
             self.enter_hold(Hold::TrackingLate(late_ms), report);
             return;
         }
+        let ready = match self.patient_motion(frame.frame_number, frame.timestamp_s, report) {
+            MotionFlow::Held => return,
+            MotionFlow::Go => true,
+            MotionFlow::Wait => false,
+        };
         self.leave_hold(report);
-        if self.robot_state.is_some_and(|s| !s.moving)
+        if ready
+            && self.robot_state.is_some_and(|s| !s.moving)
             && let Some(target) = self.pending.take()
         {
             self.send_target(frame.frame_number, target, report);
@@ -752,7 +807,9 @@ impl NavigationService {
         }
         self.calibration
             .verified(&self.settings.safety.verification_limits())?;
-        let (k_t_mi, _, _) = self.reference.ok_or(Refusal::ReferenceNeverTracked)?;
+        let k_t_mi = self
+            .reference_pose()
+            .ok_or(Refusal::ReferenceNeverTracked)?;
         let chain = NavigationChain::new(r_t_k.inverse(), k_t_mi, mi_t_m, self.f_t_tool)?;
         let r_t_f = chain.flange_command(m_t_target)?;
         let target = CartesianTarget {
@@ -771,6 +828,121 @@ impl NavigationService {
         })
     }
 
+    /// The reference pose commands are computed from: the window's mean (the newest pose
+    /// when the reference was not seen this frame).
+    fn reference_pose(&self) -> Option<Pose> {
+        self.window
+            .mean()
+            .or(self.reference.map(|(pose, _, _)| pose))
+    }
+
+    /// The follow/hold rule for this frame (module docs): `Held` when navigation holds for
+    /// patient motion, `Wait` while the window is too short to command from, else `Go`
+    /// (after a re-target, if the rule asked for one).
+    fn patient_motion(
+        &mut self,
+        frame_number: u64,
+        t_s: f64,
+        report: &mut StepReport,
+    ) -> MotionFlow {
+        let policy = self.settings.navigation.patient_motion;
+        let (Some(r_t_k), Some(mi_t_m), Some(robot)) = (
+            self.calibration.r_t_k,
+            self.calibration.mi_t_m,
+            self.robot_state,
+        ) else {
+            // No chain, no motion: `command_for` refuses every target with the reason.
+            return MotionFlow::Go;
+        };
+        let holding = matches!(self.motion, MotionState::Holding { .. });
+        let Some(k_t_mi) = self
+            .window
+            .mean()
+            .filter(|_| self.window.len() >= policy.average_frames)
+        else {
+            if holding {
+                self.enter_hold(Hold::ReferenceMoving(None), report);
+                return MotionFlow::Held;
+            }
+            return MotionFlow::Wait;
+        };
+        let k_t_m = k_t_mi * mi_t_m;
+        let tool_f = nalgebra::Point3::from(self.f_t_tool.translation());
+        let tool_k = r_t_k
+            .inverse()
+            .transform_point(&robot.r_t_f.transform_point(&tool_f));
+        let tool_m = k_t_m.inverse().transform_point(&tool_k);
+        let command = self.following.and_then(|m_t_target| {
+            NavigationChain::new(r_t_k.inverse(), k_t_mi, mi_t_m, self.f_t_tool)
+                .and_then(|c| c.flange_command(&m_t_target))
+                .ok()
+        });
+        let speed = self.window.speed_at(&mi_t_m.transform_point(&tool_m));
+        let obs = MotionObservation {
+            t_s,
+            command,
+            tool_point_f: tool_f,
+            speed_mm_s: speed,
+            tool_to_model_mm: distance_to_model(&self.model, &tool_m),
+        };
+        let before = self.motion;
+        let (next, decision) = decide(&policy, self.motion, &obs);
+        self.motion = next;
+        match decision {
+            MotionDecision::Keep | MotionDecision::Settled => MotionFlow::Go,
+            MotionDecision::Hold | MotionDecision::Held => {
+                if decision == MotionDecision::Hold {
+                    tracing::warn!(
+                        speed_mm_s = speed,
+                        "the model moves fast near the tool: holding"
+                    );
+                }
+                self.enter_hold(Hold::ReferenceMoving(Some(speed)), report);
+                MotionFlow::Held
+            }
+            MotionDecision::Retarget(new) => {
+                let moved_mm = match before {
+                    MotionState::Following { command } => {
+                        (command.transform_point(&tool_f) - new.transform_point(&tool_f)).norm()
+                    }
+                    _ => 0.0,
+                };
+                self.retarget(frame_number, moved_mm, report);
+                MotionFlow::Go
+            }
+        }
+    }
+
+    /// Re-targets the followed target from the window: stops a running motion, then sends
+    /// the new command (a refused one leaves the robot stopped and the target dropped).
+    fn retarget(&mut self, frame_number: u64, moved_mm: f64, report: &mut StepReport) {
+        let Some(m_t_target) = self.following else {
+            return;
+        };
+        if self.robot_state.is_some_and(|s| s.moving) || self.in_motion.is_some() {
+            if let Err(e) = self.robot.stop() {
+                self.enter_hold(
+                    Hold::RobotLinkLost(format!("stop not acknowledged: {e}")),
+                    report,
+                );
+                return;
+            }
+            report.stopped = true;
+            self.in_motion = None;
+        }
+        self.send_target(frame_number, m_t_target, report);
+        if report.command.is_some() {
+            self.status(
+                report,
+                status_code::OK,
+                format!("following the reference: the target moved {moved_mm:.2} mm, re-targeted"),
+            );
+        } else {
+            self.following = None;
+            self.motion = MotionState::Idle;
+        }
+    }
+
     fn send_target(&mut self, frame_number: u64, m_t_target: Pose, report: &mut StepReport) {
         match self.command_for(&m_t_target) {
             Ok(command) => {
@@ -780,6 +952,10 @@ impl NavigationService {
                 if !matches!(result, Err(DeviceError::Refused(_))) {
                     self.in_motion = Some(m_t_target);
                     self.last_sent = Some(m_t_target);
+                    if let MotionCommand::Ptp(t) | MotionCommand::Lin(t) = &command {
+                        self.following = Some(m_t_target);
+                        self.motion = MotionState::Following { command: t.r_t_f };
+                    }
                     if let (MotionCommand::Ptp(t) | MotionCommand::Lin(t), Some(r_t_k)) =
                         (&command, self.calibration.r_t_k)
                     {
@@ -811,6 +987,29 @@ impl NavigationService {
             }
         }
     }
+}
+
+/// What the follow/hold rule lets a step do.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum MotionFlow {
+    /// Navigation may command.
+    Go,
+    /// Not yet: the reference's window is not full.
+    Wait,
+    /// Held for patient motion.
+    Held,
+}
+
+/// Distance (mm) of a point in M from the nearest of the model's boxes (0 inside one;
+/// infinite for no box).
+fn distance_to_model(model: &[Block], p_m: &nalgebra::Point3<f64>) -> f64 {
+    model
+        .iter()
+        .map(|b| {
+            let d = (p_m - b.center).abs() - b.half_extents;
+            d.map(|v| v.max(0.0)).norm()
+        })
+        .fold(f64::INFINITY, f64::min)
 }
 
 /// Two targets the same to the wire's float32 precision (0.1 µm at 1 m, a microradian):
@@ -866,6 +1065,7 @@ impl IssuedCommand {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use navtwin_core::motion_follow::MotionPolicy;
     use navtwin_core::{RigidBodyState, TrackerFrame};
     use std::collections::VecDeque;
 
@@ -1005,12 +1205,29 @@ mod tests {
         )
     }
 
-    /// A service over these devices with a complete, verified identity calibration.
+    /// A service for the tests of the rules other than patient motion: the command from
+    /// the newest frame (a window of one, the thesis' node), so a target goes at once.
     fn service_over(
         tracker: Box<dyn Tracker + Send>,
         robot: Box<dyn Robot + Send>,
         slicer: Option<Box<dyn SlicerLink + Send>>,
         safety: SafetyConfig,
+    ) -> NavigationService {
+        let one_frame = MotionPolicy {
+            average_frames: 1,
+            ..MotionPolicy::default()
+        };
+        service_moving(tracker, robot, slicer, safety, one_frame)
+    }
+
+    /// A service over these devices with a complete, verified identity calibration (R = K,
+    /// M = Mi) and this patient-motion policy.
+    fn service_moving(
+        tracker: Box<dyn Tracker + Send>,
+        robot: Box<dyn Robot + Send>,
+        slicer: Option<Box<dyn SlicerLink + Send>>,
+        safety: SafetyConfig,
+        patient_motion: MotionPolicy,
     ) -> NavigationService {
         let calibration = CalibrationSet {
             r_t_k: Some(Pose::identity()),
@@ -1031,7 +1248,10 @@ mod tests {
             Box::new(Reaches),
             calibration,
             ServiceSettings {
-                navigation: NavigationConfig::default(),
+                navigation: NavigationConfig {
+                    patient_motion,
+                    ..NavigationConfig::default()
+                },
                 safety,
                 reference_file: None,
                 stylus_file: None,
@@ -1456,5 +1676,217 @@ mod tests {
                 None => assert!(r.command.is_some(), "{binding:?}: {r:?}"),
             }
         }
+    }
+
+    /// A reference tracked at 100 Hz whose pose at frame n is `pose(n)`, for `frames` frames.
+    struct Moving {
+        n: u64,
+        frames: u64,
+        pose: fn(u64) -> Pose,
+    }
+
+    impl Tracker for Moving {
+        fn next_frame(&mut self) -> Result<TrackerFrame, DeviceError> {
+            if self.n >= self.frames {
+                return Err(DeviceError::Disconnected("end".into()));
+            }
+            let n = self.n;
+            self.n += 1;
+            Ok(TrackerFrame {
+                frame_number: n,
+                timestamp_s: n as f64 * 0.01,
+                latency_ms: 1.0,
+                rigid_bodies: vec![RigidBodyState {
+                    id: 2,
+                    name: "Reference".into(),
+                    pose: (self.pose)(n),
+                    markers: vec![],
+                    mean_error_mm: 0.0,
+                    tracking_valid: true,
+                }],
+                unlabelled: vec![],
+            })
+        }
+        fn frame_rate_hz(&self) -> f64 {
+            100.0
+        }
+    }
+
+    /// What a [`Parked`] robot was asked.
+    #[derive(Default)]
+    struct Asked {
+        commands: Vec<MotionCommand>,
+        stops: usize,
+    }
+
+    /// A robot whose flange stays at one pose (moving while a command is fresh: the first
+    /// `busy` state reads after it), recording the commands and stops.
+    struct Parked {
+        r_t_f: Pose,
+        busy: usize,
+        reads_left: usize,
+        asked: std::sync::Arc<std::sync::Mutex<Asked>>,
+    }
+
+    impl Robot for Parked {
+        fn command(&mut self, c: &MotionCommand) -> Result<(), DeviceError> {
+            self.asked.lock().unwrap().commands.push(c.clone());
+            self.reads_left = self.busy;
+            Ok(())
+        }
+        fn state(&mut self) -> Result<RobotState, DeviceError> {
+            let moving = self.reads_left > 0;
+            self.reads_left = self.reads_left.saturating_sub(1);
+            Ok(RobotState {
+                joints: [0.0; 6],
+                r_t_f: self.r_t_f,
+                moving,
+                time_s: 0.0,
+            })
+        }
+        fn wait_idle(&mut self, _: f64) -> Result<RobotState, DeviceError> {
+            self.state()
+        }
+        fn stop(&mut self) -> Result<(), DeviceError> {
+            self.asked.lock().unwrap().stops += 1;
+            self.reads_left = 0;
+            Ok(())
+        }
+    }
+
+    /// A service with the default follow/hold policy over a reference moving as `pose`
+    /// and a robot parked with its tool's point (100 mm along flange z) at `tool_k` in K.
+    fn moving_service(
+        pose: fn(u64) -> Pose,
+        frames: u64,
+        tool_k: Vector3<f64>,
+        busy: usize,
+    ) -> (NavigationService, std::sync::Arc<std::sync::Mutex<Asked>>) {
+        let asked = std::sync::Arc::new(std::sync::Mutex::new(Asked::default()));
+        let robot = Parked {
+            r_t_f: Pose::from_translation(tool_k - Vector3::new(0.0, 0.0, 100.0)),
+            busy,
+            reads_left: 0,
+            asked: asked.clone(),
+        };
+        let s = service_moving(
+            Box::new(Moving { n: 0, frames, pose }),
+            Box::new(robot),
+            None,
+            SafetyConfig::default(),
+            MotionPolicy::default(),
+        );
+        (s, asked)
+    }
+
+    /// The tool's point (mm, in R = K) that a command puts the 100 mm tool at.
+    fn tool_of(c: &MotionCommand) -> Vector3<f64> {
+        let (MotionCommand::Ptp(t) | MotionCommand::Lin(t)) = c else {
+            panic!("{c:?}")
+        };
+        t.r_t_f
+            .transform_point(&nalgebra::Point3::new(0.0, 0.0, 100.0))
+            .coords
+    }
+
+    #[test]
+    fn a_target_waits_for_a_full_window_of_the_reference() {
+        let (mut s, asked) =
+            moving_service(|_| Pose::identity(), 20, Vector3::new(500.0, 0.0, 0.0), 0);
+        s.set_target(Pose::identity());
+        let first = (0..20)
+            .position(|_| s.step().command.is_some())
+            .expect("a command");
+        // The tenth frame fills the default window of ten.
+        assert_eq!(first, 9);
+        assert_eq!(asked.lock().unwrap().commands.len(), 1);
+    }
+
+    #[test]
+    fn a_reference_sliding_far_from_the_tool_is_followed_beyond_the_dead_band() {
+        // Static for 0.2 s, then sliding along x at 10 mm/s for 0.5 s (5 mm), then still.
+        fn slide(n: u64) -> Pose {
+            let x = 0.1 * (n.clamp(20, 70) - 20) as f64;
+            Pose::from_translation(Vector3::new(x, 0.0, 0.0))
+        }
+        let target = Pose::from_translation(Vector3::new(50.0, 50.0, 40.0));
+        let (mut s, asked) = moving_service(slide, 120, Vector3::new(500.0, 0.0, 0.0), 5);
+        s.step();
+        s.set_target(target);
+        let reports: Vec<StepReport> = (1..120).map(|_| s.step()).collect();
+        assert!(reports.iter().all(|r| r.hold.is_none()), "{reports:?}");
+        let asked = asked.lock().unwrap();
+        let n = asked.commands.len();
+        // 5 mm in steps just over the 0.2 mm dead band: one command per ~0.2 mm, not one
+        // per frame (50 frames of motion).
+        assert!((10..=26).contains(&n), "{n} commands");
+        let end = tool_of(asked.commands.last().unwrap());
+        let moved = Vector3::new(55.0, 50.0, 40.0);
+        assert!((end - moved).norm() <= 0.2 + 1e-9, "{end:?}");
+        let told = reports
+            .iter()
+            .flat_map(|r| &r.statuses)
+            .filter(|(code, m)| *code == status_code::OK && m.contains("following the reference"))
+            .count();
+        assert_eq!(told, n - 1, "one STATUS per re-target");
+        // A re-target of a running motion stops it first.
+        assert!(asked.stops >= 1, "{} stops", asked.stops);
+    }
+
+    #[test]
+    fn a_fast_nudge_near_the_model_holds_and_no_command_goes_until_it_settles() {
+        // Still for 0.2 s, pushed 10 mm along x at 100 mm/s, then still.
+        fn nudge(n: u64) -> Pose {
+            Pose::from_translation(Vector3::new((n.clamp(20, 30) - 20) as f64, 0.0, 0.0))
+        }
+        // The tool's point 11 mm above the highest tower (29 mm) of the mock-up in M = K.
+        let (mut s, asked) = moving_service(nudge, 100, Vector3::new(50.0, 50.0, 40.0), 1000);
+        let target = Pose::from_translation(Vector3::new(50.0, 50.0, 40.0));
+        s.set_target(target);
+        let mut reports = Vec::new();
+        for n in 0..100 {
+            if n == 40 {
+                s.set_target(target); // while held: refused
+            }
+            reports.push(s.step());
+        }
+        let held: Vec<usize> = (0..100).filter(|&n| reports[n].hold.is_some()).collect();
+        let (&first, &last) = (held.first().expect("a hold"), held.last().unwrap());
+        assert!(
+            matches!(reports[first].hold, Some(Hold::ReferenceMoving(Some(v))) if v > 20.0),
+            "{:?}",
+            reports[first]
+        );
+        assert_eq!(held.len(), last - first + 1, "one hold, unbroken");
+        // It starts within 30 ms of the push (frames 20–30): the window's speed lags the
+        // push by a few frames, during which the rule follows what it has seen. It lasts
+        // 0.3 s beyond the push's end.
+        assert!((21..=23).contains(&first), "hold from frame {first}");
+        assert!(last >= 30 + 30, "hold to frame {last}");
+        let said: Vec<&(u16, String)> = reports[first].statuses.iter().collect();
+        assert!(
+            said.iter()
+                .any(|(c, m)| *c == STATUS_NOT_READY && m.contains("mm/s near the tool")),
+            "{said:?}"
+        );
+        // The running motion was stopped; the target set while held was refused.
+        assert!(reports[first].stopped, "{:?}", reports[first]);
+        assert!(reports[40].refused.is_some(), "{:?}", reports[40]);
+        // No command from the hold on (none after it either: no new target came).
+        let before = reports[..first]
+            .iter()
+            .filter(|r| r.command.is_some())
+            .count();
+        assert!(reports[first..].iter().all(|r| r.command.is_none()));
+        assert_eq!(asked.lock().unwrap().commands.len(), before);
+        // Released with STATUS OK once calm.
+        assert!(
+            reports[last + 1]
+                .statuses
+                .iter()
+                .any(|(c, m)| *c == status_code::OK && m.contains("navigation ready")),
+            "{:?}",
+            reports[last + 1]
+        );
     }
 }

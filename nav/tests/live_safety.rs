@@ -31,6 +31,18 @@ fn sim_config() -> LiveConfig {
     LiveConfig::load(&workspace().join("config/live-sim.toml")).unwrap()
 }
 
+/// The service settings of `config/live-sim.toml` without the patient-motion rule, as the
+/// thesis' node: the command from the newest frame, no following, no motion hold. These
+/// tests time holds, stops and refusals in frames from the first one; the rule's own wait (a
+/// target goes once ten frames of the reference are in), its re-targets and its hold are
+/// tested by the service's unit tests and end to end (`tests/lab_in_a_box.rs`).
+fn thesis_node_settings() -> navtwin_nav::service::ServiceSettings {
+    let mut s = settings(&sim_config());
+    let m = &mut s.navigation.patient_motion;
+    (m.average_frames, m.follow, m.hold) = (1, false, false);
+    s
+}
+
 /// The simulated lab and its start-up calibration, built once for the whole file.
 fn lab() -> &'static (SimLab, CalibrationSet) {
     static LAB: OnceLock<(SimLab, CalibrationSet)> = OnceLock::new();
@@ -215,7 +227,7 @@ fn service_with_link(
         Some(Box::new(slicer)),
         Box::new(Kr6Reach::load().unwrap()),
         calibration,
-        settings(&sim_config()),
+        thesis_node_settings(),
     );
     (s, statuses, down)
 }
@@ -303,7 +315,7 @@ fn a_hold_stops_a_running_motion() {
         Some(Box::new(slicer)),
         Box::new(Kr6Reach::load().unwrap()),
         *cal,
-        settings(&sim_config()),
+        thesis_node_settings(),
     );
     let reports = run(&mut s, 30);
     assert!(
@@ -469,7 +481,7 @@ fn a_stop_lost_with_the_robot_link_is_retried_every_step_and_the_target_not_resu
         Some(Box::new(QuietSlicer(statuses.clone()))),
         Box::new(Kr6Reach::load().unwrap()),
         *cal,
-        settings(&sim_config()),
+        thesis_node_settings(),
     );
     let target = over_fiducial(35, 10.0);
     s.set_target(target);
