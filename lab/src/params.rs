@@ -7,8 +7,9 @@
 use crate::error::{LabError, Result};
 use navtwin_sim::geometric_errors::{GeometricErrorParams, ThermalDriftParams};
 use navtwin_sim::lens_residual::LensResidualParams;
+use navtwin_sim::mockup::{Mockup, MockupVariant};
 use navtwin_sim::rig::RigLayout;
-use navtwin_sim::tools::Pointer;
+use navtwin_sim::tools::{MARKER_SPHERE_RADIUS_MM, MarkerLayout, Pointer};
 use navtwin_sim::tracker::TrackerParams;
 use navtwin_sim::wand_calibration::WandingParams;
 use serde::{Deserialize, Serialize};
@@ -109,6 +110,92 @@ impl PointerParams {
     }
 }
 
+/// The passive spheres and the designs of the two markers, I (pointer) and Mi (mock-up):
+/// the thesis designed both to its rules (Table 6.3) but its drawing (Figure 6.15) is lost, so
+/// these are the sim's designs to the same rules (unsourced; `scenarios/priors.toml` gives
+/// their ranges).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MarkerParams {
+    /// Radius of the markers' passive spheres (mm).
+    pub sphere_radius_mm: f64,
+    /// Marker I's sphere centres as designed (mm; the body frame is their centroid, the
+    /// shaft runs along +y towards the marker).
+    pub pointer_layout_mm: Vec<[f64; 3]>,
+    /// Marker Mi's sphere centres as designed (mm; the body frame is their centroid).
+    pub mockup_layout_mm: Vec<[f64; 3]>,
+}
+
+impl Default for MarkerParams {
+    /// The sim's designs (`navtwin_sim::tools::MarkerLayout::{pointer, mockup}`), 12.7 mm
+    /// spheres.
+    fn default() -> Self {
+        let design = |m: MarkerLayout| m.spheres.iter().map(|p| [p.x, p.y, p.z]).collect();
+        Self {
+            sphere_radius_mm: MARKER_SPHERE_RADIUS_MM,
+            pointer_layout_mm: design(MarkerLayout::pointer()),
+            mockup_layout_mm: design(MarkerLayout::mockup()),
+        }
+    }
+}
+
+impl MarkerParams {
+    fn layout(&self, name: &str, design: &[[f64; 3]]) -> MarkerLayout {
+        MarkerLayout {
+            sphere_radius_mm: self.sphere_radius_mm,
+            ..MarkerLayout::centred(name, design)
+        }
+    }
+
+    /// Marker I (named as the sim's, `Stylus`).
+    pub fn pointer(&self) -> MarkerLayout {
+        self.layout(&MarkerLayout::pointer().name, &self.pointer_layout_mm)
+    }
+
+    /// Marker Mi (named as the sim's, `Reference`).
+    pub fn mockup(&self) -> MarkerLayout {
+        self.layout(&MarkerLayout::mockup().name, &self.mockup_layout_mm)
+    }
+
+    /// Refuses a radius that is not > 0 and a layout of fewer than 3 finite points.
+    pub fn validate(&self) -> Result<()> {
+        if !(self.sphere_radius_mm.is_finite() && self.sphere_radius_mm > 0.0) {
+            return Err(LabError::invalid(
+                "markers.sphere_radius_mm",
+                format!("{} is not > 0", self.sphere_radius_mm),
+            ));
+        }
+        for (what, layout) in [
+            ("markers.pointer_layout_mm", &self.pointer_layout_mm),
+            ("markers.mockup_layout_mm", &self.mockup_layout_mm),
+        ] {
+            if layout.len() < 3 || layout.iter().flatten().any(|v| !v.is_finite()) {
+                return Err(LabError::invalid(what, "needs at least 3 finite points"));
+            }
+        }
+        Ok(())
+    }
+}
+
+impl ErrorParams {
+    /// The pointer: its lever (`pointer.tip_distance_mm`) and its marker I
+    /// (`markers.pointer_layout_mm`, `markers.sphere_radius_mm`).
+    pub fn pointer_tool(&self) -> Pointer {
+        Pointer {
+            marker: self.markers.pointer(),
+            ..self.pointer.pointer()
+        }
+    }
+
+    /// The CNC mock-up (third prototype, its machining tolerance drawn from `seed`) with
+    /// marker Mi (`markers.mockup_layout_mm`, `markers.sphere_radius_mm`) on its post.
+    pub fn cnc_mockup(&self, seed: u64) -> Mockup {
+        let mut mockup = Mockup::new(MockupVariant::CncTowers, self.mockup.cnc_tolerance_mm, seed);
+        mockup.marker = self.markers.mockup();
+        mockup
+    }
+}
+
 /// The CNC mock-up.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -190,6 +277,9 @@ pub struct ErrorParams {
     pub hand: HandParams,
     /// The pointer.
     pub pointer: PointerParams,
+    /// The markers' spheres and designs; absent: the sim's.
+    #[serde(default)]
+    pub markers: MarkerParams,
     /// The mock-up.
     pub mockup: MockupParams,
     /// The robot.
@@ -253,6 +343,7 @@ impl ErrorParams {
 
     /// Refuses negative spreads, non-finite values and empty sampling.
     pub fn validate(&self) -> Result<()> {
+        self.markers.validate()?;
         self.tracker
             .validate()
             .map_err(|e| LabError::invalid("tracker", e.to_string()))?;

@@ -37,7 +37,6 @@ use navtwin_core::{
 };
 use navtwin_devices::natnet::RigidBodyDescription;
 use navtwin_sim::controller::SimRobot;
-use navtwin_sim::mockup::{Mockup, MockupVariant};
 use navtwin_sim::rigid_body::RigidBodyDef;
 use navtwin_sim::scene::SphereScene;
 use navtwin_sim::tools::Pointer;
@@ -149,12 +148,8 @@ impl SimLab {
         let params = ErrorParams::load(&cfg.params, &toml::Table::new())?;
         let tracker = CalibratedTracker::new(&params, cfg.calibration_state, cfg.seed)?;
         let cell = RobotCell::lab_as_built(&params.robot.geometric, params.robot.as_built_seed)?;
-        let pointer = Pointer::default();
-        let mockup = Mockup::new(
-            MockupVariant::CncTowers,
-            params.mockup.cnc_tolerance_mm,
-            stage_seed(cfg.seed, "mockup"),
-        );
+        let pointer = params.pointer_tool();
+        let mockup = params.cnc_mockup(stage_seed(cfg.seed, "mockup"));
         let optics = Optics::Sim(&tracker);
         let station = MockupStation::place(optics, mockup, Mount::Mobile, cfg.seed)?;
         let stylus = define_pointer(optics, &pointer, cfg.seed)?;

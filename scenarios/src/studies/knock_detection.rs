@@ -25,7 +25,6 @@ use navtwin_lab::placement::Mount;
 use navtwin_lab::procedures::fiducials::MockupStation;
 use navtwin_lab::seeds::{stage_rng, stage_seed};
 use navtwin_lab::stage::Stage;
-use navtwin_sim::mockup::{Mockup, MockupVariant};
 use rand::RngExt;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -185,11 +184,7 @@ impl KnockDetection {
     fn lab_sessions(&self, ctx: &Context, seed: u64) -> Result<Vec<Session>> {
         let params = &ctx.scenario.params;
         let lab = CalibratedTracker::new(params, CalibrationState::Wand, seed)?;
-        let mockup = Mockup::new(
-            MockupVariant::CncTowers,
-            params.mockup.cnc_tolerance_mm,
-            stage_seed(seed, "mockup"),
-        );
+        let mockup = params.cnc_mockup(stage_seed(seed, "mockup"));
         let station = MockupStation::place(Optics::Sim(&lab), mockup, Mount::Mobile, seed)?;
         let reference = station.reference.clone().ok_or_else(|| {
             ScenarioError::invalid("study", "the mobile mount defines no marker Mi")

@@ -23,7 +23,6 @@ use navtwin_lab::placement::w_t_m;
 use navtwin_lab::procedures::fiducials::{MockupStation, TouchSettings, touch_fiducials};
 use navtwin_lab::procedures::pointer::CalibratedPointer;
 use navtwin_lab::seeds::{stage_rng, stage_seed};
-use navtwin_sim::mockup::{Mockup, MockupVariant};
 use navtwin_sim::tools::Pointer;
 use serde::{Deserialize, Serialize};
 
@@ -187,7 +186,7 @@ impl MockupVerification {
     /// The pointer: the parameter set's (its lever `pointer.tip_distance_mm`), its marker
     /// cut to `pointer_spheres` and scaled.
     pub fn pointer(&self, params: &ErrorParams) -> Result<Pointer> {
-        let mut pointer = params.pointer.pointer();
+        let mut pointer = params.pointer_tool();
         let design: Vec<[f64; 3]> = pointer
             .marker
             .spheres
@@ -202,11 +201,7 @@ impl MockupVerification {
     /// The mock-up as manufactured on this study's mount, its marker defined on `optics`
     /// when mobile.
     fn station_on(&self, ctx: &Context, optics: Optics) -> Result<MockupStation> {
-        let mut mockup = Mockup::new(
-            MockupVariant::CncTowers,
-            ctx.scenario.params.mockup.cnc_tolerance_mm,
-            stage_seed(ctx.seed, "mockup"),
-        );
+        let mut mockup = ctx.scenario.params.cnc_mockup(stage_seed(ctx.seed, "mockup"));
         if let Some(p) = self.mi_position_mm {
             let shift = Vector3::from(p) - mockup.m_t_mi.translation();
             mockup.m_t_mi = Pose::from_translation(shift) * mockup.m_t_mi;

@@ -696,7 +696,14 @@ impl ParameterIntervals {
                 .collect::<Result<Vec<_>>>()?;
             match run_members(ctx, &drawn) {
                 Ok(out) => break (draws, out),
-                Err(e) if rejected.len() + 1 < MAX_DRAWS => rejected.push(e.to_string()),
+                Err(e) if rejected.len() + 1 < MAX_DRAWS => rejected.push(format!(
+                    "{e} (at {})",
+                    draws
+                        .iter()
+                        .map(|d| format!("{}={}", d.key, num(d.metric)))
+                        .collect::<Vec<_>>()
+                        .join(" ")
+                )),
                 Err(e) => {
                     return Err(ScenarioError::invalid(
                         "parameter_intervals",

@@ -25,8 +25,6 @@ use navtwin_lab::robot_cell::RobotCell;
 use navtwin_lab::seeds::{stage_rng, stage_seed};
 use navtwin_lab::startup;
 use navtwin_lab::world::SimLabConfig;
-use navtwin_sim::mockup::{Mockup, MockupVariant};
-use navtwin_sim::tools::Pointer;
 use rand::RngExt;
 use serde::{Deserialize, Serialize};
 
@@ -97,13 +95,9 @@ impl PatientMotion {
             pace: false,
             ..SimLabConfig::default()
         };
-        let pointer = Pointer::default();
+        let pointer = p.pointer_tool();
         let cal = startup::pointer(optics, p, &pointer, &cfg)?;
-        let mockup = Mockup::new(
-            MockupVariant::CncTowers,
-            p.mockup.cnc_tolerance_mm,
-            stage_seed(ctx.seed, "mockup"),
-        );
+        let mockup = p.cnc_mockup(stage_seed(ctx.seed, "mockup"));
         let station = MockupStation::place(optics, mockup, Mount::Mobile, ctx.seed)?;
         let mc = startup::mockup(
             optics,

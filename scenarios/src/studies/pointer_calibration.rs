@@ -256,7 +256,7 @@ impl PointerCalibration {
     /// One trial on `optics`: `trials` spins by hand, spins on A6 and pivots by hand. The
     /// tip length error (against the pointer's true length) is the simulated lab's only.
     pub fn run_on(&self, ctx: &Context, optics: Optics) -> Result<Outcome> {
-        let pointer = ctx.scenario.params.pointer.pointer();
+        let pointer = ctx.scenario.params.pointer_tool();
         let body = define_pointer(optics, &pointer, ctx.seed)?;
         let n = ctx.size.pick(self.trials, self.trials_ci);
         let (pf, sf) = ctx.size.pick(
