@@ -201,7 +201,10 @@ impl MockupVerification {
     /// The mock-up as manufactured on this study's mount, its marker defined on `optics`
     /// when mobile.
     fn station_on(&self, ctx: &Context, optics: Optics) -> Result<MockupStation> {
-        let mut mockup = ctx.scenario.params.cnc_mockup(stage_seed(ctx.seed, "mockup"));
+        let mut mockup = ctx
+            .scenario
+            .params
+            .cnc_mockup(stage_seed(ctx.seed, "mockup"));
         if let Some(p) = self.mi_position_mm {
             let shift = Vector3::from(p) - mockup.m_t_mi.translation();
             mockup.m_t_mi = Pose::from_translation(shift) * mockup.m_t_mi;
