@@ -104,13 +104,33 @@ impl Normal {
         }
     }
 
-    /// Adds (`sign` = 1) or removes (`sign` = −1) one pose's rows.
-    fn add(&mut self, r: &Matrix3<f64>, t: &Vector3<f64>, sign: f64) {
+    /// Adds one pose's rows.
+    fn add(&mut self, r: &Matrix3<f64>, t: &Vector3<f64>) {
         let t = t - self.t0;
-        self.n += sign;
-        self.sum_r += r * sign;
-        self.sum_t += t * sign;
-        self.sum_rt_t += r.tr_mul(&t) * sign;
+        self.n += 1.0;
+        self.sum_r += r;
+        self.sum_t += t;
+        self.sum_rt_t += r.tr_mul(&t);
+    }
+
+    /// Removes one pose's rows: the same roundings as adding them times −1 (negation is
+    /// exact), so a refit after a rejection is the accumulation without that pose up to
+    /// the sums' rounding.
+    fn remove(&mut self, r: &Matrix3<f64>, t: &Vector3<f64>) {
+        let t = t - self.t0;
+        self.n -= 1.0;
+        self.sum_r -= r;
+        self.sum_t -= t;
+        self.sum_rt_t -= r.tr_mul(&t);
+    }
+
+    /// Whether every sum is finite (a non-finite pose makes some sum non-finite).
+    fn is_finite(&self) -> bool {
+        self.sum_r
+            .iter()
+            .chain(self.sum_t.iter())
+            .chain(self.sum_rt_t.iter())
+            .all(|v| v.is_finite())
     }
 
     /// Solves (2): the tip in I and the pivot in K.
@@ -135,17 +155,6 @@ impl Normal {
         let p = r_mean * x + t_mean + self.t0;
         Ok((x, Point3::from(p)))
     }
-}
-
-/// ‖Rᵢ·x + tᵢ − p‖ for every pose, into `out` (cleared first).
-fn distances_into(
-    poses: &[(Matrix3<f64>, Vector3<f64>)],
-    x: &Vector3<f64>,
-    p: &Point3<f64>,
-    out: &mut Vec<f64>,
-) {
-    out.clear();
-    out.extend(poses.iter().map(|(r, t)| (r * x + t - p.coords).norm()));
 }
 
 fn median(v: &mut [f64]) -> f64 {
@@ -202,9 +211,66 @@ pub(crate) fn check_pose_set(k_t_i: &[Pose], needed: usize) -> Result<()> {
     }
 }
 
+/// What one pass over the distances finds: the worst kept pose, and the sums of the kept
+/// distances and of their squares (in input order).
+struct DistancePass {
+    /// Index and distance of the kept pose farthest from the pivot (the last of equals).
+    worst: Option<(usize, f64)>,
+    sum: f64,
+    sum_sq: f64,
+}
+
+/// ‖Rᵢ·x + tᵢ − p‖ for every pose into `out` (cleared first), four poses at a time so that
+/// the square roots are taken two to a vector instruction; then, over the kept poses
+/// (`rejected`: ascending indices of the others), the worst one and the two sums.
+fn distance_pass(
+    poses: &[(Matrix3<f64>, Vector3<f64>)],
+    x: &Vector3<f64>,
+    p: &Point3<f64>,
+    rejected: &[usize],
+    out: &mut Vec<f64>,
+) -> DistancePass {
+    out.clear();
+    let squared = |(r, t): &(Matrix3<f64>, Vector3<f64>)| (r * x + t - p.coords).norm_squared();
+    let chunks = poses.chunks_exact(4);
+    let rest = chunks.remainder();
+    for chunk in chunks {
+        let mut d = [0.0; 4];
+        for (d, pose) in d.iter_mut().zip(chunk) {
+            *d = squared(pose);
+        }
+        for d in &mut d {
+            *d = d.sqrt();
+        }
+        out.extend_from_slice(&d);
+    }
+    out.extend(rest.iter().map(|pose| squared(pose).sqrt()));
+    let mut pass = DistancePass {
+        worst: None,
+        sum: 0.0,
+        sum_sq: 0.0,
+    };
+    let mut next_rejected = rejected.iter().copied().peekable();
+    for (i, &d) in out.iter().enumerate() {
+        if next_rejected.next_if_eq(&i).is_some() {
+            continue;
+        }
+        if pass.worst.is_none_or(|(_, w)| d.total_cmp(&w).is_ge()) {
+            pass.worst = Some((i, d));
+        }
+        pass.sum += d;
+        pass.sum_sq += d * d;
+    }
+    pass
+}
+
 /// Pivot calibration from tracked marker poses K_T_I with the tip resting in one divot,
-/// solved from the accumulated 6×6 normal equations ((1), (2) at `Normal`): one pass over
-/// the poses builds them, a rejected pose is subtracted in O(1).
+/// solved from the accumulated 6×6 normal equations ((1), (2) at `Normal`; Yaniv 2015's
+/// algebraic one-step method). One pass over the poses builds the rotation matrices and the
+/// orientation spread, one over the matrices the normal equations (their sums' finiteness
+/// is the input check), one more the distances with the worst pose and the kept RMS and
+/// mean; a rejected pose is subtracted in O(1), the spread recomputed only then. Every
+/// result is bit for bit that of the solver with separate passes (kept in the tests).
 ///
 /// Outliers: fit all poses, then repeatedly drop the single worst pose while its distance
 /// exceeds max(floor, factor × median distance) and refit (one at a time, so one gross
@@ -213,61 +279,103 @@ pub(crate) fn check_pose_set(k_t_i: &[Pose], needed: usize) -> Result<()> {
 /// RMS → `Refused` with the reason.
 pub fn calibrate_pivot(k_t_i: &[Pose], settings: &PivotSettings) -> Result<PivotCalibration> {
     let needed = settings.min_poses.max(2);
-    check_pose_set(k_t_i, needed)?;
-    let poses: Vec<(Matrix3<f64>, Vector3<f64>)> = k_t_i
-        .iter()
-        .map(|p| (p.rotation_matrix(), p.translation()))
-        .collect();
-    let mut normal = Normal::new(poses[0].1);
-    for (r, t) in &poses {
-        normal.add(r, t, 1.0);
+    let Some(first) = k_t_i.first().filter(|_| k_t_i.len() >= needed) else {
+        return Err(CoreError::TooFew {
+            what: "poses",
+            needed,
+            got: k_t_i.len(),
+        });
+    };
+    let q0 = first.iso.rotation.coords;
+    let mut normal = Normal::new(first.translation());
+    // |q₀·qᵢ| for the spread of all poses, the minimum in four running lanes (min is
+    // exact, so the order does not matter), as in `orientation_spread`.
+    let mut lanes = [1.0f64; 4];
+    let mut poses = Vec::with_capacity(k_t_i.len());
+    for (i, pose) in k_t_i.iter().enumerate() {
+        if i > 0 {
+            // As f64::min, which keeps the lane on NaN (the sums below catch a NaN).
+            let (lane, dot) = (
+                &mut lanes[(i - 1) % 4],
+                q0.dot(&pose.iso.rotation.coords).abs(),
+            );
+            if dot < *lane {
+                *lane = dot;
+            }
+        }
+        poses.push((pose.rotation_matrix(), pose.translation()));
     }
-    let mut keep: Vec<usize> = (0..k_t_i.len()).collect();
+    // The sums in a loop of their own: beside the rotation's construction they were kept
+    // in memory (too few vector registers), a store-to-load chain per pose.
+    for (r, t) in &poses {
+        normal.add(r, t);
+    }
+    // Every value of every pose enters a sum: finite sums mean finite poses (if not, the
+    // check says which error, as it would have before the pass).
+    if !normal.is_finite() {
+        check_pose_set(k_t_i, needed)?;
+    }
     let max_rejected = (settings.max_outlier_fraction * k_t_i.len() as f64).floor() as usize;
     let (mut x, mut p) = normal.solve()?;
     let mut d = Vec::with_capacity(poses.len());
-    let mut kept = Vec::with_capacity(poses.len());
-    loop {
-        distances_into(&poses, &x, &p, &mut d);
-        let worst = keep
-            .iter()
-            .enumerate()
-            .max_by(|a, b| d[*a.1].total_cmp(&d[*b.1]))
-            .map(|(k, &i)| (k, i, d[i]));
+    let mut rejected: Vec<usize> = Vec::new();
+    let mut kept = Vec::new();
+    let pass = loop {
+        let pass = distance_pass(&poses, &x, &p, &rejected, &mut d);
         // The threshold is never below the floor: below it no pose is an outlier, and
         // the median is not needed.
-        let Some((k, i, dist)) = worst.filter(|w| w.2 > settings.outlier_floor_mm) else {
-            break;
+        let Some((i, dist)) = pass.worst.filter(|w| w.1 > settings.outlier_floor_mm) else {
+            break pass;
         };
         kept.clear();
-        kept.extend(keep.iter().map(|&j| d[j]));
+        let mut next_rejected = rejected.iter().copied().peekable();
+        kept.extend(
+            d.iter()
+                .enumerate()
+                .filter(|(j, _)| next_rejected.next_if_eq(j).is_none())
+                .map(|(_, &v)| v),
+        );
         let threshold =
             (settings.outlier_factor * median(&mut kept)).max(settings.outlier_floor_mm);
         if dist <= threshold {
-            break;
+            break pass;
         }
-        if k_t_i.len() - keep.len() + 1 > max_rejected {
+        if rejected.len() + 1 > max_rejected {
             return Err(CoreError::Refused(format!(
                 "more than {:.0} % of the pivot poses are outliers (> {threshold:.3} mm)",
                 settings.max_outlier_fraction * 100.0
             )));
         }
-        keep.remove(k);
-        if keep.len() < needed {
+        let at = rejected.partition_point(|&j| j < i);
+        rejected.insert(at, i);
+        let keep = k_t_i.len() - rejected.len();
+        if keep < needed {
             return Err(CoreError::TooFew {
                 what: "poses after outlier rejection",
                 needed,
-                got: keep.len(),
+                got: keep,
             });
         }
         let (r, t) = &poses[i];
-        normal.add(r, t, -1.0);
+        normal.remove(r, t);
         (x, p) = normal.solve()?;
-    }
-    let n = keep.len() as f64;
-    let rms_distance = (keep.iter().map(|&i| d[i] * d[i]).sum::<f64>() / n).sqrt();
-    let mean_distance = keep.iter().map(|&i| d[i]).sum::<f64>() / n;
-    let spread_rad = orientation_spread(keep.iter().map(|&i| &k_t_i[i]));
+    };
+    let n = (k_t_i.len() - rejected.len()) as f64;
+    let rms_distance = (pass.sum_sq / n).sqrt();
+    let mean_distance = pass.sum / n;
+    let spread_rad = if rejected.is_empty() {
+        let min_dot = lanes.iter().copied().fold(1.0, f64::min);
+        2.0 * min_dot.clamp(0.0, 1.0).acos()
+    } else {
+        let mut next_rejected = rejected.iter().copied().peekable();
+        orientation_spread(
+            k_t_i
+                .iter()
+                .enumerate()
+                .filter(|(i, _)| next_rejected.next_if_eq(i).is_none())
+                .map(|(_, pose)| pose),
+        )
+    };
     if spread_rad < settings.min_spread_rad {
         return Err(CoreError::Refused(format!(
             "orientation spread {:.1}° is below {:.1}°: rock the tool further",
@@ -281,18 +389,13 @@ pub fn calibrate_pivot(k_t_i: &[Pose], settings: &PivotSettings) -> Result<Pivot
             settings.max_rms_mm
         )));
     }
-    let mut kept_mask = vec![false; k_t_i.len()];
-    for &i in &keep {
-        kept_mask[i] = true;
-    }
-    let outliers: Vec<usize> = (0..k_t_i.len()).filter(|&i| !kept_mask[i]).collect();
     Ok(PivotCalibration {
         tip_in_marker: x,
         pivot_in_tracker: p,
         distances: d,
         rms_distance,
         mean_distance,
-        outliers,
+        outliers: rejected,
         spread_rad,
     })
 }
@@ -325,6 +428,109 @@ mod tests {
                 ))
             })
             .collect()
+    }
+
+    /// `calibrate_pivot` before the fused passes (kept to check the new one against, bit
+    /// for bit): a pass each for the rotation matrices, the distances, the kept sums and
+    /// the orientation spread.
+    fn reference_calibrate_pivot(
+        k_t_i: &[Pose],
+        settings: &PivotSettings,
+    ) -> Result<PivotCalibration> {
+        let needed = settings.min_poses.max(2);
+        check_pose_set(k_t_i, needed)?;
+        let poses: Vec<(Matrix3<f64>, Vector3<f64>)> = k_t_i
+            .iter()
+            .map(|p| (p.rotation_matrix(), p.translation()))
+            .collect();
+        let mut normal = Normal::new(poses[0].1);
+        for (r, t) in &poses {
+            normal.add(r, t);
+        }
+        let mut keep: Vec<usize> = (0..k_t_i.len()).collect();
+        let max_rejected = (settings.max_outlier_fraction * k_t_i.len() as f64).floor() as usize;
+        let (mut x, mut p) = normal.solve()?;
+        let mut d = Vec::with_capacity(poses.len());
+        let mut kept = Vec::with_capacity(poses.len());
+        loop {
+            distances_into(&poses, &x, &p, &mut d);
+            let worst = keep
+                .iter()
+                .enumerate()
+                .max_by(|a, b| d[*a.1].total_cmp(&d[*b.1]))
+                .map(|(k, &i)| (k, i, d[i]));
+            // The threshold is never below the floor: below it no pose is an outlier, and
+            // the median is not needed.
+            let Some((k, i, dist)) = worst.filter(|w| w.2 > settings.outlier_floor_mm) else {
+                break;
+            };
+            kept.clear();
+            kept.extend(keep.iter().map(|&j| d[j]));
+            let threshold =
+                (settings.outlier_factor * median(&mut kept)).max(settings.outlier_floor_mm);
+            if dist <= threshold {
+                break;
+            }
+            if k_t_i.len() - keep.len() + 1 > max_rejected {
+                return Err(CoreError::Refused(format!(
+                    "more than {:.0} % of the pivot poses are outliers (> {threshold:.3} mm)",
+                    settings.max_outlier_fraction * 100.0
+                )));
+            }
+            keep.remove(k);
+            if keep.len() < needed {
+                return Err(CoreError::TooFew {
+                    what: "poses after outlier rejection",
+                    needed,
+                    got: keep.len(),
+                });
+            }
+            let (r, t) = &poses[i];
+            normal.remove(r, t);
+            (x, p) = normal.solve()?;
+        }
+        let n = keep.len() as f64;
+        let rms_distance = (keep.iter().map(|&i| d[i] * d[i]).sum::<f64>() / n).sqrt();
+        let mean_distance = keep.iter().map(|&i| d[i]).sum::<f64>() / n;
+        let spread_rad = orientation_spread(keep.iter().map(|&i| &k_t_i[i]));
+        if spread_rad < settings.min_spread_rad {
+            return Err(CoreError::Refused(format!(
+                "orientation spread {:.1}° is below {:.1}°: rock the tool further",
+                spread_rad.to_degrees(),
+                settings.min_spread_rad.to_degrees()
+            )));
+        }
+        if rms_distance > settings.max_rms_mm {
+            return Err(CoreError::Refused(format!(
+                "pivot RMS {rms_distance:.3} mm exceeds {:.3} mm",
+                settings.max_rms_mm
+            )));
+        }
+        let mut kept_mask = vec![false; k_t_i.len()];
+        for &i in &keep {
+            kept_mask[i] = true;
+        }
+        let outliers: Vec<usize> = (0..k_t_i.len()).filter(|&i| !kept_mask[i]).collect();
+        Ok(PivotCalibration {
+            tip_in_marker: x,
+            pivot_in_tracker: p,
+            distances: d,
+            rms_distance,
+            mean_distance,
+            outliers,
+            spread_rad,
+        })
+    }
+
+    /// ‖Rᵢ·x + tᵢ − p‖ for every pose, into `out` (cleared first).
+    fn distances_into(
+        poses: &[(Matrix3<f64>, Vector3<f64>)],
+        x: &Vector3<f64>,
+        p: &Point3<f64>,
+        out: &mut Vec<f64>,
+    ) {
+        out.clear();
+        out.extend(poses.iter().map(|(r, t)| (r * x + t - p.coords).norm()));
     }
 
     /// The solver before the normal equations: Schur complement by a second pass over
@@ -404,11 +610,82 @@ mod tests {
             // Downdating after removals agrees with a fresh accumulation too.
             let mut fresh = Normal::new(poses[keep[0]].translation());
             for &i in &keep {
-                fresh.add(&poses[i].rotation_matrix(), &poses[i].translation(), 1.0);
+                fresh.add(&poses[i].rotation_matrix(), &poses[i].translation());
             }
             let (x2, p2) = fresh.solve().unwrap();
             assert!((x2 - x).norm() < 1e-9 && (p2 - p).norm() < 1e-9);
         }
+    }
+
+    #[test]
+    fn fused_passes_agree_bit_for_bit_with_the_reference() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = crate::seeded::SeededRng::seed_from_u64(21);
+        let mut sets = vec![bench_poses(), Vec::new()];
+        for trial in 0..60 {
+            let n = 4 + trial * 7 % 90;
+            let tip = Vector3::new(
+                rng.random(),
+                rng.random(),
+                100.0 + rng.random::<f64>() * 50.0,
+            );
+            let pivot = Vector3::new(rng.random(), rng.random(), rng.random()) * 1500.0;
+            let tilt = [3.0, 10.0, 20.0, 35.0][trial % 4];
+            let mut poses = rocking(tip, pivot, n, tilt, 0.1 * (trial % 5) as f64);
+            // Noise on every pose, gross outliers (the first pose among them) on some.
+            for p in poses.iter_mut() {
+                let e =
+                    Vector3::new(rng.random(), rng.random(), rng.random()) - Vector3::repeat(0.5);
+                *p = Pose::from_translation(e * [0.01, 0.2, 1.0][trial % 3]) * *p;
+            }
+            for _ in 0..trial % 6 {
+                let i = if trial % 4 == 0 {
+                    0
+                } else {
+                    rng.random_range(0..n)
+                };
+                poses[i] = Pose::from_translation(Vector3::new(
+                    5.0 + 20.0 * rng.random::<f64>(),
+                    0.0,
+                    3.0,
+                )) * poses[i];
+            }
+            sets.push(poses);
+        }
+        let mut nan = bench_poses();
+        nan[500].iso.translation.vector.y = f64::NAN;
+        sets.push(nan);
+        sets.push(
+            (0..10)
+                .map(|i| {
+                    Pose::from(Isometry3::new(
+                        Vector3::zeros(),
+                        Vector3::x() * 0.1 * i as f64,
+                    ))
+                })
+                .collect(),
+        );
+        let (mut ok, mut refused) = (0, 0);
+        for (k, poses) in sets.iter().enumerate() {
+            for settings in [
+                PivotSettings::default(),
+                PivotSettings {
+                    outlier_factor: 1.5,
+                    max_outlier_fraction: 0.5,
+                    ..PivotSettings::default()
+                },
+            ] {
+                let a = format!("{:?}", calibrate_pivot(poses, &settings));
+                let b = format!("{:?}", reference_calibrate_pivot(poses, &settings));
+                assert_eq!(a, b, "set {k}");
+                if a.starts_with("Ok") {
+                    ok += 1;
+                } else {
+                    refused += 1;
+                }
+            }
+        }
+        assert!(ok > 20 && refused > 20, "{ok} {refused}");
     }
 
     #[test]

@@ -90,11 +90,8 @@ struct Moments {
     e0: f64,
 }
 
-fn moments(fixed: &[Point3<f64>], moving: &[Point3<f64>]) -> Result<Moments> {
-    if fixed.len() != moving.len() || fixed.len() < 3 {
-        check_pairs(fixed, moving, 3)?;
-    }
-    // Both centroids in one pass (each sum in input order, as `centroid` forms it).
+/// Both centroids in one pass (each sum in input order, as [`centroid`] forms it).
+fn centroids(fixed: &[Point3<f64>], moving: &[Point3<f64>]) -> (Point3<f64>, Point3<f64>) {
     let mut sum = [0.0; 6];
     for (f, m) in fixed.iter().zip(moving) {
         let p = [f.x, f.y, f.z, m.x, m.y, m.z];
@@ -103,45 +100,115 @@ fn moments(fixed: &[Point3<f64>], moving: &[Point3<f64>]) -> Result<Moments> {
         }
     }
     let count = fixed.len() as f64;
-    let cf = Point3::new(sum[0] / count, sum[1] / count, sum[2] / count);
-    let cm = Point3::new(sum[3] / count, sum[4] / count, sum[5] / count);
-    // One pass: the two centred scatters (upper triangles) and H = Σ m̃ f̃ᵀ, as 21 products
-    // added lane by lane (laid out for the vector units).
-    let mut acc = [0.0; 22];
+    (
+        Point3::new(sum[0] / count, sum[1] / count, sum[2] / count),
+        Point3::new(sum[3] / count, sum[4] / count, sum[5] / count),
+    )
+}
+
+/// The centred scatters Σ m̃ m̃ᵀ and Σ f̃ f̃ᵀ (a second pass, for [`check_spread`]).
+fn scatters(
+    fixed: &[Point3<f64>],
+    moving: &[Point3<f64>],
+    cf: &Point3<f64>,
+    cm: &Point3<f64>,
+) -> (Matrix3<f64>, Matrix3<f64>) {
+    let mut acc = [0.0; 12];
+    for (f, m) in fixed.iter().zip(moving) {
+        let (mx, my, mz) = (m.x - cm.x, m.y - cm.y, m.z - cm.z);
+        let (fx, fy, fz) = (f.x - cf.x, f.y - cf.y, f.z - cf.z);
+        let a = [mx, my, mz, mx, mx, my, fx, fy, fz, fx, fx, fy];
+        let b = [mx, my, mz, my, mz, mz, fx, fy, fz, fy, fz, fz];
+        for ((s, x), y) in acc.iter_mut().zip(a).zip(b) {
+            *s += x * y;
+        }
+    }
+    let sym = |s: &[f64]| Matrix3::new(s[0], s[3], s[4], s[3], s[1], s[5], s[4], s[5], s[2]);
+    (sym(&acc[..6]), sym(&acc[6..]))
+}
+
+/// Whether [`check_spread`] may refuse either set, judged from H and the scatters' traces
+/// alone (so the hot pass need not form the scatters' six off-diagonal sums).
+///
+/// With σ₀ ≥ σ₁ ≥ σ₂ the singular values of H = M̃ᵀF̃ and λ₀ ≥ λ₁ the eigenvalues of
+/// M̃ᵀM̃ (trace t_m; F̃ᵀF̃ likewise, t_f): σ₀² ≤ t_m·t_f, and σ₁ ≤ σ₁(M̃)·σ₀(F̃) (Horn &
+/// Johnson, Topics in Matrix Analysis, Thm 3.3.16), so σ₁² ≤ λ₁·t_f. A moving set that
+/// [`check_spread`] calls collinear has λ₀λ₁ < 1e-10·t_m² with λ₀ ≥ t_m/3, so λ₁ < 3e-10·t_m
+/// and the sum of the squared 2×2 minors of H (Cauchy–Binet: Σ_{i<j} σᵢ²σⱼ² ≤ 3σ₀²σ₁²) is below
+/// 9e-10·(t_m·t_f)²; the same for a collinear fixed set. Above 4e-9 (margin for rounding)
+/// neither set can be refused; at or below it (or on a tiny trace) the exact check runs.
+fn may_be_degenerate(h: &[f64; 9], tm: f64, tf: f64) -> bool {
+    if tm < 1e-18 || tf < 1e-18 {
+        return true;
+    }
+    let minor = |a: usize, b: usize, c: usize, d: usize| h[a] * h[d] - h[b] * h[c];
+    // Rows (i, j) × columns (k, l) of the row-major H.
+    let minors = [
+        minor(0, 1, 3, 4),
+        minor(0, 2, 3, 5),
+        minor(1, 2, 4, 5),
+        minor(0, 1, 6, 7),
+        minor(0, 2, 6, 8),
+        minor(1, 2, 7, 8),
+        minor(3, 4, 6, 7),
+        minor(3, 5, 6, 8),
+        minor(4, 5, 7, 8),
+    ];
+    let m2: f64 = minors.iter().map(|v| v * v).sum();
+    let scale = tm * tf;
+    // An overflowed scale (inf, or NaN with a zero trace) takes the exact check too.
+    m2.partial_cmp(&(4e-9 * scale * scale)) != Some(std::cmp::Ordering::Greater)
+}
+
+fn moments(fixed: &[Point3<f64>], moving: &[Point3<f64>]) -> Result<Moments> {
+    if fixed.len() != moving.len() || fixed.len() < 3 {
+        check_pairs(fixed, moving, 3)?;
+    }
+    let (cf, cm) = centroids(fixed, moving);
+    // One pass: H = Σ m̃ f̃ᵀ and the scatters' diagonals, 15 sums of products added lane by
+    // lane in pairs the vector units take whole ((m̃x, m̃y), (f̃x, f̃y), (m̃z, f̃z)).
+    let mut acc = [0.0; 16];
     for (f, m) in fixed.iter().zip(moving) {
         let (mx, my, mz) = (m.x - cm.x, m.y - cm.y, m.z - cm.z);
         let (fx, fy, fz) = (f.x - cf.x, f.y - cf.y, f.z - cf.z);
         let a = [
-            mx, my, mz, mx, mx, my, fx, fy, fz, fx, fx, fy, mx, mx, mx, my, my, my, mz, mz, mz, 0.0,
+            mx, mx, my, my, mz, mz, mx, my, mx, my, fx, fy, mz, fz, mz, 0.0,
         ];
         let b = [
-            mx, my, mz, my, mz, mz, fx, fy, fz, fy, fz, fz, fx, fy, fz, fx, fy, fz, fx, fy, fz, 0.0,
+            fx, fy, fx, fy, fx, fy, fz, fz, mx, my, fx, fy, mz, fz, fz, 0.0,
         ];
         for ((s, x), y) in acc.iter_mut().zip(a).zip(b) {
             *s += x * y;
         }
     }
-    let sm: [f64; 6] = [acc[0], acc[1], acc[2], acc[3], acc[4], acc[5]];
-    let sf: [f64; 6] = [acc[6], acc[7], acc[8], acc[9], acc[10], acc[11]];
     let h: [f64; 9] = [
-        acc[12], acc[13], acc[14], acc[15], acc[16], acc[17], acc[18], acc[19], acc[20],
+        acc[0], acc[1], acc[6], acc[2], acc[3], acc[7], acc[4], acc[5], acc[14],
     ];
+    // The traces as Matrix3::trace forms them: (xx + yy) + zz.
+    let tm = acc[8] + acc[9] + acc[12];
+    let tf = acc[10] + acc[11] + acc[13];
     // Every coordinate enters a sum of squares: a finite sum means finite input.
-    if !sm.iter().chain(&sf).chain(&h).all(|v| v.is_finite()) {
+    if !acc[8..14].iter().chain(&h).all(|v| v.is_finite()) {
         check_pairs(fixed, moving, 3)?;
         return Err(CoreError::NonFinite {
             what: "point moments (values too large)",
         });
     }
-    let sym = |s: [f64; 6]| Matrix3::new(s[0], s[3], s[4], s[3], s[1], s[5], s[4], s[5], s[2]);
-    let (sm, sf) = (sym(sm), sym(sf));
-    check_spread("moving", &sm)?;
-    check_spread("fixed", &sf)?;
+    if may_be_degenerate(&h, tm, tf) {
+        let (sm, sf) = scatters(fixed, moving, &cf, &cm);
+        if !sm.iter().chain(sf.iter()).all(|v| v.is_finite()) {
+            return Err(CoreError::NonFinite {
+                what: "point moments (values too large)",
+            });
+        }
+        check_spread("moving", &sm)?;
+        check_spread("fixed", &sf)?;
+    }
     Ok(Moments {
         cf,
         cm,
         h: Matrix3::from_row_slice(&h),
-        e0: 0.5 * (sm.trace() + sf.trace()),
+        e0: 0.5 * (tm + tf),
     })
 }
 
@@ -323,13 +390,55 @@ pub fn fit_rigid_svd(fixed: &[Point3<f64>], moving: &[Point3<f64>]) -> Result<Po
 
 /// Per-point residual distances ‖fixed − T·moving‖ (mm).
 pub fn residuals(fixed_t_moving: &Pose, fixed: &[Point3<f64>], moving: &[Point3<f64>]) -> Vec<f64> {
+    let mut out = Vec::with_capacity(fixed.len());
+    residuals_into(fixed_t_moving, fixed, moving, &mut out);
+    out
+}
+
+/// [`residuals`] into `out` (cleared first) in one pass over the rotated points, returning
+/// the sum of the squared distances as [`rms`] forms it (Σ d·d in input order). The
+/// points go four at a time so that the square roots are taken two to a vector
+/// instruction; each distance is bit for bit nalgebra's `(f − (R·m + t)).norm()`.
+fn residuals_into(
+    fixed_t_moving: &Pose,
+    fixed: &[Point3<f64>],
+    moving: &[Point3<f64>],
+    out: &mut Vec<f64>,
+) -> f64 {
     let r = fixed_t_moving.rotation_matrix();
     let t = fixed_t_moving.translation();
-    fixed
-        .iter()
-        .zip(moving)
-        .map(|(f, m)| (f.coords - (r * m.coords + t)).norm())
-        .collect()
+    // ‖f − (R·m + t)‖², R·m formed column by column as nalgebra's gemv does.
+    let squared = |f: &Point3<f64>, m: &Point3<f64>| {
+        let row = |i: usize| {
+            let rm = r[(i, 0)] * m.x + r[(i, 1)] * m.y + r[(i, 2)] * m.z;
+            f[i] - (rm + t[i])
+        };
+        let (x, y, z) = (row(0), row(1), row(2));
+        x * x + y * y + z * z
+    };
+    out.clear();
+    let mut sum_sq = 0.0;
+    let (fixed4, moving4) = (fixed.chunks_exact(4), moving.chunks_exact(4));
+    let (fixed_rest, moving_rest) = (fixed4.remainder(), moving4.remainder());
+    for (f, m) in fixed4.zip(moving4) {
+        let mut d = [0.0; 4];
+        for ((d, f), m) in d.iter_mut().zip(f).zip(m) {
+            *d = squared(f, m);
+        }
+        for d in &mut d {
+            *d = d.sqrt();
+        }
+        for v in d {
+            sum_sq += v * v;
+        }
+        out.extend_from_slice(&d);
+    }
+    for (f, m) in fixed_rest.iter().zip(moving_rest) {
+        let d = squared(f, m).sqrt();
+        sum_sq += d * d;
+        out.push(d);
+    }
+    sum_sq
 }
 
 /// Root mean square of a list of distances (0 for an empty list).
@@ -340,11 +449,14 @@ pub fn rms(distances: &[f64]) -> f64 {
     (distances.iter().map(|d| d * d).sum::<f64>() / distances.len() as f64).sqrt()
 }
 
-/// Registers `moving` onto `fixed` (fixed ≈ R·moving + t) and reports FRE and residuals.
+/// Registers `moving` onto `fixed` (fixed ≈ R·moving + t) and reports FRE and residuals:
+/// [`fit_rigid`] (Horn 1987 with Theobald's QCP), then one pass over the rotated points
+/// for the residuals and their RMS.
 pub fn register(fixed: &[Point3<f64>], moving: &[Point3<f64>]) -> Result<Registration> {
     let fixed_t_moving = fit_rigid(fixed, moving)?;
-    let residuals = residuals(&fixed_t_moving, fixed, moving);
-    let fre_rms = rms(&residuals);
+    let mut residuals = Vec::with_capacity(fixed.len());
+    let sum_sq = residuals_into(&fixed_t_moving, fixed, moving, &mut residuals);
+    let fre_rms = (sum_sq / residuals.len() as f64).sqrt();
     Ok(Registration {
         fixed_t_moving,
         residuals,
@@ -422,6 +534,114 @@ mod tests {
             Point3::new(20.0, 30.0, 40.0),
             Point3::new(-10.0, 5.0, 12.0),
         ]
+    }
+
+    /// The moments pass before the trace screen: both full scatters and H in one pass of 21
+    /// sums (kept to check the new one against, bit for bit).
+    fn reference_moments(fixed: &[Point3<f64>], moving: &[Point3<f64>]) -> Result<Moments> {
+        check_pairs(fixed, moving, 3)?;
+        let (cf, cm) = centroids(fixed, moving);
+        let mut acc = [0.0; 21];
+        for (f, m) in fixed.iter().zip(moving) {
+            let (mx, my, mz) = (m.x - cm.x, m.y - cm.y, m.z - cm.z);
+            let (fx, fy, fz) = (f.x - cf.x, f.y - cf.y, f.z - cf.z);
+            let a = [
+                mx, my, mz, mx, mx, my, fx, fy, fz, fx, fx, fy, mx, mx, mx, my, my, my, mz, mz, mz,
+            ];
+            let b = [
+                mx, my, mz, my, mz, mz, fx, fy, fz, fy, fz, fz, fx, fy, fz, fx, fy, fz, fx, fy, fz,
+            ];
+            for ((s, x), y) in acc.iter_mut().zip(a).zip(b) {
+                *s += x * y;
+            }
+        }
+        if !acc.iter().all(|v| v.is_finite()) {
+            return Err(CoreError::NonFinite {
+                what: "point moments (values too large)",
+            });
+        }
+        let sym = |s: &[f64]| Matrix3::new(s[0], s[3], s[4], s[3], s[1], s[5], s[4], s[5], s[2]);
+        let (sm, sf) = (sym(&acc[..6]), sym(&acc[6..12]));
+        check_spread("moving", &sm)?;
+        check_spread("fixed", &sf)?;
+        Ok(Moments {
+            cf,
+            cm,
+            h: Matrix3::from_row_slice(&acc[12..]),
+            e0: 0.5 * (sm.trace() + sf.trace()),
+        })
+    }
+
+    #[test]
+    fn moments_agree_bit_for_bit_with_the_full_scatter_pass() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = crate::seeded::SeededRng::seed_from_u64(21);
+        let t = Isometry3::new(
+            Vector3::new(300.0, -20.0, 1500.0),
+            Vector3::new(0.3, -0.2, 1.1),
+        );
+        let mut refused = 0;
+        for trial in 0..4000i32 {
+            let n = 3 + trial as usize % 40;
+            // Thicknesses across the collinearity threshold (and far from it), at several
+            // scales; every fourth set is noise, not a rigid copy.
+            let thin = 10f64.powf(-(trial % 13) as f64);
+            let scale = 10f64.powi(trial % 5 - 2);
+            let moving: Vec<_> = (0..n)
+                .map(|_| {
+                    let a: f64 = rng.random_range(-50.0..50.0);
+                    let b: f64 = rng.random_range(-1.0..1.0) * thin;
+                    let c: f64 = rng.random_range(-1.0..1.0) * thin * (trial % 3) as f64;
+                    Point3::new(a, 0.5 * a + b, c - 0.2 * a) * scale
+                })
+                .collect();
+            let fixed: Vec<_> = if trial % 4 == 3 {
+                (0..n)
+                    .map(|_| Point3::new(rng.random(), rng.random(), rng.random()) * 100.0)
+                    .collect()
+            } else {
+                moving.iter().map(|p| t * p).collect()
+            };
+            let (a, b) = (moments(&fixed, &moving), reference_moments(&fixed, &moving));
+            match (a, b) {
+                (Ok(a), Ok(b)) => {
+                    assert_eq!((a.cf, a.cm, a.h), (b.cf, b.cm, b.h));
+                    assert_eq!(a.e0.to_bits(), b.e0.to_bits());
+                }
+                (Err(a), Err(b)) => {
+                    assert_eq!(a, b);
+                    refused += 1;
+                }
+                (a, b) => panic!("trial {trial}: {:?} vs {:?}", a.err(), b.err()),
+            }
+        }
+        assert!(refused > 100 && refused < 3000, "{refused}");
+    }
+
+    #[test]
+    fn residuals_agree_bit_for_bit_with_nalgebra() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = crate::seeded::SeededRng::seed_from_u64(5);
+        for n in 1..40 {
+            let t = Pose::from(Isometry3::new(
+                Vector3::new(rng.random(), rng.random(), rng.random()) * 2000.0,
+                Vector3::new(rng.random(), rng.random(), rng.random()) * 3.0,
+            ));
+            let mut point = || Point3::new(rng.random(), rng.random(), rng.random()) * 500.0;
+            let fixed: Vec<_> = (0..n).map(|_| point()).collect();
+            let moving: Vec<_> = (0..n).map(|_| point()).collect();
+            let (r, tr) = (t.rotation_matrix(), t.translation());
+            let expected: Vec<f64> = fixed
+                .iter()
+                .zip(&moving)
+                .map(|(f, m)| (f.coords - (r * m.coords + tr)).norm())
+                .collect();
+            let mut got = vec![1.0; 3];
+            let sum_sq = residuals_into(&t, &fixed, &moving, &mut got);
+            assert_eq!(got, expected);
+            let rms_sq = expected.iter().map(|d| d * d).sum::<f64>();
+            assert_eq!(sum_sq.to_bits(), rms_sq.to_bits());
+        }
     }
 
     #[test]
