@@ -3,9 +3,11 @@
 //! a rapier dynamic body ([`navtwin_sim::physics`]), is nudged. Every tracker frame the
 //! flange command is recomputed from the mean of the newest `average_frames` frames'
 //! `K_T_Mi` (core's `NavigationChain` and [`ReferenceWindow`]) and core's follow/hold rule
-//! ([`navtwin_core::motion_follow`], the navigation service's own) decides (follow only
-//! here: the service's hold is measured by its tests); a re-target stops the running PTP
-//! and plans a new one from where the robot is. Arrival is the robot standing still on a command that has not
+//! ([`navtwin_core::motion_follow`], the navigation service's own) decides: follow, or hold
+//! while the mock-up moves fast near the tool (the tool's distance to the mock-up measured as
+//! the service does, from the robot's own pose through the calibrated chain). A re-target
+//! stops the running PTP and plans a new one from where the robot is; after a hold the
+//! target is sent again (as Slicer re-sends it when its parent moved). Arrival is the robot standing still on a command that has not
 //! changed for `settle_frames` frames after the nudge; the tip error is then the true
 //! point (the as-built flange with its repeatability, the end-effector's length) against
 //! the target where rapier has the mock-up.
@@ -64,7 +66,7 @@ impl Default for FollowSettings {
     fn default() -> Self {
         Self {
             tool_length_mm: 100.0,
-            policy: MotionPolicy::follow_only(),
+            policy: MotionPolicy::default(),
             settle_frames: 30,
             timeout_s: 20.0,
             repeatability_mm: 0.03,
@@ -91,6 +93,10 @@ pub struct FollowResult {
     pub arrival_s: f64,
     /// Commands sent (1 without re-targeting).
     pub commands: usize,
+    /// Holds for patient motion.
+    pub holds: usize,
+    /// Time held in all (s).
+    pub held_s: f64,
 }
 
 /// The calibrated chain the approach navigates with.
@@ -152,13 +158,13 @@ pub fn approach(
     let target_m = Point3::from(m_t_target.translation());
     let tool_f = Point3::new(0.0, 0.0, settings.tool_length_mm);
     let target_w0 = physics.w_t_m().transform_point(&target_m);
-    let target_mi = chain.mi_t_m.transform_point(&target_m);
     let mut state = MotionState::Idle;
     let mut first: Option<(f64, Pose)> = None;
     let mut approach_s = 0.0;
     let mut nudge_at = f64::INFINITY;
     let mut commands = 0;
     let mut still = 0;
+    let (mut holds, mut held_s, mut hold_from) = (0, 0.0, None);
     let mut window = ReferenceWindow::new(settings.policy.average_frames);
     loop {
         let t = tr.next_exposure_s();
@@ -191,12 +197,17 @@ pub fn approach(
         let mean = window.mean().unwrap_or(k_t_mi);
         let command = NavigationChain::new(chain.k_t_r, mean, chain.mi_t_m, f_t_tool)?
             .flange_command(m_t_target)?;
+        let r_t_f = robot.state().map_err(LabError::device("robot"))?.r_t_f;
+        let k_t_m = mean * chain.mi_t_m;
+        let tool_m = k_t_m
+            .inverse()
+            .transform_point(&chain.k_t_r.transform_point(&r_t_f.transform_point(&tool_f)));
         let obs = MotionObservation {
             t_s: t,
             command: Some(command),
             tool_point_f: tool_f,
-            speed_mm_s: window.speed_at(&target_mi),
-            tool_to_model_mm: f64::INFINITY,
+            speed_mm_s: window.speed_at(&chain.mi_t_m.transform_point(&tool_m)),
+            tool_to_model_mm: station.mockup.distance_mm(&tool_m),
         };
         let (next, decision) = decide(&settings.policy, state, &obs);
         state = next;
@@ -225,9 +236,16 @@ pub fn approach(
             }
             MotionDecision::Hold => {
                 robot.stop().map_err(LabError::device("robot"))?;
+                holds += 1;
+                hold_from = Some(t);
                 still = 0;
             }
-            MotionDecision::Keep | MotionDecision::Held | MotionDecision::Settled => {
+            MotionDecision::Held => still = 0,
+            MotionDecision::Settled => {
+                held_s += hold_from.take().map_or(0.0, |t0| t - t0);
+                still = 0;
+            }
+            MotionDecision::Keep => {
                 let idle = robot.motion_end_s() <= robot.now_s();
                 still = if idle && t > nudge_at { still + 1 } else { 0 };
             }
@@ -246,6 +264,8 @@ pub fn approach(
                 nudge_s: nudge_at - t0,
                 arrival_s: t - t0,
                 commands,
+                holds,
+                held_s,
             });
         }
     }

@@ -58,7 +58,7 @@ use navtwin_devices::calibration_files::{ThesisCalibration, write_calibration};
 use navtwin_devices::openigtlink::{names, status_code};
 use navtwin_lab::observe::{ToolPose, notify};
 use navtwin_sim::ik::IkError;
-use navtwin_sim::mockup::{Block, Mockup};
+use navtwin_sim::mockup::Mockup;
 use std::path::PathBuf;
 use std::time::Instant;
 use thiserror::Error;
@@ -296,8 +296,8 @@ pub struct NavigationService {
     /// The target (`M_T_target`) being followed, from its command until a new target, a
     /// hold or a stop.
     following: Option<Pose>,
-    /// The mock-up's boxes (M): the hold distance is measured to them.
-    model: Vec<Block>,
+    /// The mock-up (its nominal blocks in M): the hold distance is measured to it.
+    model: Mockup,
 }
 
 /// A stop owed to the robot since a hold began during a motion.
@@ -365,7 +365,7 @@ impl NavigationService {
             window: ReferenceWindow::new(settings.navigation.patient_motion.average_frames),
             motion: MotionState::Idle,
             following: None,
-            model: Mockup::cnc(0).blocks,
+            model: Mockup::cnc(0),
             settings,
         }
     }
@@ -883,7 +883,7 @@ impl NavigationService {
             command,
             tool_point_f: tool_f,
             speed_mm_s: speed,
-            tool_to_model_mm: distance_to_model(&self.model, &tool_m),
+            tool_to_model_mm: self.model.distance_mm(&tool_m),
         };
         let before = self.motion;
         let (next, decision) = decide(&policy, self.motion, &obs);
@@ -998,18 +998,6 @@ enum MotionFlow {
     Wait,
     /// Held for patient motion.
     Held,
-}
-
-/// Distance (mm) of a point in M from the nearest of the model's boxes (0 inside one;
-/// infinite for no box).
-fn distance_to_model(model: &[Block], p_m: &nalgebra::Point3<f64>) -> f64 {
-    model
-        .iter()
-        .map(|b| {
-            let d = (p_m - b.center).abs() - b.half_extents;
-            d.map(|v| v.max(0.0)).norm()
-        })
-        .fold(f64::INFINITY, f64::min)
 }
 
 /// Two targets the same to the wire's float32 precision (0.1 µm at 1 m, a microradian):

@@ -1,6 +1,7 @@
 //! The mock-up moves (issue 19, point 5): navigation follows a nudged mock-up to within
-//! 1 mm of the moved target, and a robot push on the mock-up shows up in the tracker (Mi
-//! moves) and in the contact force. The study's figures (tip error against nudge size and
+//! 1 mm of the moved target, holds for a nudge with the tool near the model and still ends
+//! there, and a robot push on the mock-up shows up in the tracker (Mi moves) and in the
+//! contact force. The study's figures (tip error against nudge size and
 //! timing) are reported by `navtwin run scenarios/patient_motion.toml`, not asserted here.
 
 use nalgebra::{Point3, Rotation3, Vector3};
@@ -71,7 +72,7 @@ fn a_nudge_during_the_approach_ends_within_1_mm_of_the_moved_target() {
 }
 
 #[test]
-fn the_shipped_scenario_runs_at_ci_size_and_leaves_the_hold_unmeasured() {
+fn the_shipped_scenario_runs_at_ci_size_and_reports_the_holds() {
     let dir = tempfile::tempdir().unwrap();
     let r = run_scenario(
         &scenarios_dir().join("patient_motion.toml"),
@@ -88,13 +89,33 @@ fn the_shipped_scenario_runs_at_ci_size_and_leaves_the_hold_unmeasured() {
             .is_some()
     );
     let report = std::fs::read_to_string(dir.path().join("report.md")).unwrap();
-    assert!(
-        report.contains("Hold statistics: not yet measured"),
-        "{report}"
-    );
+    assert!(report.contains("navigation held in"), "{report}");
+    // Unnudged approaches never hold: the window's speed noise (~1 mm/s) is far below 20.
+    assert_eq!(r.trials.value(0, "patient_motion_static_holds"), Some(0.0));
     let table = std::fs::read_to_string(dir.path().join("trial0/patient_motion.csv")).unwrap();
     // Four corners, one approach without a nudge and one with, each.
     assert_eq!(table.lines().count(), 1 + 4 * 2);
+}
+
+#[test]
+fn a_nudge_with_the_tool_at_the_target_holds_and_the_target_is_reached_again() {
+    // Nudges after arrival (phase 1.2–1.4): the tool stands 10 mm above its fiducial,
+    // within the 30 mm hold distance, and a 4–6 mm Coulomb slide starts at ~150 mm/s.
+    let r = run_with([1.2, 1.4], [4.0, 6.0]);
+    let m = |k: &str| r.trials.value(0, k).unwrap_or_else(|| panic!("no {k}"));
+    assert_eq!(m("patient_motion_held_fraction"), 1.0, "every nudge held");
+    // The hold lasts the slide (~0.1 s) plus the 0.3 s of calm, and not much more.
+    let (mean, max) = (
+        m("patient_motion_held_mean_s"),
+        m("patient_motion_held_max_s"),
+    );
+    assert!(
+        mean >= 0.3 && max < 1.0,
+        "held {mean} s on average, {max} s at most"
+    );
+    // Sent again after the hold, the target is reached within the navigation budget.
+    let worst = m("patient_motion_tip_error_max_mm");
+    assert!(worst < 1.0, "{worst} mm");
 }
 
 #[test]

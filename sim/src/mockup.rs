@@ -209,6 +209,18 @@ impl Mockup {
         m
     }
 
+    /// Distance (mm) of a point in M from the nearest of the mock-up's blocks: 0 inside
+    /// one, infinite for a mock-up without blocks.
+    pub fn distance_mm(&self, p_m: &Point3<f64>) -> f64 {
+        self.blocks
+            .iter()
+            .map(|b| {
+                let d = (p_m - b.center).abs() - b.half_extents;
+                d.map(|v| v.max(0.0)).norm()
+            })
+            .fold(f64::INFINITY, f64::min)
+    }
+
     /// Where fiducial `i` is while a pointer pushes on it with `force_n` (N, in M): the
     /// printed towers bend as cantilevers (lateral load at the top, L = tower height);
     /// the CNC aluminium towers and the two-plane grid do not move measurably (an aluminium

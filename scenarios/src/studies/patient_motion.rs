@@ -4,12 +4,14 @@
 //! `standoff_mm` above the fiducial while the mock-up — a rapier dynamic body on its table
 //! (navtwin-sim's `physics`) — is nudged once, the slide drawn uniform in `nudge_mm`, the
 //! moment uniform in `phase` (a fraction of the approach's planned duration), the
-//! direction uniform; Monte Carlo over nudges. Navigation follows: every frame the command
-//! is recomputed from the newest K_T_Mi and the robot re-targeted beyond a 0.2 mm dead band
-//! (navtwin-lab's `patient_motion`). Reported: the tip error at arrival against the nudge's
-//! size and timing, next to the same approaches without a nudge and to the error had the
-//! command not followed. The service's hold (issue 19, point 3) is not wired in yet: its
-//! statistics are not measured here.
+//! direction uniform; Monte Carlo over nudges. Navigation follows or holds by the navigation
+//! service's own rule (core's `motion_follow`, default policy: every frame the command is
+//! recomputed from the mean of the newest 10 K_T_Mi and the robot re-targeted beyond a 0.2
+//! mm dead band; a hold while the mock-up moves faster than 20 mm/s within 30 mm of the tool,
+//! until calm for 0.3 s, then the target sent again; navtwin-lab's `patient_motion`).
+//! Reported: the tip error at arrival against the nudge's size and timing, next to the same
+//! approaches without a nudge and to the error had the command not followed, and how often
+//! and how long navigation held.
 
 use super::Context;
 use crate::error::{Result, ScenarioError};
@@ -166,6 +168,8 @@ impl PatientMotion {
                     r.nudge_s,
                     r.arrival_s,
                     r.commands as f64,
+                    r.holds as f64,
+                    r.held_s,
                     r.tip_error_mm,
                     r.unfollowed_error_mm,
                 ]));
@@ -203,6 +207,22 @@ impl PatientMotion {
             "patient_motion_arrival_after_nudge_max_s",
             max(&mut nudged.iter().map(|(_, r)| r.arrival_s - r.nudge_s)),
         );
+        let held: Vec<f64> = nudged
+            .iter()
+            .filter(|(_, r)| r.holds > 0)
+            .map(|(_, r)| r.held_s)
+            .collect();
+        let held_fraction = held.len() as f64 / nudged.len().max(1) as f64;
+        out.metric("patient_motion_held_fraction", held_fraction);
+        out.metric("patient_motion_held_max_s", max(&mut held.iter().copied()));
+        out.metric(
+            "patient_motion_held_mean_s",
+            held.iter().sum::<f64>() / held.len().max(1) as f64,
+        );
+        out.metric(
+            "patient_motion_static_holds",
+            still.iter().map(|r| r.holds as f64).sum(),
+        );
         out.table(
             "patient_motion",
             &[
@@ -214,6 +234,8 @@ impl PatientMotion {
                 "nudge_s",
                 "arrival_s",
                 "commands",
+                "holds",
+                "held_s",
                 "tip_error_mm",
                 "unfollowed_error_mm",
             ],
@@ -232,8 +254,9 @@ impl PatientMotion {
         out.notes.push(format!(
             "patient motion (follow): {} nudged approaches, tip error at arrival max {:.3} mm, RMS {:.3} mm \
              (nudged during the approach: {} max {:.3} mm; after arrival: {} max {:.3} mm); without a nudge max {:.3} mm; \
-             the target moved {:.2} mm on average, unfollowed the point would be up to {:.2} mm off. \
-             Hold statistics: not yet measured (the service's follow/hold is not wired into this loop).",
+             the target moved {:.2} mm on average, unfollowed the point would be up to {:.2} mm off; \
+             navigation held in {:.0} % of the nudged approaches ({:.2} s on average, at most {:.2} s), \
+             {} times without a nudge.",
             errors.len(),
             max(&mut errors.iter().copied()),
             crate::stats::rms(&errors),
@@ -244,6 +267,10 @@ impl PatientMotion {
             max(&mut still.iter().map(|r| r.tip_error_mm)),
             nudged.iter().map(|(_, r)| r.target_moved_mm).sum::<f64>() / nudged.len().max(1) as f64,
             max(&mut nudged.iter().map(|(_, r)| r.unfollowed_error_mm)),
+            100.0 * held_fraction,
+            held.iter().sum::<f64>() / held.len().max(1) as f64,
+            max(&mut held.iter().copied()),
+            still.iter().map(|r| r.holds).sum::<usize>(),
         ));
         Ok(out)
     }
