@@ -124,13 +124,14 @@ impl Intrinsics {
     }
 
     /// Pixel → normalised undistorted coordinates, by Newton iteration on the distortion
-    /// (converges in a few steps for any lens whose distortion is invertible over the image).
+    /// (converges in a few steps for any lens whose distortion is invertible over the image),
+    /// started from the first-order inverse `2t − distort(t)` of the distorted point t.
     pub fn pixel_to_normalized(&self, px: Point2<f64>) -> Vector2<f64> {
         let target = Vector2::new(
             (px.x - self.cx_px) / self.f_px,
             (px.y - self.cy_px) / self.f_px,
         );
-        let mut n = target;
+        let mut n = target * 2.0 - self.distort(target);
         for _ in 0..20 {
             let err = target - self.distort(n);
             let step = self

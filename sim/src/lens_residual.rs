@@ -54,31 +54,27 @@ impl Default for LensResidualParams {
     }
 }
 
-/// One plane wave of a field: displacement `amplitude · cos(k · px + phase)`.
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct Mode {
-    k: Vector2<f64>,
-    phase: f64,
-    amplitude: Vector2<f64>,
-}
-
-const FLAT: Mode = Mode {
-    k: Vector2::new(0.0, 0.0),
-    phase: 0.0,
-    amplitude: Vector2::new(0.0, 0.0),
-};
-
-/// One lens' residual distortion field over its image (px → px).
+/// One lens' residual distortion field over its image (px → px): plane waves
+/// `amplitude · cos(k · px + phase)`, stored per component so that the waves' cosines are
+/// evaluated side by side.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LensResidual {
-    modes: [Mode; MODES],
+    kx: [f64; MODES],
+    ky: [f64; MODES],
+    phase: [f64; MODES],
+    ax: [f64; MODES],
+    ay: [f64; MODES],
     active: bool,
 }
 
 impl LensResidual {
     /// No residual distortion.
     pub const NONE: Self = Self {
-        modes: [FLAT; MODES],
+        kx: [0.0; MODES],
+        ky: [0.0; MODES],
+        phase: [0.0; MODES],
+        ax: [0.0; MODES],
+        ay: [0.0; MODES],
         active: false,
     };
 
@@ -96,21 +92,21 @@ impl LensResidual {
         let sigma_k = 1.0 / params.correlation_px;
         let a = params.rms_px * (2.0 / MODES as f64).sqrt();
         let mut gauss = || -> f64 { StandardNormal.sample(&mut *rng) };
-        let mut modes = [FLAT; MODES];
-        for m in &mut modes {
+        let mut field = Self {
+            active: true,
+            ..Self::NONE
+        };
+        for m in 0..MODES {
             let k = Vector2::new(gauss(), gauss()) * sigma_k;
             let direction = Vector2::new(gauss(), gauss());
-            let direction = direction.try_normalize(1e-12).unwrap_or(Vector2::x());
-            m.k = k;
-            m.amplitude = direction * a;
+            let amplitude = direction.try_normalize(1e-12).unwrap_or(Vector2::x()) * a;
+            (field.kx[m], field.ky[m]) = (k.x, k.y);
+            (field.ax[m], field.ay[m]) = (amplitude.x, amplitude.y);
         }
-        for m in &mut modes {
-            m.phase = rng.random::<f64>() * std::f64::consts::TAU;
+        for phase in &mut field.phase {
+            *phase = rng.random::<f64>() * std::f64::consts::TAU;
         }
-        Ok(Self {
-            modes,
-            active: true,
-        })
+        Ok(field)
     }
 
     /// The field's displacement at a pixel (px).
@@ -118,9 +114,15 @@ impl LensResidual {
         if !self.active {
             return Vector2::zeros();
         }
-        self.modes.iter().fold(Vector2::zeros(), |d, m| {
-            d + m.amplitude * (m.k.dot(&px.coords) + m.phase).cos()
-        })
+        let mut c = [0.0; MODES];
+        for (m, c) in c.iter_mut().enumerate() {
+            *c = cos(self.kx[m] * px.x + self.ky[m] * px.y + self.phase[m]);
+        }
+        let mut d = Vector2::zeros();
+        for (m, c) in c.iter().enumerate() {
+            d += Vector2::new(self.ax[m], self.ay[m]) * *c;
+        }
+        d
     }
 
     /// Where the lens really puts a pixel its Brown–Conrady model puts at `px`.
@@ -145,6 +147,45 @@ impl LensResidual {
         }
         q
     }
+}
+
+/// π/2 in three parts for Cody & Waite's argument reduction (fdlibm's `pio2_1`, `pio2_1t`
+/// split once more): the first two have 33 significant bits, so `j · part` is exact.
+const PIO2_1: f64 = 1.5707963267341256;
+const PIO2_2: f64 = 6.077100506303966e-11;
+const PIO2_3: f64 = 2.0222662487959506e-21;
+/// 1.5 · 2⁵²: adding and subtracting it rounds to the nearest integer.
+const ROUNDER: f64 = 6755399441055744.0;
+
+/// cos x for |x| < 10⁵ (a field's phases reach a few hundred rad) without the library
+/// call, so that a field's 24 cosines vectorise: Cody & Waite reduction by π/2, then
+/// fdlibm's minimax kernels for sin and cos on [−π/4, π/4] (Cody & Waite 1980, "Software
+/// Manual for the Elementary Functions"). Within 2 ulp of the correctly rounded value.
+fn cos(x: f64) -> f64 {
+    let t = x * std::f64::consts::FRAC_2_PI + ROUNDER;
+    let quadrant = t.to_bits();
+    let j = t - ROUNDER;
+    let r = ((x - j * PIO2_1) - j * PIO2_2) - j * PIO2_3;
+    let z = r * r;
+    let sin_r = r + r
+        * z
+        * (-0.16666666666666632
+            + z * (0.00833333333332249
+                + z * (-0.0001984126982985795
+                    + z * (2.7557313707070068e-06
+                        + z * (-2.5050760253406863e-08 + z * 1.58969099521155e-10)))));
+    let cos_r = 1.0 - 0.5 * z
+        + z * z
+            * (0.0416666666666666
+                + z * (-0.001388888888887411
+                    + z * (2.480158728947673e-05
+                        + z * (-2.7557314351390663e-07
+                            + z * (2.087572321298175e-09 + z * -1.1359647557788195e-11)))));
+    // cos(r + jπ/2) = cos r, −sin r, −cos r, sin r for j ≡ 0, 1, 2, 3 (mod 4), chosen
+    // and signed on the bits (no branch, so that a loop of them vectorises).
+    let odd = 0u64.wrapping_sub(quadrant & 1);
+    let v = (sin_r.to_bits() & odd) | (cos_r.to_bits() & !odd);
+    f64::from_bits(v ^ (((quadrant + 1) & 2) << 62))
 }
 
 impl Default for LensResidual {
@@ -206,6 +247,23 @@ mod tests {
             assert_eq!(LensResidual::NONE.apply(p), p);
         }
         assert_eq!(field(0.0, 20.0, 7), LensResidual::NONE);
+    }
+
+    #[test]
+    fn cos_is_the_library_one_to_two_ulp() {
+        let mut x = -700.0_f64;
+        while x < 700.0 {
+            let (fast, exact) = (cos(x), x.cos());
+            assert!(
+                (fast - exact).abs() <= 2.0 * f64::EPSILON * exact.abs().max(0.5),
+                "{x}"
+            );
+            x += 0.000_987_654_321;
+        }
+        for k in -400..400 {
+            let x = k as f64 * std::f64::consts::FRAC_PI_4;
+            assert!((cos(x) - x.cos()).abs() < 1e-15, "{x}");
+        }
     }
 
     #[test]

@@ -18,7 +18,8 @@
 //!   nominal V100:R2 intrinsics, no distortion); the wand samples are triangulated from it.
 //!   The dense `levenberg-marquardt` crate does not fit (nalgebra 0.34, and a dense
 //!   Jacobian of thousands of columns), hence the compact Schur-complement LM here.
-//! - Jacobians by central differences (steps chosen per parameter type).
+//! - Analytic Jacobians (the chain rule through the rotation vector, the pinhole and the
+//!   distortion); the normal equations are built once per accepted state and damped per try.
 
 use crate::camera::{BlobDetector, Camera, CameraView, Intrinsics, SensorParams, sphere_image};
 use crate::lens_residual::LensResidual;
@@ -27,7 +28,8 @@ use crate::rig::Rig;
 use crate::scene::Sphere;
 use crate::tracking_error::{TrackingError, check_positive};
 use nalgebra::{
-    DMatrix, DVector, Matrix5, Point2, Point3, Rotation3, SMatrix, Vector2, Vector3, Vector5,
+    DMatrix, DVector, Matrix3, Matrix5, Point2, Point3, Rotation3, SMatrix, SVector, Vector2,
+    Vector3, Vector5,
 };
 use navtwin_core::Pose;
 use navtwin_core::seeded::SeededRng;
@@ -335,49 +337,44 @@ fn intrinsics_of(p: &CamParams, base: &Intrinsics) -> Intrinsics {
     }
 }
 
-/// Finite-difference steps per camera parameter.
-const CAM_STEPS: CamParams = [
-    1e-7, 1e-7, 1e-7, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-7, 1e-7, 1e-7, 1e-8, 1e-8,
-];
-
 /// One camera's parameters in the form the projection uses: `C_T_K`'s rotation and
-/// translation and the intrinsics. Building it costs a Rodrigues rotation (a sine and a
-/// cosine), so the adjustment builds it once per camera and parameter step, not once per
-/// observation.
+/// translation, the intrinsics, and the left Jacobian of the rotation vector (for the
+/// analytic Jacobian of the residuals). Building it costs a Rodrigues rotation (a sine and
+/// a cosine), so the adjustment builds it once per camera and state, not per observation.
 #[derive(Debug, Clone, Copy)]
 struct CamModel {
     r: Rotation3<f64>,
     t: Vector3<f64>,
     k: Intrinsics,
+    /// `J_l(ω)`: ∂(R(ω) x)/∂ω = −[R x]× J_l(ω).
+    jl: Matrix3<f64>,
 }
 
 impl CamModel {
     fn of(p: &CamParams) -> Self {
+        let w = Vector3::new(p[0], p[1], p[2]);
         Self {
-            r: Rotation3::new(Vector3::new(p[0], p[1], p[2])),
+            r: Rotation3::new(w),
             t: Vector3::new(p[3], p[4], p[5]),
             k: intrinsics_of(p, &Intrinsics::v100r2()),
+            jl: left_jacobian(&w),
         }
     }
+}
 
-    /// `base` (the model of `base_p`) with parameter `k` of `p` changed: only the part
-    /// that parameter enters is rebuilt, the same numbers as [`CamModel::of`]`(p)`.
-    fn stepped(base: &Self, p: &CamParams, k: usize) -> Self {
-        match k {
-            0..3 => Self {
-                r: Rotation3::new(Vector3::new(p[0], p[1], p[2])),
-                ..*base
-            },
-            3..6 => Self {
-                t: Vector3::new(p[3], p[4], p[5]),
-                ..*base
-            },
-            _ => Self {
-                k: intrinsics_of(p, &Intrinsics::v100r2()),
-                ..*base
-            },
-        }
-    }
+/// The left Jacobian of SO(3) at the rotation vector `w`,
+/// `I + (1 − cos θ)/θ² [w]× + (θ − sin θ)/θ³ [w]×²` (Barfoot 2017, "State Estimation for
+/// Robotics", §7.1.3), by its Taylor series near θ = 0.
+fn left_jacobian(w: &Vector3<f64>) -> Matrix3<f64> {
+    let t2 = w.norm_squared();
+    let (a, b) = if t2 < 1e-8 {
+        (0.5 - t2 / 24.0, 1.0 / 6.0 - t2 / 120.0)
+    } else {
+        let t = t2.sqrt();
+        ((1.0 - t.cos()) / t2, (t - t.sin()) / (t2 * t))
+    };
+    let wx = w.cross_matrix();
+    Matrix3::identity() + wx * a + wx * wx * b
 }
 
 /// Reprojection residuals (px) of the wand's three spheres in one camera.
@@ -411,15 +408,20 @@ fn residual_of(
     out
 }
 
-/// A unit direction stepped in its tangent plane.
-fn step_direction(d: &Vector3<f64>, a: f64, b: f64) -> Vector3<f64> {
+/// The tangent basis a wand direction is stepped in (see [`step_direction`]).
+fn tangent_basis(d: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
     let helper = if d.x.abs() < 0.9 {
         Vector3::x()
     } else {
         Vector3::y()
     };
     let e1 = d.cross(&helper).normalize();
-    let e2 = d.cross(&e1);
+    (e1, d.cross(&e1))
+}
+
+/// A unit direction stepped in its tangent plane.
+fn step_direction(d: &Vector3<f64>, a: f64, b: f64) -> Vector3<f64> {
+    let (e1, e2) = tangent_basis(d);
     (d + e1 * a + e2 * b).normalize()
 }
 
@@ -435,6 +437,85 @@ fn step_wand(
     )
 }
 
+/// Residuals of one observation and their analytic Jacobians with respect to the camera's
+/// 14 parameters and the wand sample's 5 (the chain rule through the rotation vector's
+/// left Jacobian, the pinhole and Brown–Conrady distortion).
+struct Linearized {
+    r: SMatrix<f64, 6, 1>,
+    jc: SMatrix<f64, 6, CAM_PARAMS>,
+    js: SMatrix<f64, 6, WAND_PARAMS>,
+}
+
+fn linearize(
+    cam: &CamModel,
+    wand: &Wand,
+    x0: &Point3<f64>,
+    d: &Vector3<f64>,
+    obs: &[Point2<f64>; 3],
+) -> Linearized {
+    let (rot, t, k) = (cam.r.matrix(), &cam.t, &cam.k);
+    let (e1, e2) = tangent_basis(d);
+    let (re1, re2) = (rot * e1, rot * e2);
+    let mut out = Linearized {
+        r: SMatrix::zeros(),
+        jc: SMatrix::zeros(),
+        js: SMatrix::zeros(),
+    };
+    for (i, s) in wand.positions_mm.iter().enumerate() {
+        let rx = rot * (x0.coords + d * *s);
+        let q = rx + t;
+        let z = q.z.max(1e-6);
+        let n = Vector2::new(q.x / z, q.y / z);
+        let (x, y) = (n.x, n.y);
+        let r2 = x * x + y * y;
+        let radial = 1.0 + r2 * (k.k1 + r2 * (k.k2 + r2 * k.k3));
+        let dist = Vector2::new(
+            x * radial + 2.0 * k.p1 * x * y + k.p2 * (r2 + 2.0 * x * x),
+            y * radial + k.p1 * (r2 + 2.0 * y * y) + 2.0 * k.p2 * x * y,
+        );
+        out.r[2 * i] = k.f_px * dist.x + k.cx_px - obs[i].x;
+        out.r[2 * i + 1] = k.f_px * dist.y + k.cy_px - obs[i].y;
+        // ∂px/∂q = f · ∂distort/∂n · ∂n/∂q (z clamped: no dependence on q.z).
+        let dz = if q.z > 1e-6 { 1.0 } else { 0.0 };
+        let dn_dq = SMatrix::<f64, 2, 3>::new(1.0 / z, 0.0, -x / z * dz, 0.0, 1.0 / z, -y / z * dz);
+        let a = k.distort_jacobian(n) * dn_dq * k.f_px;
+        let a_rot = a * (-rx.cross_matrix() * cam.jl);
+        let ar = a * rot;
+        let f = k.f_px;
+        let (r4, xy) = (r2 * r2, x * y);
+        let cols: [[f64; 2]; CAM_PARAMS] = [
+            [a_rot[(0, 0)], a_rot[(1, 0)]],
+            [a_rot[(0, 1)], a_rot[(1, 1)]],
+            [a_rot[(0, 2)], a_rot[(1, 2)]],
+            [a[(0, 0)], a[(1, 0)]],
+            [a[(0, 1)], a[(1, 1)]],
+            [a[(0, 2)], a[(1, 2)]],
+            [dist.x, dist.y],
+            [1.0, 0.0],
+            [0.0, 1.0],
+            [f * x * r2, f * y * r2],
+            [f * x * r4, f * y * r4],
+            [f * x * r4 * r2, f * y * r4 * r2],
+            [f * 2.0 * xy, f * (r2 + 2.0 * y * y)],
+            [f * (r2 + 2.0 * x * x), f * 2.0 * xy],
+        ];
+        for (c, [u, v]) in cols.iter().enumerate() {
+            out.jc[(2 * i, c)] = *u;
+            out.jc[(2 * i + 1, c)] = *v;
+        }
+        let (da, db) = (a * re1 * *s, a * re2 * *s);
+        for c in 0..3 {
+            out.js[(2 * i, c)] = ar[(0, c)];
+            out.js[(2 * i + 1, c)] = ar[(1, c)];
+        }
+        out.js[(2 * i, 3)] = da.x;
+        out.js[(2 * i + 1, 3)] = da.y;
+        out.js[(2 * i, 4)] = db.x;
+        out.js[(2 * i + 1, 4)] = db.y;
+    }
+    out
+}
+
 /// Triangulates one point from pixels in several cameras of a rig whose views are
 /// `views` (linear, on undistorted rays: the reconstruction's [`triangulate_rays`]).
 fn triangulate(
@@ -444,6 +525,11 @@ fn triangulate(
     triangulate_rays(rays.map(|(c, px)| (views[c].centre, views[c].ray_direction(px))))
 }
 
+/// One camera block of the normal equations.
+type CamBlock = SMatrix<f64, CAM_PARAMS, CAM_PARAMS>;
+/// A camera–wand-sample block of the normal equations.
+type CrossBlock = SMatrix<f64, CAM_PARAMS, WAND_PARAMS>;
+
 struct Problem<'a> {
     recording: &'a WandRecording,
     wand: Wand,
@@ -451,11 +537,33 @@ struct Problem<'a> {
     /// Index of each camera parameter among the free ones (`None`: held fixed).
     free: Vec<[Option<usize>; CAM_PARAMS]>,
     n_free: usize,
+    /// The observations of each wand sample (indices into the recording).
+    by_sample: Vec<Vec<usize>>,
 }
 
 struct State {
     cams: Vec<CamParams>,
     wands: Vec<(Point3<f64>, Vector3<f64>)>,
+}
+
+/// The undamped normal equations JᵀJ, Jᵀr of a state, in blocks: per camera pair (U), per
+/// observation (W, camera × its sample) and per wand sample (V).
+struct Normal {
+    u: Vec<CamBlock>,
+    gc: Vec<SVector<f64, CAM_PARAMS>>,
+    w: Vec<CrossBlock>,
+    v: Vec<Matrix5<f64>>,
+    gs: Vec<Vector5<f64>>,
+}
+
+/// `m += sign · aᵀa` on the upper triangle only (the lower one is filled once afterwards).
+fn add_gram_upper<const R: usize>(m: &mut CamBlock, a: &SMatrix<f64, R, CAM_PARAMS>, sign: f64) {
+    for j in 0..CAM_PARAMS {
+        let aj = a.column(j);
+        for i in 0..=j {
+            m[(i, j)] += sign * a.column(i).dot(&aj);
+        }
+    }
 }
 
 impl Problem<'_> {
@@ -471,111 +579,124 @@ impl Problem<'_> {
             .sum()
     }
 
-    /// Per camera: its model, and for each free parameter k the models stepped by
-    /// ±`CAM_STEPS[k]` (the central differences' two sides), index `2k` and `2k + 1`.
-    fn stepped_models(&self, s: &State) -> Vec<(CamModel, Vec<CamModel>)> {
-        s.cams
-            .iter()
-            .zip(&self.free)
-            .map(|(cam, free)| {
-                let base = CamModel::of(cam);
-                let mut steps = vec![base; 2 * CAM_PARAMS];
-                for k in (0..CAM_PARAMS).filter(|&k| free[k].is_some()) {
-                    let (mut plus, mut minus) = (*cam, *cam);
-                    plus[k] += CAM_STEPS[k];
-                    minus[k] -= CAM_STEPS[k];
-                    steps[2 * k] = CamModel::stepped(&base, &plus, k);
-                    steps[2 * k + 1] = CamModel::stepped(&base, &minus, k);
-                }
-                (base, steps)
-            })
-            .collect()
+    /// The normal equations at `s` (analytic Jacobians, [`linearize`]).
+    fn normal(&self, s: &State) -> Normal {
+        let n_cam = s.cams.len();
+        let ns = self.recording.samples;
+        let models: Vec<CamModel> = s.cams.iter().map(CamModel::of).collect();
+        let mut n = Normal {
+            u: vec![CamBlock::zeros(); n_cam],
+            gc: vec![SVector::zeros(); n_cam],
+            w: Vec::with_capacity(self.recording.observations.len()),
+            v: vec![Matrix5::zeros(); ns],
+            gs: vec![Vector5::zeros(); ns],
+        };
+        for o in &self.recording.observations {
+            let (x0, d) = &s.wands[o.sample];
+            let l = linearize(&models[o.camera], &self.wand, x0, d, &o.px);
+            let jct = l.jc.transpose();
+            add_gram_upper(&mut n.u[o.camera], &l.jc, 1.0);
+            n.gc[o.camera] += jct * l.r;
+            n.w.push(jct * l.js);
+            n.v[o.sample] += l.js.transpose() * l.js;
+            n.gs[o.sample] += l.js.transpose() * l.r;
+        }
+        for u in &mut n.u {
+            u.fill_lower_triangle_with_upper_triangle();
+        }
+        n
     }
 
-    /// One damped Gauss–Newton step by the Schur complement; `None` if singular.
-    fn step(&self, s: &State, lambda: f64) -> Option<State> {
+    /// One damped Gauss–Newton step on the normal equations by the Schur complement;
+    /// `None` if singular.
+    fn step(&self, s: &State, n: &Normal, lambda: f64) -> Option<State> {
         let p = self.n_free;
-        let ns = self.recording.samples;
-        let mut u = DMatrix::<f64>::zeros(p, p);
-        let mut gc = DVector::<f64>::zeros(p);
-        let mut v = vec![Matrix5::<f64>::zeros(); ns];
-        let mut gs = vec![Vector5::<f64>::zeros(); ns];
-        let mut w = vec![DMatrix::<f64>::zeros(p, WAND_PARAMS); ns];
-        let models = self.stepped_models(s);
-        for o in &self.recording.observations {
-            let (cam, steps) = &models[o.camera];
-            let (x0, d) = &s.wands[o.sample];
-            let r = residual_of(cam, &self.wand, x0, d, &o.px);
-            let free = &self.free[o.camera];
-            let mut jc = SMatrix::<f64, 6, CAM_PARAMS>::zeros();
-            for k in (0..CAM_PARAMS).filter(|&k| free[k].is_some()) {
-                let col = (residual_of(&steps[2 * k], &self.wand, x0, d, &o.px)
-                    - residual_of(&steps[2 * k + 1], &self.wand, x0, d, &o.px))
-                    / (2.0 * CAM_STEPS[k]);
-                jc.set_column(k, &col);
+        let n_cam = s.cams.len();
+        let obs = &self.recording.observations;
+        // The reduced camera system in full camera blocks (fixed parameters dropped below).
+        let mut schur = vec![CamBlock::zeros(); n_cam * n_cam];
+        let mut rhs: Vec<SVector<f64, CAM_PARAMS>> = n.gc.iter().map(|g| -g).collect();
+        for (c, u) in n.u.iter().enumerate() {
+            let mut u = *u;
+            for i in 0..CAM_PARAMS {
+                u[(i, i)] += lambda * u[(i, i)] + 1e-12;
             }
-            let mut js = SMatrix::<f64, 6, WAND_PARAMS>::zeros();
-            for k in 0..WAND_PARAMS {
-                let h = if k < 3 { 1e-4 } else { 1e-7 };
-                let mut delta = Vector5::zeros();
-                delta[k] = h;
-                let (xp, dp) = step_wand(x0, d, &delta);
-                let (xm, dm) = step_wand(x0, d, &(-delta));
-                let col = (residual_of(cam, &self.wand, &xp, &dp, &o.px)
-                    - residual_of(cam, &self.wand, &xm, &dm, &o.px))
-                    / (2.0 * h);
-                js.set_column(k, &col);
-            }
-            let jtj = jc.transpose() * jc;
-            let jtjs = jc.transpose() * js;
-            let jtr = jc.transpose() * r;
-            for (a, ia) in free.iter().enumerate() {
-                let Some(ia) = *ia else { continue };
-                gc[ia] += jtr[a];
-                for (b, ib) in free.iter().enumerate() {
-                    if let Some(ib) = *ib {
-                        u[(ia, ib)] += jtj[(a, b)];
-                    }
-                }
-                for b in 0..WAND_PARAMS {
-                    w[o.sample][(ia, b)] += jtjs[(a, b)];
-                }
-            }
-            v[o.sample] += js.transpose() * js;
-            gs[o.sample] += js.transpose() * r;
+            schur[c * n_cam + c] = u;
         }
-        for i in 0..p {
-            u[(i, i)] += lambda * u[(i, i)] + 1e-12;
-        }
-        let mut schur = u;
-        let mut rhs = -gc;
-        let mut v_inv = Vec::with_capacity(ns);
-        for ((vi, wi), gi) in v.iter().zip(&w).zip(&gs) {
+        // Per wand sample, with V = L Lᵀ and Yₐ = L⁻¹ Wₐᵀ: S_ab −= Yₐᵀ Y_b (each pair once,
+        // so S stays exactly symmetric) and rhsₐ += Yₐᵀ L⁻¹ g.
+        let mut v_chol = Vec::with_capacity(n.v.len());
+        let mut y = Vec::new();
+        for ((vi, gi), members) in n.v.iter().zip(&n.gs).zip(&self.by_sample) {
             let mut vi = *vi;
             for k in 0..WAND_PARAMS {
                 vi[(k, k)] += lambda * vi[(k, k)] + 1e-12;
             }
-            let inv = vi.try_inverse()?;
-            let wv = wi * inv;
-            schur -= &wv * wi.transpose();
-            rhs += &wv * gi;
-            v_inv.push(inv);
+            let chol = vi.cholesky()?;
+            let l = chol.l();
+            let lg = l.solve_lower_triangular(gi)?;
+            y.clear();
+            for &a in members {
+                let ya = l.solve_lower_triangular(&n.w[a].transpose())?;
+                rhs[obs[a].camera] += ya.transpose() * lg;
+                y.push(ya);
+            }
+            for (ia, &a) in members.iter().enumerate() {
+                let ca = obs[a].camera;
+                for (ib, &b) in members.iter().enumerate().skip(ia) {
+                    let cb = obs[b].camera;
+                    if ib == ia {
+                        add_gram_upper(&mut schur[ca * n_cam + ca], &y[ia], -1.0);
+                    } else {
+                        let prod = y[ia].transpose() * y[ib];
+                        schur[ca * n_cam + cb] -= prod;
+                        schur[cb * n_cam + ca] -= prod.transpose();
+                    }
+                }
+            }
+            v_chol.push(chol);
         }
-        let dc = schur.cholesky()?.solve(&rhs);
+        for c in 0..n_cam {
+            schur[c * n_cam + c].fill_lower_triangle_with_upper_triangle();
+        }
+        let mut reduced = DMatrix::<f64>::zeros(p, p);
+        let mut reduced_rhs = DVector::<f64>::zeros(p);
+        for (ca, fa) in self.free.iter().enumerate() {
+            for (ka, ia) in fa.iter().enumerate() {
+                let Some(ia) = *ia else { continue };
+                reduced_rhs[ia] = rhs[ca][ka];
+                for (cb, fb) in self.free.iter().enumerate() {
+                    let block = &schur[ca * n_cam + cb];
+                    for (kb, ib) in fb.iter().enumerate() {
+                        if let Some(ib) = *ib {
+                            reduced[(ia, ib)] = block[(ka, kb)];
+                        }
+                    }
+                }
+            }
+        }
+        let dc = reduced.cholesky()?.solve(&reduced_rhs);
         let mut next = State {
             cams: s.cams.clone(),
-            wands: Vec::with_capacity(ns),
+            wands: Vec::with_capacity(s.wands.len()),
         };
+        let mut dcam = vec![SVector::<f64, CAM_PARAMS>::zeros(); n_cam];
         for (c, free) in self.free.iter().enumerate() {
             for (k, slot) in free.iter().enumerate() {
                 if let Some(i) = *slot {
                     next.cams[c][k] += dc[i];
+                    dcam[c][k] = dc[i];
                 }
             }
         }
-        for (((inv, wi), gi), (x0, d)) in v_inv.iter().zip(&w).zip(&gs).zip(&s.wands) {
-            let ds = inv * (-gi - wi.transpose() * &dc);
-            next.wands.push(step_wand(x0, d, &ds));
+        for (((chol, gi), members), (x0, d)) in
+            v_chol.iter().zip(&n.gs).zip(&self.by_sample).zip(&s.wands)
+        {
+            let mut b = -gi;
+            for &a in members {
+                b -= n.w[a].transpose() * dcam[obs[a].camera];
+            }
+            next.wands.push(step_wand(x0, d, &chol.solve(&b)));
         }
         Some(next)
     }
@@ -633,15 +754,26 @@ pub fn calibrate(
         template: initial.cameras.iter().map(|c| c.intrinsics).collect(),
         free,
         n_free,
+        by_sample: {
+            let mut by_sample = vec![Vec::new(); recording.samples];
+            for (i, o) in recording.observations.iter().enumerate() {
+                by_sample[o.sample].push(i);
+            }
+            by_sample
+        },
     };
     let mut wands = Vec::with_capacity(recording.samples);
-    let mut by_sample: Vec<Vec<&WandObservation>> = vec![Vec::new(); recording.samples];
-    for o in &recording.observations {
-        by_sample[o.sample].push(o);
-    }
     let views = initial.views();
-    for obs in &by_sample {
-        let end = |i: usize| triangulate(&views, obs.iter().map(|o| (o.camera, o.px[i])));
+    for members in &problem.by_sample {
+        let end = |i: usize| {
+            triangulate(
+                &views,
+                members.iter().map(|&o| {
+                    let o = &recording.observations[o];
+                    (o.camera, o.px[i])
+                }),
+            )
+        };
         let (Some(a), Some(b)) = (end(0), end(2)) else {
             return Err(TrackingError::Numerical(
                 "a wand sample could not be triangulated".into(),
@@ -662,8 +794,9 @@ pub fn calibrate(
     while iterations < max_iterations {
         iterations += 1;
         let mut improved = false;
+        let normal = problem.normal(&state);
         while lambda < 1e12 {
-            match problem.step(&state, lambda) {
+            match problem.step(&state, &normal, lambda) {
                 Some(next) => {
                     let c = problem.cost(&next);
                     if c.is_finite() && c < cost {
@@ -737,4 +870,84 @@ fn report(
             wand_error_mm: wand_err[c] / count[c].max(1) as f64,
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The finite-difference Jacobians the adjustment used before the analytic ones
+    /// (central differences, steps per parameter type), as the reference.
+    fn central_differences(
+        p: &CamParams,
+        wand: &Wand,
+        x0: &Point3<f64>,
+        d: &Vector3<f64>,
+        obs: &[Point2<f64>; 3],
+    ) -> (SMatrix<f64, 6, CAM_PARAMS>, SMatrix<f64, 6, WAND_PARAMS>) {
+        const STEPS: CamParams = [
+            1e-7, 1e-7, 1e-7, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-7, 1e-7, 1e-7, 1e-8, 1e-8,
+        ];
+        let mut jc = SMatrix::<f64, 6, CAM_PARAMS>::zeros();
+        for (k, h) in STEPS.iter().enumerate() {
+            let (mut plus, mut minus) = (*p, *p);
+            plus[k] += h;
+            minus[k] -= h;
+            let col = (residual(&plus, wand, x0, d, obs) - residual(&minus, wand, x0, d, obs))
+                / (2.0 * h);
+            jc.set_column(k, &col);
+        }
+        let mut js = SMatrix::<f64, 6, WAND_PARAMS>::zeros();
+        for k in 0..WAND_PARAMS {
+            let h = if k < 3 { 1e-4 } else { 1e-7 };
+            let mut delta = Vector5::zeros();
+            delta[k] = h;
+            let (xp, dp) = step_wand(x0, d, &delta);
+            let (xm, dm) = step_wand(x0, d, &(-delta));
+            let col =
+                (residual(p, wand, &xp, &dp, obs) - residual(p, wand, &xm, &dm, obs)) / (2.0 * h);
+            js.set_column(k, &col);
+        }
+        (jc, js)
+    }
+
+    #[test]
+    fn analytic_jacobians_match_central_differences() {
+        let wand = Wand::cw500();
+        let obs = [Point2::new(300.0, 200.0); 3];
+        for (w, x0, d) in [
+            (
+                Vector3::new(0.1, -0.3, 0.2),
+                Point3::new(-80.0, 40.0, 1500.0),
+                Vector3::new(0.6, 0.3, 0.2),
+            ),
+            (
+                Vector3::new(1e-6, 0.0, -2e-6),
+                Point3::new(30.0, -60.0, 1200.0),
+                Vector3::new(0.95, -0.1, 0.3),
+            ),
+            (
+                Vector3::zeros(),
+                Point3::new(0.0, 0.0, 900.0),
+                Vector3::new(0.0, 1.0, 0.0),
+            ),
+        ] {
+            let d = d.normalize();
+            let p: CamParams = [
+                w.x, w.y, w.z, 12.0, -7.0, 30.0, 752.0, 321.0, 238.0, -0.12, 0.08, -0.01, 4e-4,
+                -3e-4,
+            ];
+            let lin = linearize(&CamModel::of(&p), &wand, &x0, &d, &obs);
+            assert!((lin.r - residual(&p, &wand, &x0, &d, &obs)).norm() < 1e-9);
+            let (jc, js) = central_differences(&p, &wand, &x0, &d, &obs);
+            for (a, b) in [
+                (lin.jc.as_slice(), jc.as_slice()),
+                (lin.js.as_slice(), js.as_slice()),
+            ] {
+                for (x, y) in a.iter().zip(b) {
+                    assert!((x - y).abs() < 1e-5 * (1.0 + y.abs()), "{x} vs {y}");
+                }
+            }
+        }
+    }
 }
