@@ -234,14 +234,20 @@ fn render_error(r: f64, fu: f64, fv: f64, p: &PixelParams) -> Option<Vector2<f64
     let full_scale = 255.0;
     let threshold = (p.threshold * full_scale).round();
     let idx = |i: i32, j: i32| (j + reach) as usize * side + (i + reach) as usize;
+    // Beyond r + σ·(largest node) every node of the blur falls outside the disc, so the
+    // profile is exactly 0 there (a margin covers the rounding of the test): not evaluated,
+    // unless a zero grey level reaches the threshold.
+    let dark2 = (r + sigma * GH_NODES[8] + 1e-9).powi(2);
     let mut level = vec![0.0; side * side];
     let mut above = Vec::new();
     for j in -reach..=reach {
         for i in -reach..=reach {
-            let d = ((i as f64 - fu).powi(2) + (j as f64 - fv).powi(2)).sqrt();
-            let l = (p.peak * blurred_profile(d, r, sigma) * full_scale)
-                .round()
-                .min(full_scale);
+            let d2 = (i as f64 - fu).powi(2) + (j as f64 - fv).powi(2);
+            if d2 > dark2 && threshold > 0.0 {
+                continue;
+            }
+            let d = d2.sqrt();
+            let l = round(p.peak * blurred_profile(d, r, sigma) * full_scale).min(full_scale);
             level[idx(i, j)] = l;
             if l >= threshold {
                 above.push((i, j));
@@ -303,6 +309,85 @@ mod tests {
             }
         }
         (s / (n * n) as f64).sqrt()
+    }
+
+    /// The rendering before dark pixels were skipped, as the reference.
+    fn render_error_every_pixel(r: f64, fu: f64, fv: f64, p: &PixelParams) -> Option<Vector2<f64>> {
+        let sigma = (p.psf_sigma_px * p.psf_sigma_px + 1.0 / 12.0).sqrt();
+        let halo = p.halo_px as i32;
+        let reach = (r + 4.0 * sigma).ceil() as i32 + 1 + halo;
+        let side = (2 * reach + 1) as usize;
+        let full_scale = 255.0;
+        let threshold = (p.threshold * full_scale).round();
+        let idx = |i: i32, j: i32| (j + reach) as usize * side + (i + reach) as usize;
+        let mut level = vec![0.0; side * side];
+        let mut above = Vec::new();
+        for j in -reach..=reach {
+            for i in -reach..=reach {
+                let d = ((i as f64 - fu).powi(2) + (j as f64 - fv).powi(2)).sqrt();
+                let l = (p.peak * blurred_profile(d, r, sigma) * full_scale)
+                    .round()
+                    .min(full_scale);
+                level[idx(i, j)] = l;
+                if l >= threshold {
+                    above.push((i, j));
+                }
+            }
+        }
+        if above.is_empty() {
+            return None;
+        }
+        let mut kept = vec![false; side * side];
+        for &(i, j) in &above {
+            for dj in -halo..=halo {
+                for di in -halo..=halo {
+                    let (a, b) = (i + di, j + dj);
+                    if a.abs() <= reach && b.abs() <= reach {
+                        kept[idx(a, b)] = true;
+                    }
+                }
+            }
+        }
+        let (mut w_sum, mut m) = (0.0, Vector2::zeros());
+        for j in -reach..=reach {
+            for i in -reach..=reach {
+                if kept[idx(i, j)] {
+                    let w = level[idx(i, j)];
+                    w_sum += w;
+                    m += Vector2::new(i as f64, j as f64) * w;
+                }
+            }
+        }
+        Some(m / w_sum - Vector2::new(fu, fv))
+    }
+
+    #[test]
+    fn skipping_dark_pixels_changes_no_bit() {
+        for p in [
+            PixelParams::default(),
+            PixelParams {
+                halo_px: 0,
+                ..PixelParams::default()
+            },
+            PixelParams {
+                peak: 0.5,
+                ..PixelParams::default()
+            },
+            PixelParams {
+                psf_sigma_px: 1.3,
+                threshold: 0.001,
+                ..PixelParams::default()
+            },
+        ] {
+            for k in 0..1000 {
+                let r = 0.5 + k as f64 * 0.00933;
+                let (fu, fv) = ((k % 37) as f64 / 37.0 - 0.5, (k % 23) as f64 / 23.0 - 0.5);
+                let a = render_error(r, fu, fv, &p).map(|v| (v.x.to_bits(), v.y.to_bits()));
+                let b =
+                    render_error_every_pixel(r, fu, fv, &p).map(|v| (v.x.to_bits(), v.y.to_bits()));
+                assert_eq!(a, b, "{r} {fu} {fv} {p:?}");
+            }
+        }
     }
 
     #[test]
