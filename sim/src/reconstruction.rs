@@ -61,8 +61,10 @@ struct Ray {
 struct Candidate {
     blob: [u16; MAX_CAMERAS],
     rays: usize,
+    /// Mean ray distance of `linear` (set when the candidate is triangulated).
     residual_mm: f64,
-    /// The linear least-squares point of the rays (the refinement's start).
+    /// The linear least-squares point of the rays (the refinement's start; set when the
+    /// candidate is triangulated).
     linear: Point3<f64>,
 }
 
@@ -258,52 +260,76 @@ impl Reconstructor {
                         let mut blob = [NONE; MAX_CAMERAS];
                         blob[a] = i as u16;
                         blob[b] = j as u16;
-                        if let Some(c) = self.extend(&mut blob, a, b, &mid) {
+                        if let Some(rays) = self.extend(&mut blob, a, b, &mid) {
                             // A set found again from another pair: the same rays give the
                             // same point and residual, and the unique-blob rule would
-                            // reject the copy, so it is not triangulated twice.
+                            // reject the copy, so it is kept once.
                             if !self.candidates.iter().any(|x| x.blob == blob) {
-                                self.push_candidate(blob, c);
+                                self.candidates.push(Candidate {
+                                    blob,
+                                    rays,
+                                    residual_mm: f64::NAN,
+                                    linear: Point3::origin(),
+                                });
                             }
                         }
                     }
                 }
             }
         }
-        // Best-supported first, then smallest residual; a stable sort of indices (ties
-        // keep the order found), which moves four bytes per element instead of a candidate.
+        // Best-supported first, then smallest residual (ties keep the order found), each
+        // blob given to one point only. Ray count by ray count: a set with a blob already
+        // given to a better-supported point can never be taken, so only the others are
+        // triangulated, then sorted by residual (a stable sort of indices) and taken in
+        // order; the same points as sorting every set by (rays, residual) at once.
         let mut order = std::mem::take(&mut self.order);
-        order.clear();
-        order.extend(0..self.candidates.len() as u32);
-        let candidates = std::mem::take(&mut self.candidates);
-        order.sort_by(|&i, &j| {
-            let (x, y) = (&candidates[i as usize], &candidates[j as usize]);
-            y.rays
-                .cmp(&x.rays)
-                .then(x.residual_mm.total_cmp(&y.residual_mm))
-        });
-        for cand in order.iter().map(|&i| &candidates[i as usize]) {
-            let free = (0..n).all(|c| cand.blob[c] == NONE || !self.used[c][cand.blob[c] as usize]);
-            if !free {
-                continue;
-            }
-            for c in 0..n {
-                if cand.blob[c] != NONE {
-                    self.used[c][cand.blob[c] as usize] = true;
+        let mut candidates = std::mem::take(&mut self.candidates);
+        for level in (self.params.min_rays..=n).rev() {
+            order.clear();
+            for (i, cand) in candidates.iter_mut().enumerate() {
+                if cand.rays != level || !self.free(&cand.blob) {
+                    continue;
+                }
+                let p = self.triangulate_linear(&cand.blob);
+                let residual_mm = self.mean_ray_distance(&cand.blob, &p);
+                if residual_mm <= tol {
+                    cand.residual_mm = residual_mm;
+                    cand.linear = p;
+                    order.push(i as u32);
                 }
             }
-            let position = self.refine(&cand.blob, cand.linear);
-            let residual_mm = self.mean_ray_distance(&cand.blob, &position);
-            if residual_mm <= tol {
-                out.push(Marker3 {
-                    position,
-                    residual_mm,
-                    rays: cand.rays,
-                });
+            order.sort_by(|&i, &j| {
+                candidates[i as usize]
+                    .residual_mm
+                    .total_cmp(&candidates[j as usize].residual_mm)
+            });
+            for cand in order.iter().map(|&i| &candidates[i as usize]) {
+                if !self.free(&cand.blob) {
+                    continue;
+                }
+                for c in 0..n {
+                    if cand.blob[c] != NONE {
+                        self.used[c][cand.blob[c] as usize] = true;
+                    }
+                }
+                let position = self.refine(&cand.blob, cand.linear);
+                let residual_mm = self.mean_ray_distance(&cand.blob, &position);
+                if residual_mm <= tol {
+                    out.push(Marker3 {
+                        position,
+                        residual_mm,
+                        rays: cand.rays,
+                    });
+                }
             }
         }
         self.candidates = candidates;
         self.order = order;
+    }
+
+    /// True when no blob of the set has been given to a point yet.
+    fn free(&self, blob: &[u16; MAX_CAMERAS]) -> bool {
+        (0..self.views.len()).all(|c| blob[c] == NONE || !self.used[c][blob[c] as usize])
     }
 
     /// Adds to a pair (cameras a, b) the nearest ray of every other camera within the
@@ -327,19 +353,6 @@ impl Reconstructor {
             }
         }
         (count >= self.params.min_rays).then_some(count)
-    }
-
-    fn push_candidate(&mut self, blob: [u16; MAX_CAMERAS], rays: usize) {
-        let p = self.triangulate_linear(&blob);
-        let residual_mm = self.mean_ray_distance(&blob, &p);
-        if residual_mm <= self.params.max_residual_mm {
-            self.candidates.push(Candidate {
-                blob,
-                rays,
-                residual_mm,
-                linear: p,
-            });
-        }
     }
 
     fn rays_of<'a>(
