@@ -46,15 +46,18 @@ pub enum ToolPose {
     Commanded,
     /// Where it is (the robot's report live; the truth in an emulated lab).
     Reached,
+    /// The end-effector broken off by a contact, a free body (the simulated truth).
+    BrokenOff,
 }
 
 impl ToolPose {
-    /// Its name (`target`, `commanded`, `reached`).
+    /// Its name (`target`, `commanded`, `reached`, `broken_off`).
     pub fn as_str(self) -> &'static str {
         match self {
             Self::Target => "target",
             Self::Commanded => "commanded",
             Self::Reached => "reached",
+            Self::BrokenOff => "broken_off",
         }
     }
 }

@@ -15,6 +15,7 @@
 use crate::calibrated_tracker::CalibratedTracker;
 use crate::error::{LabError, Result};
 use crate::measure::MOCKUP_BODY;
+use crate::observe::{ToolPose, notify};
 use crate::placement::w_t_m;
 use crate::procedures::fiducials::MockupStation;
 use crate::robot_cell::RobotCell;
@@ -97,7 +98,14 @@ pub struct FollowResult {
     pub holds: usize,
     /// Time held in all (s).
     pub held_s: f64,
+    /// A contact stopped the robot (the KRC4's collision stop; the end-effector may have
+    /// broken off): the approach ended there, the tip error is where it stood.
+    pub collided: bool,
 }
+
+/// How long the world is stepped after a contact stop, the robot halted, so that a
+/// broken-off end-effector is seen to fall (s).
+const AFTER_CONTACT_S: f64 = 1.0;
 
 /// The calibrated chain the approach navigates with.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -182,7 +190,40 @@ pub fn approach(
                 ),
             ));
         }
-        physics.drive(&mut robot, t).map_err(physics_err)?;
+        let stops = physics.drive(&mut robot, t).map_err(physics_err)?;
+        let collided = !stops.is_empty();
+        if collided {
+            tracing::warn!(t_s = t, events = ?physics.events().last(), "contact stop during the approach");
+            // The robot stays halted; the world goes on, a broken part falling.
+            let end = t + AFTER_CONTACT_S;
+            while tr.next_exposure_s() <= end {
+                let te = tr.next_exposure_s();
+                physics.drive(&mut robot, te).map_err(physics_err)?;
+                tr.frame()?;
+                if let Some(w_t_f) = physics.broken_tool_w() {
+                    notify(|o| o.tool_pose(ToolPose::BrokenOff, &(w_t_f * f_t_tool)));
+                }
+            }
+        }
+        if collided || still >= settings.settle_frames {
+            let (t0, first_cmd) = first.unwrap_or((t, Pose::identity()));
+            let w_t_r = cell.w_t_r;
+            let tip_w = w_t_r.transform_point(&robot.physical_r_t_f().transform_point(&tool_f));
+            let target_w = physics.w_t_m().transform_point(&target_m);
+            let first_tip = w_t_r.transform_point(&first_cmd.transform_point(&tool_f));
+            return Ok(FollowResult {
+                tip_error_mm: (tip_w - target_w).norm(),
+                target_moved_mm: (target_w - target_w0).norm(),
+                unfollowed_error_mm: (first_tip - target_w).norm(),
+                approach_s,
+                nudge_s: nudge_at - t0,
+                arrival_s: t - t0,
+                commands,
+                holds,
+                held_s,
+                collided,
+            });
+        }
         let frame = tr.frame()?;
         let Some(k_t_mi) = frame
             .body(MOCKUP_BODY)
@@ -249,24 +290,6 @@ pub fn approach(
                 let idle = robot.motion_end_s() <= robot.now_s();
                 still = if idle && t > nudge_at { still + 1 } else { 0 };
             }
-        }
-        if still >= settings.settle_frames {
-            let (t0, first_cmd) = first.unwrap_or((0.0, command));
-            let w_t_r = cell.w_t_r;
-            let tip_w = w_t_r.transform_point(&robot.physical_r_t_f().transform_point(&tool_f));
-            let target_w = physics.w_t_m().transform_point(&target_m);
-            let first_tip = w_t_r.transform_point(&first_cmd.transform_point(&tool_f));
-            return Ok(FollowResult {
-                tip_error_mm: (tip_w - target_w).norm(),
-                target_moved_mm: (target_w - target_w0).norm(),
-                unfollowed_error_mm: (first_tip - target_w).norm(),
-                approach_s,
-                nudge_s: nudge_at - t0,
-                arrival_s: t - t0,
-                commands,
-                holds,
-                held_s,
-            });
         }
     }
 }

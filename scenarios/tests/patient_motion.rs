@@ -200,3 +200,64 @@ fn a_robot_push_on_the_mockup_shows_in_the_tracker_and_in_the_contact_force() {
     assert!(physics.events().iter().all(|e| !e.stopped));
     assert!(!world.state().tool_broken);
 }
+
+/// Collects the broken-off end-effector's poses an approach reports.
+#[derive(Default)]
+struct BrokenOffSeen(std::sync::Mutex<Vec<Pose>>);
+
+impl navtwin_lab::observe::Observer for BrokenOffSeen {
+    fn tool_pose(&self, which: navtwin_lab::observe::ToolPose, world_t_tool: &Pose) {
+        if which == navtwin_lab::observe::ToolPose::BrokenOff {
+            self.0.lock().unwrap().push(*world_t_tool);
+        }
+    }
+}
+
+#[test]
+fn a_target_inside_the_mockup_breaks_the_end_effector_off_and_it_is_seen_falling() {
+    use navtwin_lab::patient_motion::{Chain, FollowSettings, NudgeSpec, approach};
+    let params =
+        ErrorParams::load(&scenarios_dir().join("params.toml"), &toml::Table::new()).unwrap();
+    // A perfect tracker (K = W) and the true chain: the tool goes where it is sent.
+    let tracker = CalibratedTracker::new(&params, CalibrationState::Perfect, 5).unwrap();
+    let station =
+        MockupStation::place(Optics::Sim(&tracker), Mockup::cnc(5), Mount::Mobile, 5).unwrap();
+    let cell = RobotCell::lab().unwrap();
+    let chain = Chain {
+        k_t_r: cell.w_t_r,
+        mi_t_m: station.mockup.m_t_mi.inverse(),
+    };
+    // 5 mm below the top of corner fiducial (1, 1): the tool presses into its tower.
+    let f = station.mockup.nominal[0];
+    let down = Rotation3::from_axis_angle(&Vector3::y_axis(), std::f64::consts::PI);
+    let into = Pose::from_parts(down, f.coords - Vector3::new(0.0, 0.0, 5.0));
+    let still = NudgeSpec {
+        phase: 0.0,
+        distance_mm: 0.0,
+        direction_rad: 0.0,
+    };
+    let seen = std::sync::Arc::new(BrokenOffSeen::default());
+    navtwin_lab::observe::set_thread_observer(Some(seen.clone()));
+    let r = approach(
+        &tracker,
+        &station,
+        &cell,
+        &chain,
+        &into,
+        &still,
+        &FollowSettings::default(),
+        3,
+    )
+    .unwrap();
+    navtwin_lab::observe::set_thread_observer(None);
+    // The KRC4's collision stop ended the approach short of the point inside the tower.
+    assert!(r.collided, "{r:?}");
+    assert!(r.tip_error_mm > 1.0, "{r:?}");
+    // The end-effector broke off (> 30 N) and is reported, a free body, every frame of the
+    // second after the stop (the Rerun recording's `world/navigation/broken_off`). How it
+    // falls is sim::physics' own test (a slow press: it stays, topples, comes to rest on
+    // the mock-up); after this fast PTP rapier ejects it from the tower it has entered, and
+    // it falls without coming to rest (docs/lab.md: a known defect, left).
+    let poses = seen.0.lock().unwrap();
+    assert!(poses.len() >= 90, "{} poses", poses.len());
+}

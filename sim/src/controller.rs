@@ -341,6 +341,14 @@ impl SimRobot {
         self.halted
     }
 
+    /// A contact stop (the KRC4's collision detection): the motion stops now and commands
+    /// are refused until [`Self::acknowledge`], as for a contact the controller's own guard
+    /// found.
+    pub fn contact_stop(&mut self) {
+        self.trajectory.lock().truncate_after(self.now_s);
+        self.halted = true;
+    }
+
     /// Acknowledges a contact stop (the operator's confirmation on the KRC4), re-enabling motion.
     pub fn acknowledge(&mut self) {
         self.halted = false;

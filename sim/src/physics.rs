@@ -28,7 +28,7 @@ use crate::controller::{ContactEvent, SimRobot, TrajectoryHandle};
 use crate::kr6::Kr6;
 use crate::world::{SceneState, World, primitive_shape, tool_parts};
 use nalgebra::{Point3, Quaternion, UnitQuaternion, Vector3};
-use navtwin_core::{DeviceError, Pose, Robot};
+use navtwin_core::{DeviceError, Pose};
 use parry3d::shape::Shape;
 use rapier3d::math::{Pose as RPose, Rotation as RRot, Vector as RVec};
 use rapier3d::prelude::{
@@ -661,13 +661,14 @@ impl Physics {
     }
 
     /// Steps to `t_s` with the controller on the same clock: a contact that stops the
-    /// motion stops `robot` at that step (the KRC4's collision stop), then stepping goes on;
-    /// the robot's clock ends at `t_s`. Returns the times at which it was stopped.
+    /// motion stops `robot` at that step (the KRC4's collision stop, latched: commands are
+    /// refused until acknowledged), then stepping goes on; the robot's clock ends at `t_s`.
+    /// Returns the times at which it was stopped.
     pub fn drive(&mut self, robot: &mut SimRobot, t_s: f64) -> Result<Vec<f64>, PhysicsError> {
         let mut stops = Vec::new();
         while let Some(t) = self.step_to(t_s) {
             robot.advance_to(t);
-            robot.stop()?;
+            robot.contact_stop();
             stops.push(t);
         }
         robot.advance_to(t_s);
@@ -684,7 +685,7 @@ mod tests {
     use crate::tools::{FlangeTool, NavigationTip};
     use crate::world::WorldConfig;
     use nalgebra::Rotation3;
-    use navtwin_core::{CartesianTarget, Joints, MotionCommand};
+    use navtwin_core::{CartesianTarget, DeviceError, Joints, MotionCommand, Robot};
 
     fn home() -> Joints {
         [0.0, -90.0, 90.0, 0.0, 0.0, 0.0].map(f64::to_radians)
@@ -827,6 +828,11 @@ mod tests {
         assert!(ev.stopped && ev.force_n > 30.0, "{ev:?}");
         assert!(world.state().tool_broken);
         let at_break = physics.broken_tool_w().unwrap();
+        // The stop is latched: no motion until the operator acknowledges it.
+        assert!(robot.halted());
+        let back = MotionCommand::Lin(tip_at(fid + Vector3::new(0.0, 0.0, 50.0)));
+        assert!(matches!(robot.command(&back), Err(DeviceError::Refused(_))));
+        robot.acknowledge();
         // The robot backs off 50 mm; the broken part stays behind, under gravity.
         robot
             .command(&MotionCommand::Lin(tip_at(

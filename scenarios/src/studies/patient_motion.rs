@@ -170,6 +170,7 @@ impl PatientMotion {
                     r.commands as f64,
                     r.holds as f64,
                     r.held_s,
+                    f64::from(u8::from(r.collided)),
                     r.tip_error_mm,
                     r.unfollowed_error_mm,
                 ]));
@@ -181,7 +182,14 @@ impl PatientMotion {
             }
         }
         let max = |v: &mut dyn Iterator<Item = f64>| v.fold(0.0, f64::max);
-        let errors: Vec<f64> = nudged.iter().map(|(_, r)| r.tip_error_mm).collect();
+        // A contact stop ends an approach where it stood: counted, not a tip error.
+        let errors: Vec<f64> = nudged
+            .iter()
+            .filter(|(_, r)| !r.collided)
+            .map(|(_, r)| r.tip_error_mm)
+            .collect();
+        let collisions = nudged.iter().filter(|(_, r)| r.collided).count()
+            + still.iter().filter(|r| r.collided).count();
         let mut out = Outcome::default();
         out.metric(
             "patient_motion_tip_error_max_mm",
@@ -193,7 +201,7 @@ impl PatientMotion {
         );
         out.metric(
             "patient_motion_static_tip_error_max_mm",
-            max(&mut still.iter().map(|r| r.tip_error_mm)),
+            max(&mut still.iter().filter(|r| !r.collided).map(|r| r.tip_error_mm)),
         );
         out.metric(
             "patient_motion_target_moved_mean_mm",
@@ -219,6 +227,7 @@ impl PatientMotion {
             "patient_motion_held_mean_s",
             held.iter().sum::<f64>() / held.len().max(1) as f64,
         );
+        out.metric("patient_motion_collisions", collisions as f64);
         out.metric(
             "patient_motion_static_holds",
             still.iter().map(|r| r.holds as f64).sum(),
@@ -236,6 +245,7 @@ impl PatientMotion {
                 "commands",
                 "holds",
                 "held_s",
+                "collided",
                 "tip_error_mm",
                 "unfollowed_error_mm",
             ],
@@ -256,7 +266,7 @@ impl PatientMotion {
              (nudged during the approach: {} max {:.3} mm; after arrival: {} max {:.3} mm); without a nudge max {:.3} mm; \
              the target moved {:.2} mm on average, unfollowed the point would be up to {:.2} mm off; \
              navigation held in {:.0} % of the nudged approaches ({:.2} s on average, at most {:.2} s), \
-             {} times without a nudge.",
+             {} times without a nudge; {} contact stop(s).",
             errors.len(),
             max(&mut errors.iter().copied()),
             crate::stats::rms(&errors),
@@ -264,13 +274,14 @@ impl PatientMotion {
             max(&mut during.iter().copied()),
             after.len(),
             max(&mut after.iter().copied()),
-            max(&mut still.iter().map(|r| r.tip_error_mm)),
+            max(&mut still.iter().filter(|r| !r.collided).map(|r| r.tip_error_mm)),
             nudged.iter().map(|(_, r)| r.target_moved_mm).sum::<f64>() / nudged.len().max(1) as f64,
             max(&mut nudged.iter().map(|(_, r)| r.unfollowed_error_mm)),
             100.0 * held_fraction,
             held.iter().sum::<f64>() / held.len().max(1) as f64,
             max(&mut held.iter().copied()),
             still.iter().map(|r| r.holds).sum::<usize>(),
+            collisions,
         ));
         Ok(out)
     }
