@@ -18,6 +18,7 @@ use navtwin_lab::device_set::DeviceSet;
 use navtwin_lab::params::ErrorParams;
 use navtwin_nav::config::LiveConfig;
 use navtwin_scenarios::schema::ScenarioFile;
+use navtwin_scenarios::studies::parameter_intervals::Priors;
 use proptest::prelude::*;
 use std::path::{Path, PathBuf};
 
@@ -288,6 +289,8 @@ proptest! {
         }
         if path.file_name().is_some_and(|n| n == "params.toml") {
             read_params(&text);
+        } else if path.file_name().is_some_and(|n| n == "priors.toml") {
+            let _ = Priors::parse(&text, path);
         } else {
             read_scenario(&text);
         }
@@ -315,6 +318,8 @@ fn shipped_files_read() {
         if path.file_name().is_some_and(|n| n == "params.toml") {
             let p: ErrorParams = toml::from_str(&text).unwrap();
             p.validate().unwrap();
+        } else if path.file_name().is_some_and(|n| n == "priors.toml") {
+            Priors::parse(&text, &path).unwrap_or_else(|e| panic!("{path:?}: {e}"));
         } else {
             let f: ScenarioFile = toml::from_str(&text).unwrap_or_else(|e| panic!("{path:?}: {e}"));
             f.study.validate().unwrap();
