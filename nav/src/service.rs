@@ -1718,7 +1718,7 @@ mod tests {
 
     impl Robot for Parked {
         fn command(&mut self, c: &MotionCommand) -> Result<(), DeviceError> {
-            self.asked.lock().unwrap().commands.push(c.clone());
+            self.asked.lock().unwrap().commands.push(*c);
             self.reads_left = self.busy;
             Ok(())
         }
