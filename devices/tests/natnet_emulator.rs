@@ -115,26 +115,26 @@ print(json.dumps({
 fn optirx_reads_emulator(mode: &str) {
     let Some(py) = python() else { return };
     let port = free_udp_port();
-    // The peer binds before the emulator starts sending; it reads the first datagram.
-    let emu_port = free_udp_port();
-    let child = spawn_python(
-        &py,
-        OPTIRX_PEER,
-        &[mode.to_string(), port.to_string(), emu_port.to_string()],
-    );
-    std::thread::sleep(Duration::from_millis(400));
     let dest = if mode == "multicast" {
         SocketAddrV4::new(GROUP, port)
     } else {
         SocketAddrV4::new(Ipv4Addr::LOCALHOST, port)
     };
+    // The emulator binds its command port first (any free one, no bind-and-release race);
+    // it streams at 100 Hz, so the peer, once bound, reads whichever frame comes next.
     let config = EmulatorConfig {
         local_address: Ipv4Addr::LOCALHOST,
-        command_port: emu_port,
+        command_port: 0,
         destination: dest,
         marker_size_m: 0.024,
     };
     let emu = MotiveEmulator::start(Box::new(Scripted { n: 0 }), bodies(), config).unwrap();
+    let emu_port = emu.command_address().port();
+    let child = spawn_python(
+        &py,
+        OPTIRX_PEER,
+        &[mode.to_string(), port.to_string(), emu_port.to_string()],
+    );
     let (ok, out, err) = finish(child, Duration::from_secs(10));
     emu.stop();
     assert!(ok, "optirx peer failed: {err}");
