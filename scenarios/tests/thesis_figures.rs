@@ -1,8 +1,9 @@
 //! The full thesis run (`thesis.toml`, full size, the main job's seed) against the thesis:
 //! the figures the twin reproduces must stay in the thesis' bands, and where the thesis is
 //! inconsistent (thesis §7.1, docs/lab.md) the twin must give the physically expected value. The
-//! figures still outside their bands (docs/fidelity.md) are not asserted here: those gaps
-//! are open, not hidden.
+//! figures still outside their bands (docs/fidelity.md) are not asserted as points: those
+//! gaps are open, not hidden; the last test judges the predicted ones as intervals over the
+//! unsourced parameters, pinning each miss as measured.
 
 use navtwin_scenarios::{RunOptions, RunReport, run_scenario};
 use std::path::Path;
@@ -121,5 +122,74 @@ fn on_other_lens_sets_the_thesis_lab_is_a_typical_twin_lab() {
             q1 <= band[1] && band[0] <= q3,
             "{key}: middle half [{q1}, {q3}] misses {band:?}"
         );
+    }
+}
+
+/// Intervals, not points (issue 17, point 5): the first 16 draws of
+/// `parameter_intervals.toml` (the unsourced parameters drawn from `priors.toml`, the full
+/// thesis suite on each, the documented run's seed and trial seeds, so these are its trials
+/// 0–15). Only the `predicted` figures are judged, by whether their 5–95 % interval over the
+/// draws meets the thesis' band; fitted and tied figures are reported, not validated. Where a
+/// predicted figure's interval misses, the miss is asserted as measured (a gap, pinned: a
+/// change of model or priors that closes it has to turn the assertion round; docs/fidelity.md,
+/// "Intervals over unsourced parameters").
+#[test]
+fn the_predicted_figures_intervals_over_the_unsourced_parameters_against_the_thesis_bands() {
+    let r = run_scenario(
+        &scenarios_dir().join("parameter_intervals.toml"),
+        &RunOptions {
+            trials: 16,
+            ..RunOptions::default()
+        },
+    )
+    .unwrap();
+    let interval = |key: &str| {
+        let f = r.figure(key).unwrap_or_else(|| panic!("no figure {key}"));
+        let i = f
+            .interval
+            .clone()
+            .unwrap_or_else(|| panic!("{key}: no interval"));
+        eprintln!(
+            "{key:24} 5-95 % [{:.5}, {:.5}] min-max [{:.5}, {:.5}] thesis {:?} {} gap {:+.5}",
+            i.p5, i.p95, i.min, i.max, f.thesis, f.basis, i.gap
+        );
+        assert_eq!(i.n, 16);
+        (f.basis.kind(), i)
+    };
+    for key in ["spin_rms_hand_mm", "mobile_fre36_mm"] {
+        let (basis, i) = interval(key);
+        assert_eq!(basis, "predicted");
+        assert!(
+            i.overlaps,
+            "{key}: 5-95 % [{}, {}] misses the band",
+            i.p5, i.p95
+        );
+    }
+    // The pivot residual: even over levers of 50-130 mm and cones of 15-40°, the 5-95 %
+    // interval starts above the band (measured: by 0.013 mm over these 16 draws; its lowest
+    // draw, 0.090 mm, is inside).
+    let (basis, pivot) = interval("pivot_rms_mm");
+    assert_eq!(basis, "predicted");
+    assert!(
+        !pivot.overlaps && (0.0..0.03).contains(&pivot.gap),
+        "{pivot:?}"
+    );
+    // The angles FRE: the thesis' 1.945 mm contradicts its own geometry (docs/lab.md); no
+    // draw comes near it (measured: 0.98 mm below the band).
+    let (basis, angles) = interval("robot_angles_fre_mm");
+    assert_eq!(basis, "predicted");
+    assert!(
+        !angles.overlaps && (-1.1..-0.85).contains(&angles.gap),
+        "{angles:?}"
+    );
+    // Fitted and tied figures carry intervals too, but are not judged here.
+    for key in [
+        "fixed_fre36_mm",
+        "robot_fre_mm",
+        "fixed_tre18_mm",
+        "spin_rms_robot_mm",
+    ] {
+        let (basis, _) = interval(key);
+        assert_ne!(basis, "predicted", "{key}");
     }
 }
