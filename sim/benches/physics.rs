@@ -36,13 +36,16 @@ fn pushing() -> (World, navtwin_sim::controller::SimRobot, Physics) {
     let mut robot = world.physical_robot(ctl, q).expect("robot");
     let mut physics = Physics::new(&world, &robot, PhysicsConfig::default()).expect("physics");
     let w_t_m = world.state().w_t_m;
-    let mut ptp = tip_at(w_t_m * Point3::new(-3.0, 5.0, 14.0));
+    // Beside tower (1, 1) (x 0..10 mm in M), clear of it: a contact on the way would be a
+    // contact stop, and the controller would refuse the push until acknowledged.
+    let mut ptp = tip_at(w_t_m * Point3::new(-10.0, 5.0, 14.0));
     if let MotionCommand::Lin(t) = ptp {
         ptp = MotionCommand::Ptp(t);
     }
     robot.command(&ptp).expect("approach");
     let t0 = robot.motion_end_s();
     physics.drive(&mut robot, t0).expect("drive");
+    assert!(physics.events().is_empty(), "{:?}", physics.events());
     robot
         .command(&tip_at(w_t_m * Point3::new(200.0, 5.0, 14.0)))
         .expect("push");
