@@ -28,8 +28,7 @@ use navtwin_lab::procedures::pointer::{CalibratedPointer, define_pointer};
 use navtwin_lab::seeds::stage_seed;
 use navtwin_lab::startup;
 use navtwin_lab::world::{SimLab, SimLabConfig};
-use navtwin_sim::mockup::{Mockup, MockupVariant};
-use navtwin_sim::tools::Pointer;
+use navtwin_sim::mockup::Mockup;
 use std::path::{Path, PathBuf};
 use thiserror::Error;
 
@@ -181,7 +180,7 @@ pub fn calibrate(
     let bench = Bench::open(&cfg)?;
     let optics = bench.optics();
     let params = bench.params();
-    let pointer = Pointer::default();
+    let pointer = params.pointer_tool();
     let c = &cfg.calibration;
     let mut cal = CalibrationSet::default();
     let (figures, files) = match procedure {
@@ -277,11 +276,7 @@ fn put_down(
 /// The CNC mock-up as the procedures' scenes assume it (the simulated lab's part, drawn
 /// as [`SimLab::new`] draws it).
 fn mockup_of(params: &ErrorParams, settings: &SimLabConfig) -> Mockup {
-    Mockup::new(
-        MockupVariant::CncTowers,
-        params.mockup.cnc_tolerance_mm,
-        stage_seed(settings.seed, "mockup"),
-    )
+    params.cnc_mockup(stage_seed(settings.seed, "mockup"))
 }
 
 fn gate(what: &'static str, value: f64, limit: f64) -> Result<(), CalibrateError> {
