@@ -534,8 +534,8 @@ impl Priors {
                     (toml::Value::Float(v), v)
                 }
                 Range::Integer { lo, hi } => {
-                    let span = (hi - lo) as f64 + 1.0;
-                    let v = (lo + (u * span).floor() as i64).min(*hi);
+                    let span = (*hi as f64 - *lo as f64) + 1.0;
+                    let v = lo.saturating_add((u * span).floor() as i64).min(*hi);
                     if is_integer {
                         (toml::Value::Integer(v), v as f64)
                     } else {
@@ -866,6 +866,23 @@ mod tests {
         let b = p.draw(&table, &mut seeded(1)).unwrap();
         assert_eq!(a, b);
         assert!((1100.0..=1800.0).contains(&a[0].metric));
+        // The widest integer range draws without overflow; the seed it gives a u64 key is
+        // then refused by the parameter set, not wrapped.
+        let p = parse(
+            "[[prior]]\nkey = \"lenses.seed\"\ndist = \"integer\"\nlo = -9223372036854775808\nhi = 9223372036854775807\nsource = \"x\"",
+        )
+        .unwrap();
+        let wide = p.draw(&table, &mut seeded(3)).unwrap();
+        assert!(wide[0].metric.is_finite());
+        let scenario =
+            Scenario::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("fixed_mockup.toml"))
+                .unwrap();
+        let negative = [Drawn {
+            key: "lenses.seed".into(),
+            value: toml::Value::Integer(-1),
+            metric: -1.0,
+        }];
+        assert!(with_draws(&scenario, &negative).is_err());
     }
 
     #[test]
