@@ -118,15 +118,21 @@ fn a_nudge_with_the_tool_at_the_target_holds_and_the_target_is_reached_again() {
     assert!(worst < 1.0, "{worst} mm");
 }
 
-#[test]
-fn a_robot_push_on_the_mockup_shows_in_the_tracker_and_in_the_contact_force() {
+/// The lab's parameters with a perfect tracker calibration (K = W), the mobile mock-up
+/// placed (seed 5) and the nominal robot cell.
+fn perfect_lab() -> (CalibratedTracker, MockupStation, RobotCell) {
     let params =
         ErrorParams::load(&scenarios_dir().join("params.toml"), &toml::Table::new()).unwrap();
-    // A perfect tracker calibration: K = W, so Mi's motion in K is its motion in W.
     let tracker = CalibratedTracker::new(&params, CalibrationState::Perfect, 5).unwrap();
     let station =
         MockupStation::place(Optics::Sim(&tracker), Mockup::cnc(5), Mount::Mobile, 5).unwrap();
-    let cell = RobotCell::lab().unwrap();
+    (tracker, station, RobotCell::lab().unwrap())
+}
+
+#[test]
+fn a_robot_push_on_the_mockup_shows_in_the_tracker_and_in_the_contact_force() {
+    // A perfect tracker calibration: K = W, so Mi's motion in K is its motion in W.
+    let (tracker, station, cell) = perfect_lab();
     let world = World::new(
         WorldConfig {
             w_t_r: cell.w_t_r,
@@ -214,15 +220,10 @@ impl navtwin_lab::observe::Observer for BrokenOffSeen {
 }
 
 #[test]
-fn a_target_inside_the_mockup_breaks_the_end_effector_off_and_it_is_seen_falling() {
+fn a_target_inside_the_mockup_stops_the_robot_and_reports_the_broken_off_end_effector() {
     use navtwin_lab::patient_motion::{Chain, FollowSettings, NudgeSpec, approach};
-    let params =
-        ErrorParams::load(&scenarios_dir().join("params.toml"), &toml::Table::new()).unwrap();
     // A perfect tracker (K = W) and the true chain: the tool goes where it is sent.
-    let tracker = CalibratedTracker::new(&params, CalibrationState::Perfect, 5).unwrap();
-    let station =
-        MockupStation::place(Optics::Sim(&tracker), Mockup::cnc(5), Mount::Mobile, 5).unwrap();
-    let cell = RobotCell::lab().unwrap();
+    let (tracker, station, cell) = perfect_lab();
     let chain = Chain {
         k_t_r: cell.w_t_r,
         mi_t_m: station.mockup.m_t_mi.inverse(),
