@@ -20,7 +20,7 @@ use crate::scenes::{Motion, ToolScene};
 use nalgebra::{Point3, Rotation3};
 use navtwin_core::sampling::{PointSample, single_marker};
 use navtwin_core::{
-    CartesianTarget, MotionCommand, Pose, Robot, RobotState, Tracker, TrackerFrame,
+    CartesianTarget, DeviceError, MotionCommand, Pose, Robot, RobotState, Tracker, TrackerFrame,
 };
 use navtwin_sim::controller::SimRobot;
 use navtwin_sim::geometric_errors::ThermalDriftParams;
@@ -37,6 +37,25 @@ pub const MOTION_TIMEOUT_S: f64 = 120.0;
 /// Longest the procedure waits for the tracker to catch up after the operator or the robot
 /// moved, dropping queued frames (s).
 const DRAIN_TIMEOUT: Duration = Duration::from_secs(10);
+
+/// How long a procedure waits through a silent tracker before it fails: a measurement of
+/// a still scene loses nothing by waiting for the next frame (a dropped or late datagram
+/// on a busy network or machine), unlike navigation, which holds within three frames.
+const PROCEDURE_STALL_TIMEOUT: Duration = Duration::from_secs(1);
+
+/// The next frame, waiting through tracker time-outs for up to
+/// [`PROCEDURE_STALL_TIMEOUT`]; any other error, or a longer silence, fails.
+fn next_frame_waiting(tracker: &mut dyn Tracker) -> Result<TrackerFrame> {
+    let deadline = Instant::now() + PROCEDURE_STALL_TIMEOUT;
+    loop {
+        match tracker.next_frame() {
+            Err(DeviceError::Timeout(why)) if Instant::now() < deadline => {
+                tracing::warn!(%why, "tracker silent during a procedure: waiting for the next frame");
+            }
+            other => return other.map_err(LabError::device("tracker")),
+        }
+    }
+}
 
 /// What the operator does in a step: the simulated world of it (the sim acts it; the
 /// stand-in operator of an emulated lab, [`crate::stand_in`], acts it the same way).
@@ -283,7 +302,7 @@ impl LiveDevices {
         let deadline = Instant::now() + Duration::from_secs_f64(rule.timeout_s);
         let mut window = std::collections::VecDeque::with_capacity(frames);
         while Instant::now() < deadline {
-            let f = tracker.next_frame().map_err(LabError::device("tracker"))?;
+            let f = next_frame_waiting(tracker.as_mut())?;
             match f.body(body).filter(|b| b.tracking_valid) {
                 Some(b) => window.push_back(Point3::from(b.pose.translation())),
                 None => window.clear(),
@@ -317,7 +336,7 @@ impl LiveDevices {
         let deadline = Instant::now() + DRAIN_TIMEOUT;
         while Instant::now() < deadline {
             let asked = Instant::now();
-            tracker.next_frame().map_err(LabError::device("tracker"))?;
+            next_frame_waiting(tracker)?;
             if asked.elapsed() >= half_period {
                 return Ok(());
             }
@@ -333,7 +352,7 @@ impl LiveDevices {
         let mut tracker = lock(&self.tracker);
         Self::drain(tracker.as_mut())?;
         (0..frames)
-            .map(|_| tracker.next_frame().map_err(LabError::device("tracker")))
+            .map(|_| next_frame_waiting(tracker.as_mut()))
             .collect()
     }
 
@@ -740,5 +759,57 @@ mod tests {
             "pivoting only needs tracking"
         );
         assert!(!rule.holds(&[], false));
+    }
+
+    /// A tracker that times out `silent` times (30 ms each, as NatNet's stall timeout),
+    /// then is a still hand.
+    struct Stalling {
+        silent: usize,
+        hand: Hand,
+    }
+
+    impl Tracker for Stalling {
+        fn next_frame(&mut self) -> std::result::Result<TrackerFrame, DeviceError> {
+            if self.silent > 0 {
+                self.silent -= 1;
+                std::thread::sleep(Duration::from_millis(30));
+                return Err(DeviceError::Timeout("no NatNet frame within 30ms".into()));
+            }
+            self.hand.next_frame()
+        }
+        fn frame_rate_hz(&self) -> f64 {
+            self.hand.frame_rate_hz()
+        }
+    }
+
+    #[test]
+    fn a_recording_waits_through_a_short_tracker_stall_but_not_a_long_one() {
+        let hand = || Hand {
+            n: 0,
+            moving: 0,
+            tremor_mm: 0.0,
+            rate_hz: 200.0,
+        };
+        // Three stalls (90 ms) in the recording: it waits and gets its frames.
+        let live = LiveDevices::new(
+            Box::new(Stalling {
+                silent: 3,
+                hand: hand(),
+            }),
+            None,
+            Box::new(Dwelling(Dwell::default())),
+        );
+        assert_eq!(live.record(5).unwrap().len(), 5);
+        // Silent for longer than PROCEDURE_STALL_TIMEOUT (1 s): the time-out is the error.
+        let live = LiveDevices::new(
+            Box::new(Stalling {
+                silent: 50,
+                hand: hand(),
+            }),
+            None,
+            Box::new(Dwelling(Dwell::default())),
+        );
+        let e = live.record(5).unwrap_err().to_string();
+        assert!(e.contains("timeout"), "{e}");
     }
 }
