@@ -254,11 +254,27 @@ fn render_error(r: f64, fu: f64, fv: f64, p: &PixelParams) -> Option<Vector2<f64
             }
         }
     }
+    kept_centroid_error(&level, &above, reach, halo, fu, fv)
+}
+
+/// The grey-level centroid's error over the kept pixels of a rendered blob: those at or
+/// above the threshold (`above`) plus `halo` pixels around them, on the (2·`reach` + 1)²
+/// grid `level` (row-major from (−reach, −reach)); `None` when no pixel reached it.
+fn kept_centroid_error(
+    level: &[f64],
+    above: &[(i32, i32)],
+    reach: i32,
+    halo: i32,
+    fu: f64,
+    fv: f64,
+) -> Option<Vector2<f64>> {
     if above.is_empty() {
         return None;
     }
+    let side = (2 * reach + 1) as usize;
+    let idx = |i: i32, j: i32| (j + reach) as usize * side + (i + reach) as usize;
     let mut kept = vec![false; side * side];
-    for &(i, j) in &above {
+    for &(i, j) in above {
         for dj in -halo..=halo {
             for di in -halo..=halo {
                 let (a, b) = (i + di, j + dj);
@@ -311,7 +327,8 @@ mod tests {
         (s / (n * n) as f64).sqrt()
     }
 
-    /// The rendering before dark pixels were skipped, as the reference.
+    /// The rendering before dark pixels were skipped (every pixel evaluated, libm's
+    /// rounding), as the reference; the kept pixels' centroid is the one both use.
     fn render_error_every_pixel(r: f64, fu: f64, fv: f64, p: &PixelParams) -> Option<Vector2<f64>> {
         let sigma = (p.psf_sigma_px * p.psf_sigma_px + 1.0 / 12.0).sqrt();
         let halo = p.halo_px as i32;
@@ -334,31 +351,7 @@ mod tests {
                 }
             }
         }
-        if above.is_empty() {
-            return None;
-        }
-        let mut kept = vec![false; side * side];
-        for &(i, j) in &above {
-            for dj in -halo..=halo {
-                for di in -halo..=halo {
-                    let (a, b) = (i + di, j + dj);
-                    if a.abs() <= reach && b.abs() <= reach {
-                        kept[idx(a, b)] = true;
-                    }
-                }
-            }
-        }
-        let (mut w_sum, mut m) = (0.0, Vector2::zeros());
-        for j in -reach..=reach {
-            for i in -reach..=reach {
-                if kept[idx(i, j)] {
-                    let w = level[idx(i, j)];
-                    w_sum += w;
-                    m += Vector2::new(i as f64, j as f64) * w;
-                }
-            }
-        }
-        Some(m / w_sum - Vector2::new(fu, fv))
+        kept_centroid_error(&level, &above, reach, halo, fu, fv)
     }
 
     #[test]
