@@ -376,6 +376,20 @@ pub fn calibrate_pivot(k_t_i: &[Pose], settings: &PivotSettings) -> Result<Pivot
                 .map(|(_, pose)| pose),
         )
     };
+    gate(spread_rad, rms_distance, settings)?;
+    Ok(PivotCalibration {
+        tip_in_marker: x,
+        pivot_in_tracker: p,
+        distances: d,
+        rms_distance,
+        mean_distance,
+        outliers: rejected,
+        spread_rad,
+    })
+}
+
+/// The calibration's acceptance: enough orientation spread, a small enough RMS.
+fn gate(spread_rad: f64, rms_distance: f64, settings: &PivotSettings) -> Result<()> {
     if spread_rad < settings.min_spread_rad {
         return Err(CoreError::Refused(format!(
             "orientation spread {:.1}° is below {:.1}°: rock the tool further",
@@ -389,15 +403,7 @@ pub fn calibrate_pivot(k_t_i: &[Pose], settings: &PivotSettings) -> Result<Pivot
             settings.max_rms_mm
         )));
     }
-    Ok(PivotCalibration {
-        tip_in_marker: x,
-        pivot_in_tracker: p,
-        distances: d,
-        rms_distance,
-        mean_distance,
-        outliers: rejected,
-        spread_rad,
-    })
+    Ok(())
 }
 
 #[cfg(test)]
@@ -493,19 +499,7 @@ mod tests {
         let rms_distance = (keep.iter().map(|&i| d[i] * d[i]).sum::<f64>() / n).sqrt();
         let mean_distance = keep.iter().map(|&i| d[i]).sum::<f64>() / n;
         let spread_rad = orientation_spread(keep.iter().map(|&i| &k_t_i[i]));
-        if spread_rad < settings.min_spread_rad {
-            return Err(CoreError::Refused(format!(
-                "orientation spread {:.1}° is below {:.1}°: rock the tool further",
-                spread_rad.to_degrees(),
-                settings.min_spread_rad.to_degrees()
-            )));
-        }
-        if rms_distance > settings.max_rms_mm {
-            return Err(CoreError::Refused(format!(
-                "pivot RMS {rms_distance:.3} mm exceeds {:.3} mm",
-                settings.max_rms_mm
-            )));
-        }
+        gate(spread_rad, rms_distance, settings)?;
         let mut kept_mask = vec![false; k_t_i.len()];
         for &i in &keep {
             kept_mask[i] = true;
