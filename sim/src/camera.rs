@@ -359,29 +359,44 @@ impl BlobDetector {
         })
     }
 
+    /// The pixel grid's centroid error for an ideal blob (zero when the grid is not
+    /// modelled); `None` when the blob stays below the detection threshold.
+    fn grid_error(&self, blob: &Blob) -> Option<Vector2<f64>> {
+        match &self.bias {
+            Some(b) => b.error(&blob.centroid, blob.radius_px),
+            None => Some(Vector2::zeros()),
+        }
+    }
+
+    /// `blob` moved by the grid's `error` and Gaussian noise (two draws).
+    fn noisy<R: Rng>(&self, blob: &Blob, error: Vector2<f64>, rng: &mut R) -> Blob {
+        let nu: f64 = StandardNormal.sample(rng);
+        let nv: f64 = StandardNormal.sample(rng);
+        Blob {
+            centroid: blob.centroid + error + Vector2::new(nu, nv) * self.sensor.centroid_noise_px,
+            ..*blob
+        }
+    }
+
     /// The centroid this sensor measures for an ideal blob: the pixel grid's error, then
     /// Gaussian noise; `None` when the blob stays below the detection threshold.
     pub fn measure<R: Rng>(&self, blob: &Blob, rng: &mut R) -> Option<Point2<f64>> {
-        let error = match &self.bias {
-            Some(b) => b.error(&blob.centroid, blob.radius_px)?,
-            None => Vector2::zeros(),
-        };
-        let nu: f64 = StandardNormal.sample(rng);
-        let nv: f64 = StandardNormal.sample(rng);
-        Some(blob.centroid + error + Vector2::new(nu, nv) * self.sensor.centroid_noise_px)
+        let error = self.grid_error(blob)?;
+        Some(self.noisy(blob, error, rng).centroid)
     }
 
-    /// Images reflective `spheres` in one camera, as a blob detector reports them: blobs
-    /// that overlap merge into one (area-weighted centroid) and are dropped when not round
-    /// enough, each is centred on the pixel grid with noise ([`BlobDetector::measure`]),
-    /// spheres hidden behind an opaque `occluders` sphere are not seen. Appends to `out`.
-    pub fn detect<R: Rng>(
+    /// The noise-free half of detection: how reflective `spheres` image in one camera
+    /// before the noise. Blobs that overlap merge into one (area-weighted centroid) and are
+    /// dropped when not round enough, each gets the pixel grid's centroid error, spheres
+    /// hidden behind an opaque `occluders` sphere are not seen, blobs below the threshold
+    /// are dropped. A function of the view and the spheres alone, so a tracker keeps it
+    /// while nothing moves ([`crate::tracker::SimTracker`]). Appends to `out`.
+    pub fn grid_blobs(
         &self,
         view: &CameraView,
         spheres: &[Sphere],
         occluders: &[Sphere],
-        rng: &mut R,
-        out: &mut Vec<Blob>,
+        out: &mut Vec<GridBlob>,
     ) {
         let start = out.len();
         for sphere in spheres {
@@ -392,32 +407,50 @@ impl BlobDetector {
                 continue;
             }
             if merge_into(&mut out[start..], blob).is_none() {
-                out.push(blob);
+                out.push(GridBlob {
+                    blob,
+                    error: Vector2::zeros(),
+                });
             }
         }
         let mut kept = start;
         for i in start..out.len() {
-            if out[i].roundness < self.sensor.min_roundness {
+            let blob = out[i].blob;
+            if blob.roundness < self.sensor.min_roundness {
                 continue;
             }
-            if let Some(c) = self.measure(&out[i], rng) {
-                out[kept] = Blob {
-                    centroid: c,
-                    ..out[i]
-                };
+            if let Some(error) = self.grid_error(&blob) {
+                out[kept] = GridBlob { blob, error };
                 kept += 1;
             }
         }
         out.truncate(kept);
     }
+
+    /// The noisy half of detection: the blobs the camera reports for `grid` (from
+    /// [`BlobDetector::grid_blobs`]), each centred with its grid error and Gaussian noise,
+    /// two draws a blob in order. Appends to `out`.
+    pub fn measure_grid<R: Rng>(&self, grid: &[GridBlob], rng: &mut R, out: &mut Vec<Blob>) {
+        out.extend(grid.iter().map(|g| self.noisy(&g.blob, g.error, rng)));
+    }
+}
+
+/// A blob as the pixel grid places it before the noise: the ideal (possibly merged) blob
+/// and the grid's centroid error.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GridBlob {
+    /// The ideal blob.
+    pub blob: Blob,
+    /// The pixel grid's centroid error (px).
+    pub error: Vector2<f64>,
 }
 
 /// Merges `blob` into the first blob it overlaps; returns that blob's index, if any.
-fn merge_into(blobs: &mut [Blob], blob: Blob) -> Option<usize> {
-    let i = blobs
-        .iter()
-        .position(|b| (b.centroid - blob.centroid).norm() < b.radius_px + blob.radius_px)?;
-    let b = &mut blobs[i];
+fn merge_into(blobs: &mut [GridBlob], blob: Blob) -> Option<usize> {
+    let i = blobs.iter().position(|g| {
+        (g.blob.centroid - blob.centroid).norm() < g.blob.radius_px + blob.radius_px
+    })?;
+    let b = &mut blobs[i].blob;
     let d = (b.centroid - blob.centroid).norm();
     let widest = d + b.radius_px + blob.radius_px;
     let narrowest = 2.0 * b.radius_px.max(blob.radius_px);
@@ -544,14 +577,9 @@ mod tests {
             radius_mm: 6.0,
         };
         let run = |gap: f64, seed| {
-            let mut out = Vec::new();
-            detector.detect(
-                &view,
-                &[s(0.0), s(gap), s(100.0)],
-                &[],
-                &mut SeededRng::seed_from_u64(seed),
-                &mut out,
-            );
+            let (mut grid, mut out) = (Vec::new(), Vec::new());
+            detector.grid_blobs(&view, &[s(0.0), s(gap), s(100.0)], &[], &mut grid);
+            detector.measure_grid(&grid, &mut SeededRng::seed_from_u64(seed), &mut out);
             out
         };
         // Radius 4.5 px: 4 mm apart (3 px) the merged blob is 9 px by 12 px, round enough

@@ -21,7 +21,7 @@
 use crate::tracking_error::{TrackingError, check_positive};
 use nalgebra::{Point2, Vector2};
 use serde::{Deserialize, Serialize};
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Mutex, OnceLock};
 
 /// Sensor and detection settings that shape a blob on the pixel grid.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -107,30 +107,46 @@ const GH_WEIGHTS: [f64; 9] = [
     2.234_584_400_774_66e-5,
 ];
 
+/// Cells of one radius step of the table: (sub-v, sub-u).
+const SLICE: usize = N_SUB * N_SUB;
+
 /// The centroid error of a blob over radius and subpixel position, for one parameter set.
-#[derive(Debug, Clone, PartialEq)]
+/// Each radius step is rendered when a blob of that size is first looked up (a rig sees a
+/// narrow range of radii); a cell's value does not depend on when, or whether, the others
+/// were rendered.
+#[derive(Debug, Clone)]
 pub struct CentroidBias {
-    /// (du, dv) per (radius, sub-v, sub-u); NaN where the blob stays below the threshold.
-    table: Vec<[f32; 2]>,
-    n_r: usize,
+    /// Per radius step, (du, dv) per (sub-v, sub-u); NaN where the blob stays below the
+    /// threshold.
+    slices: Vec<OnceLock<Box<[[f32; 2]; SLICE]>>>,
+    params: PixelParams,
 }
 
 impl CentroidBias {
-    /// Tabulates the centroid error of the kept pixels (threshold plus halo) for `params`.
+    /// The centroid error of the kept pixels (threshold plus halo) for `params`, tabulated
+    /// as it is used.
     pub fn new(params: &PixelParams) -> Self {
         let n_r = ((R_MAX_PX - R_MIN_PX) / R_STEP_PX).round() as usize + 1;
-        let mut table = Vec::with_capacity(n_r * N_SUB * N_SUB);
-        for ir in 0..n_r {
+        Self {
+            slices: (0..n_r).map(|_| OnceLock::new()).collect(),
+            params: *params,
+        }
+    }
+
+    /// The table's radius step `ir`, tabulated on first use.
+    fn slice(&self, ir: usize) -> &[[f32; 2]; SLICE] {
+        self.slices[ir].get_or_init(|| {
             let r = R_MIN_PX + ir as f64 * R_STEP_PX;
+            let mut cells = Box::new([[f32::NAN; 2]; SLICE]);
             for iv in 0..N_SUB {
                 for iu in 0..N_SUB {
-                    let e = render_error(r, sub(iu), sub(iv), params)
-                        .map_or([f32::NAN; 2], |e| [e.x as f32, e.y as f32]);
-                    table.push(e);
+                    if let Some(e) = render_error(r, sub(iu), sub(iv), &self.params) {
+                        cells[iv * N_SUB + iu] = [e.x as f32, e.y as f32];
+                    }
                 }
             }
-        }
-        Self { table, n_r }
+            cells
+        })
     }
 
     /// The shared table of `params`, built on first use.
@@ -159,7 +175,7 @@ impl CentroidBias {
             (radius_px.max(R_MIN_PX), 1.0)
         };
         let fr = (r - R_MIN_PX) / R_STEP_PX;
-        let ir = (floor(fr) as usize).min(self.n_r - 2);
+        let ir = (floor(fr) as usize).min(self.slices.len() - 2);
         let wr = fr - ir as f64;
         // Subpixel position in table steps: sample k sits at k / N_SUB − 0.5 px.
         let pos = |x: f64| (x - round(x) + 0.5) * N_SUB as f64;
@@ -169,10 +185,10 @@ impl CentroidBias {
         let (iu, iv) = (iu as usize, iv as usize);
         let mut acc = Vector2::zeros();
         for (dr, w_r) in [(0, 1.0 - wr), (1, wr)] {
+            let slice = self.slice(ir + dr);
             for (dv, w_v) in [(0, 1.0 - wv), (1, wv)] {
                 for (du, w_u) in [(0, 1.0 - wu), (1, wu)] {
-                    let k = ((ir + dr) * N_SUB + (iv + dv) % N_SUB) * N_SUB + (iu + du) % N_SUB;
-                    let [eu, ev] = self.table[k];
+                    let [eu, ev] = slice[((iv + dv) % N_SUB) * N_SUB + (iu + du) % N_SUB];
                     let w = w_r * w_v * w_u;
                     if w > 0.0 {
                         if eu.is_nan() {

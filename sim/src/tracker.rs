@@ -2,7 +2,7 @@
 //! reconstructs, labels and fits with the *calibrated* rig (K), like the lab's
 //! V100:R2 + OptiHub 2 + Motive 1.7.2 chain (data flow of DESIGN.md). Frames are in K.
 
-use crate::camera::{Blob, BlobDetector, CameraView, SensorParams};
+use crate::camera::{Blob, BlobDetector, CameraView, GridBlob, SensorParams};
 use crate::reconstruction::{Marker3, ReconstructionParams, Reconstructor};
 use crate::rig::Rig;
 use crate::rigid_body::{LabelParams, Labeller, RigidBodyDef};
@@ -86,6 +86,10 @@ pub struct SimTracker<S: SphereScene> {
     next_exposure: u64,
     occluders: Vec<Sphere>,
     spheres: Vec<Sphere>,
+    /// Each camera's blobs before the noise ([`BlobDetector::grid_blobs`]) of `grid_of`.
+    grid: Vec<Vec<GridBlob>>,
+    /// The spheres `grid` was imaged from; `None` after the cameras or occluders changed.
+    grid_of: Option<Vec<Sphere>>,
     blobs: Vec<Vec<Blob>>,
     markers: Vec<Marker3>,
 }
@@ -123,6 +127,8 @@ impl<S: SphereScene> SimTracker<S> {
             next_exposure: 0,
             occluders: Vec::new(),
             spheres: Vec::new(),
+            grid: vec![Vec::new(); truth.cameras.len()],
+            grid_of: None,
             blobs: vec![Vec::new(); truth.cameras.len()],
             markers: Vec::new(),
         })
@@ -136,6 +142,7 @@ impl<S: SphereScene> SimTracker<S> {
     /// Opaque, non-reflective spheres (a hand, a tool's body) that hide markers behind them.
     pub fn set_occluders(&mut self, occluders: Vec<Sphere>) {
         self.occluders = occluders;
+        self.grid_of = None;
     }
 
     /// Moves the real cameras (e.g. [`Rig::bumped`]) without telling the calibration.
@@ -147,6 +154,7 @@ impl<S: SphereScene> SimTracker<S> {
             });
         }
         self.truth_views = truth.views();
+        self.grid_of = None;
         Ok(())
     }
 
@@ -212,10 +220,25 @@ impl<S: SphereScene> SimTracker<S> {
         let t_s = k as f64 / self.params.frame_rate_hz;
         self.spheres.clear();
         self.scene.spheres_at(t_s, &mut self.spheres);
-        for (view, blobs) in self.truth_views.iter().zip(&mut self.blobs) {
+        // The image before the noise depends on the spheres alone: while none moved (to
+        // the last bit: a still scene, §7's single-marker frames, a robot at rest) the
+        // last frame's is this frame's; the noise is drawn anew either way.
+        if !self
+            .grid_of
+            .as_deref()
+            .is_some_and(|of| same_bits(of, &self.spheres))
+        {
+            for (view, grid) in self.truth_views.iter().zip(&mut self.grid) {
+                grid.clear();
+                self.detector
+                    .grid_blobs(view, &self.spheres, &self.occluders, grid);
+            }
+            let of = self.grid_of.get_or_insert_with(Vec::new);
+            of.clone_from(&self.spheres);
+        }
+        for (grid, blobs) in self.grid.iter().zip(&mut self.blobs) {
             blobs.clear();
-            self.detector
-                .detect(view, &self.spheres, &self.occluders, &mut self.rng, blobs);
+            self.detector.measure_grid(grid, &mut self.rng, blobs);
         }
         self.reconstructor
             .reconstruct(&self.blobs, &mut self.markers);
@@ -231,6 +254,13 @@ impl<S: SphereScene> SimTracker<S> {
     }
 }
 
+/// True when two sphere lists are the same to the last bit, so that the image (a
+/// deterministic function of those bits) of one is the image of the other.
+fn same_bits(a: &[Sphere], b: &[Sphere]) -> bool {
+    let bits = |s: &Sphere| [s.center.x, s.center.y, s.center.z, s.radius_mm].map(f64::to_bits);
+    a.len() == b.len() && a.iter().zip(b).all(|(x, y)| bits(x) == bits(y))
+}
+
 impl<S: SphereScene> Tracker for SimTracker<S> {
     fn next_frame(&mut self) -> Result<TrackerFrame, DeviceError> {
         self.frame()
@@ -239,5 +269,88 @@ impl<S: SphereScene> Tracker for SimTracker<S> {
 
     fn frame_rate_hz(&self) -> f64 {
         self.params.frame_rate_hz
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::lens_residual::LensResidualParams;
+    use crate::scene::StaticScene;
+    use nalgebra::{Point3, Vector3};
+
+    fn still_spheres() -> StaticScene {
+        StaticScene {
+            spheres: [(0.0, 0.0, 0.0), (-100.0, 60.0, 80.0), (90.0, -70.0, -60.0)]
+                .map(|(x, y, z)| Sphere {
+                    center: Point3::new(x, y, z),
+                    radius_mm: 6.35,
+                })
+                .to_vec(),
+        }
+    }
+
+    /// What a frame reports, to the last bit: the frame and its markers.
+    fn seen(t: &mut SimTracker<StaticScene>) -> String {
+        let frame = t.frame().unwrap();
+        format!("{frame:?} {:?}", t.last_markers())
+    }
+
+    #[test]
+    fn the_kept_image_gives_the_frames_of_an_image_made_anew() {
+        let mut rng = SeededRng::seed_from_u64(3);
+        let rig = Rig::lab_default()
+            .with_lens_residuals(&LensResidualParams::default(), &mut rng)
+            .unwrap();
+        let new = || SimTracker::new(still_spheres(), &rig, &rig, TrackerParams::default(), 8);
+        let (mut kept, mut anew) = (new().unwrap(), new().unwrap());
+        for i in 0..60 {
+            if i == 20 || i == 40 {
+                // The scene moves (one sphere by one ulp at frame 40): both re-image it.
+                for t in [&mut kept, &mut anew] {
+                    let c = &mut t.scene_mut().spheres[1].center;
+                    c.x = if i == 20 {
+                        c.x + 0.5
+                    } else {
+                        f64::from_bits(c.x.to_bits() + 1)
+                    };
+                }
+            }
+            anew.grid_of = None;
+            assert_eq!(seen(&mut kept), seen(&mut anew), "frame {i}");
+        }
+        assert!(kept.grid_of.is_some());
+    }
+
+    #[test]
+    fn occluders_and_a_moved_rig_are_seen_in_the_next_frame() {
+        let rig = Rig::lab_default();
+        let mut t =
+            SimTracker::new(still_spheres(), &rig, &rig, TrackerParams::default(), 8).unwrap();
+        let rays = |t: &mut SimTracker<StaticScene>| {
+            t.frame().unwrap();
+            t.last_markers()[0].rays
+        };
+        assert_eq!(rays(&mut t), 3);
+        // A hand between camera 0 and the sphere at the origin hides it from that camera.
+        let cam0 = Point3::from(rig.cameras[0].pose.translation());
+        t.set_occluders(vec![Sphere {
+            center: cam0 + (Point3::origin() - cam0) * 0.7,
+            radius_mm: 15.0,
+        }]);
+        let markers = |t: &mut SimTracker<StaticScene>| {
+            t.frame().unwrap();
+            let mut m: Vec<_> = t.last_markers().iter().map(|m| m.rays).collect();
+            m.sort_unstable();
+            m
+        };
+        assert_eq!(markers(&mut t), [2, 3, 3]);
+        t.set_occluders(Vec::new());
+        assert_eq!(markers(&mut t), [3, 3, 3]);
+        // Camera 2 knocked by 0.5° without telling the calibration: its rays miss the
+        // points by ~13 mm at 1.5 m, beyond the 5 mm residual, and the points lose them.
+        let knocked = rig.bumped(2, Vector3::new(0.0, 0.00873, 0.0), Vector3::zeros());
+        t.set_true_rig(&knocked.unwrap()).unwrap();
+        assert_eq!(markers(&mut t), [2, 2, 2]);
     }
 }
