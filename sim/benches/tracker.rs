@@ -1,13 +1,16 @@
 //! One full tracker frame: 3 cameras, 2 rigid bodies of 4 spheres, 1 stray marker —
 //! project, detect, match, triangulate, label, fit — with Brown–Conrady lenses only and with
 //! the lab's residual lens distortion (scenarios/params.toml `[lenses]`) on the true cameras;
-//! each also into a kept frame (`SimTracker::frame_into`, no allocation once warm).
+//! each also into a kept frame (`SimTracker::frame_into`, no allocation once warm); and
+//! §7's single-marker frame: one sphere standing still (73 % of a thesis run's frames),
+//! whose noise-free image the tracker keeps from frame to frame.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use navtwin_core::seeded::SeededRng;
 use navtwin_sim::lens_residual::LensResidualParams;
 use navtwin_sim::rig::Rig;
 use navtwin_sim::rigid_body::RigidBodyDef;
+use navtwin_sim::scene::{Sphere, StaticScene};
 use navtwin_sim::tracker::{SimTracker, TrackerParams};
 use rand::SeedableRng;
 use std::hint::black_box;
@@ -53,6 +56,21 @@ fn frame(c: &mut Criterion) {
             })
         });
     }
+    let still = StaticScene {
+        spheres: vec![Sphere {
+            center: nalgebra::Point3::new(20.0, -30.0, 40.0),
+            radius_mm: 6.35,
+        }],
+    };
+    let mut tracker =
+        SimTracker::new(still, &lenses, &model, TrackerParams::default(), 7).expect("valid setup");
+    let mut out = tracker.frame().expect("no drops");
+    group.bench_function("still_sphere_lens_residual_into", |bench| {
+        bench.iter(|| {
+            tracker.frame_into(&mut out).expect("no drops");
+            black_box(&out);
+        })
+    });
     group.finish();
 }
 
