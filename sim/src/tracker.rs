@@ -327,23 +327,20 @@ mod tests {
         let rig = Rig::lab_default();
         let mut t =
             SimTracker::new(still_spheres(), &rig, &rig, TrackerParams::default(), 8).unwrap();
-        let rays = |t: &mut SimTracker<StaticScene>| {
-            t.frame().unwrap();
-            t.last_markers()[0].rays
-        };
-        assert_eq!(rays(&mut t), 3);
-        // A hand between camera 0 and the sphere at the origin hides it from that camera.
-        let cam0 = Point3::from(rig.cameras[0].pose.translation());
-        t.set_occluders(vec![Sphere {
-            center: cam0 + (Point3::origin() - cam0) * 0.7,
-            radius_mm: 15.0,
-        }]);
+        // The rays of each point of the next frame, fewest first.
         let markers = |t: &mut SimTracker<StaticScene>| {
             t.frame().unwrap();
             let mut m: Vec<_> = t.last_markers().iter().map(|m| m.rays).collect();
             m.sort_unstable();
             m
         };
+        assert_eq!(markers(&mut t), [3, 3, 3]);
+        // A hand between camera 0 and the sphere at the origin hides it from that camera.
+        let cam0 = Point3::from(rig.cameras[0].pose.translation());
+        t.set_occluders(vec![Sphere {
+            center: cam0 + (Point3::origin() - cam0) * 0.7,
+            radius_mm: 15.0,
+        }]);
         assert_eq!(markers(&mut t), [2, 3, 3]);
         t.set_occluders(Vec::new());
         assert_eq!(markers(&mut t), [3, 3, 3]);
