@@ -432,7 +432,7 @@ mod tests {
         let grip = p.grip(&hand, &hold, 70.0);
         let r_fingers = 0.5 * p.shaft_diameter_mm + p.finger_depth_mm;
         let palm_u = Point3::new(r_fingers + 0.5 * hand.palm_length_mm, 0.0, 40.0);
-        let rig = Rig::lab_default();
+        let rig = Rig::lab_default().unwrap();
         let views = rig.views();
         let target = Sphere {
             center: Point3::origin(),

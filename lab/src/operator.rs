@@ -8,7 +8,7 @@ use crate::error::{LabError, Result};
 use crate::scenes::ToolScene;
 use nalgebra::Point3;
 use serde::{Deserialize, Serialize};
-use std::io::BufRead;
+use std::io::{BufRead, Write};
 use std::time::Duration;
 
 /// What the operator does in a step: the simulated world of it (the sim acts it; the
@@ -123,6 +123,15 @@ impl Dwell {
     }
 }
 
+/// Shows an instruction to the person at the terminal, on standard error beside the
+/// prompts' standard input. It is the terminal operators' conversation with that person,
+/// not a log line, so it is shown whatever `RUST_LOG` filters; a terminal that cannot be
+/// written to fails the step (where `eprintln!` would panic).
+fn tell(instruction: std::fmt::Arguments<'_>) -> Result<()> {
+    writeln!(std::io::stderr().lock(), "{instruction}")
+        .map_err(|e| LabError::Operator(format!("terminal: {e}")))
+}
+
 /// Shows each step on the terminal; hand-held steps are then detected by their [`Dwell`],
 /// steps on the robot wait for Enter (the robot moves next: a person says so).
 #[derive(Debug, Clone, Copy, Default)]
@@ -131,13 +140,10 @@ pub struct Dwelling(pub Dwell);
 impl Operator for Dwelling {
     fn perform(&mut self, step: &Step) -> Result<()> {
         match step.act {
-            Act::Hand(_) | Act::Stand(_) => {
-                eprintln!(
-                    "{}; recording once it is held still for {:.1} s",
-                    step.instruction, self.0.dwell_s
-                );
-                Ok(())
-            }
+            Act::Hand(_) | Act::Stand(_) => tell(format_args!(
+                "{}; recording once it is held still for {:.1} s",
+                step.instruction, self.0.dwell_s
+            )),
             Act::OnFlange { .. } | Act::Clear => Prompt.perform(step),
         }
     }
@@ -153,7 +159,7 @@ pub struct Prompt;
 
 impl Operator for Prompt {
     fn perform(&mut self, step: &Step) -> Result<()> {
-        eprintln!("{}; press Enter when ready", step.instruction);
+        tell(format_args!("{}; press Enter when ready", step.instruction))?;
         let mut line = String::new();
         let n = std::io::stdin()
             .lock()
@@ -177,7 +183,10 @@ pub struct Timed {
 
 impl Operator for Timed {
     fn perform(&mut self, step: &Step) -> Result<()> {
-        eprintln!("{}; recording in {:.1} s", step.instruction, self.dwell_s);
+        tell(format_args!(
+            "{}; recording in {:.1} s",
+            step.instruction, self.dwell_s
+        ))?;
         std::thread::sleep(Duration::from_secs_f64(self.dwell_s.max(0.0)));
         Ok(())
     }

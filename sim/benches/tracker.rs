@@ -20,7 +20,7 @@ mod common;
 use common::TwoMarkers;
 
 fn frame(c: &mut Criterion) {
-    let model = Rig::lab_default();
+    let model = Rig::lab_default().unwrap();
     let lab = LensResidualParams {
         rms_px: 0.29,
         correlation_px: 45.0,

@@ -86,50 +86,54 @@ pub struct Sample {
 /// robot is at the first, after the last at the last.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Trajectory {
-    samples: VecDeque<Sample>,
+    /// Every set-point before the last, in time order.
+    earlier: VecDeque<Sample>,
+    /// The last set-point: held apart, so a trajectory is never empty.
+    end: Sample,
 }
 
 impl Trajectory {
     fn at_rest(q: Joints) -> Self {
         Self {
-            samples: VecDeque::from([Sample {
+            earlier: VecDeque::new(),
+            end: Sample {
                 t_s: 0.0,
                 joints: q,
                 offset_mm: Vector3::zeros(),
-            }]),
+            },
         }
     }
 
     /// The last set-point (the end of all planned motion).
     pub fn last(&self) -> Sample {
-        *self.samples.back().expect("a trajectory is never empty")
+        self.end
     }
 
     /// The set-point at time `t_s`, interpolated linearly between cycles.
     pub fn at(&self, t_s: f64) -> Sample {
-        let i = self.samples.partition_point(|s| s.t_s <= t_s);
-        if i == 0 {
-            return Sample {
-                t_s,
-                ..self.samples[0]
-            };
-        }
-        if i == self.samples.len() {
-            return Sample { t_s, ..self.last() };
-        }
-        let (a, b) = (self.samples[i - 1], self.samples[i]);
-        let f = (t_s - a.t_s) / (b.t_s - a.t_s);
-        Sample {
-            t_s,
-            joints: std::array::from_fn(|k| a.joints[k] + f * (b.joints[k] - a.joints[k])),
-            offset_mm: a.offset_mm.lerp(&b.offset_mm, f),
+        let i = self.earlier.partition_point(|s| s.t_s <= t_s);
+        // The first set-point after `t_s`, or the last one when none is after it.
+        let next = *self.earlier.get(i).unwrap_or(&self.end);
+        match i.checked_sub(1).and_then(|k| self.earlier.get(k)) {
+            Some(&a) if next.t_s > t_s => {
+                let f = (t_s - a.t_s) / (next.t_s - a.t_s);
+                Sample {
+                    t_s,
+                    joints: std::array::from_fn(|k| {
+                        a.joints[k] + f * (next.joints[k] - a.joints[k])
+                    }),
+                    offset_mm: a.offset_mm.lerp(&next.offset_mm, f),
+                }
+            }
+            _ => Sample { t_s, ..next },
         }
     }
 
     /// The set-points with `t0 < t ≤ t1` (the joint-state stream of that interval).
     pub fn between(&self, t0: f64, t1: f64) -> Vec<Sample> {
-        self.samples
+        self.earlier
             .iter()
+            .chain(std::iter::once(&self.end))
             .filter(|s| s.t_s > t0 && s.t_s <= t1)
             .copied()
             .collect()
@@ -137,18 +141,26 @@ impl Trajectory {
 
     /// Drops set-points older than `t_s`, keeping the one in force at `t_s`.
     pub fn forget_before(&mut self, t_s: f64) {
-        while self.samples.len() > 1 && self.samples[1].t_s <= t_s {
-            self.samples.pop_front();
+        while !self.earlier.is_empty() && self.earlier.get(1).unwrap_or(&self.end).t_s <= t_s {
+            self.earlier.pop_front();
         }
+    }
+
+    /// Appends a set-point after the last.
+    fn push(&mut self, s: Sample) {
+        let previous = std::mem::replace(&mut self.end, s);
+        self.earlier.push_back(previous);
     }
 
     fn truncate_after(&mut self, t_s: f64) {
         let keep = self.at(t_s);
-        while self.samples.len() > 1 && self.last().t_s > t_s {
-            self.samples.pop_back();
+        while self.end.t_s > t_s
+            && let Some(previous) = self.earlier.pop_back()
+        {
+            self.end = previous;
         }
-        if self.last().t_s < t_s {
-            self.samples.push_back(keep);
+        if self.end.t_s < t_s {
+            self.push(keep);
         }
     }
 }
@@ -571,7 +583,7 @@ impl SimRobot {
         let last = traj.last();
         let t_start = last.t_s.max(self.now_s);
         if last.t_s < t_start {
-            traj.samples.push_back(Sample {
+            traj.push(Sample {
                 t_s: t_start,
                 ..last
             });
@@ -586,7 +598,7 @@ impl SimRobot {
             {
                 hardest = Some(c);
             }
-            traj.samples.push_back(Sample {
+            traj.push(Sample {
                 t_s,
                 joints: q,
                 offset_mm: last.offset_mm.lerp(&target, s),

@@ -140,10 +140,10 @@ impl Rig {
         Ok(Self { cameras })
     }
 
-    /// The default lab rig: [`RigLayout::default`] with [`lab_lenses`].
-    pub fn lab_default() -> Self {
+    /// The default lab rig: [`RigLayout::default`] with [`lab_lenses`] (an error only if
+    /// those defaults were edited into an invalid rig).
+    pub fn lab_default() -> Result<Self, TrackingError> {
         Self::from_layout(&RigLayout::default(), &lab_lenses())
-            .expect("the default layout is valid by construction")
     }
 
     /// The same rig with each lens given its own residual distortion field, drawn in
@@ -201,7 +201,7 @@ mod tests {
 
     #[test]
     fn every_camera_sees_the_registration_cuboid_and_the_mockup() {
-        let rig = Rig::lab_default();
+        let rig = Rig::lab_default().unwrap();
         let half = Vector3::new(219.2, 144.8, 232.0) / 2.0;
         for view in rig.views() {
             for i in 0..8 {
@@ -215,7 +215,7 @@ mod tests {
 
     #[test]
     fn bump_moves_only_that_camera() {
-        let rig = Rig::lab_default();
+        let rig = Rig::lab_default().unwrap();
         let b = rig
             .bumped(1, Vector3::new(0.0, 0.01, 0.0), Vector3::zeros())
             .unwrap();

@@ -313,6 +313,7 @@ mod tests {
     fn the_kept_image_gives_the_frames_of_an_image_made_anew() {
         let mut rng = SeededRng::seed_from_u64(3);
         let rig = Rig::lab_default()
+            .unwrap()
             .with_lens_residuals(&LensResidualParams::default(), &mut rng)
             .unwrap();
         let new = || SimTracker::new(still_spheres(), &rig, &rig, TrackerParams::default(), 8);
@@ -340,7 +341,7 @@ mod tests {
 
     #[test]
     fn occluders_and_a_moved_rig_are_seen_in_the_next_frame() {
-        let rig = Rig::lab_default();
+        let rig = Rig::lab_default().unwrap();
         let mut t =
             SimTracker::new(still_spheres(), &rig, &rig, TrackerParams::default(), 8).unwrap();
         // The rays of each point of the next frame, fewest first.

@@ -41,7 +41,7 @@ fn rig_errors(cal: &Calibration, truth: &Rig) -> Vec<(f64, f64)> {
 
 #[test]
 fn wand_calibration_recovers_the_true_rig() {
-    let truth = Rig::lab_default();
+    let truth = Rig::lab_default().unwrap();
     let cal = wand_calibrate(&truth, &WandingParams::default(), 11).unwrap();
     for (c, r) in cal.reports.iter().enumerate() {
         println!(
@@ -119,7 +119,7 @@ fn averaged_grid(
     cal: &Calibration,
     frames: usize,
 ) -> (Vec<Point3<f64>>, Vec<Point3<f64>>) {
-    let pts = grid(&Rig::lab_default());
+    let pts = grid(&Rig::lab_default().unwrap());
     let scene = StaticScene {
         spheres: pts
             .iter()
@@ -174,7 +174,7 @@ fn rms_error(k_t_w: &Pose, measured: &[Point3<f64>], true_w: &[Point3<f64>]) -> 
 
 #[test]
 fn a_camera_bumped_after_calibration_raises_the_3d_error_tenfold() {
-    let truth = Rig::lab_default();
+    let truth = Rig::lab_default().unwrap();
     let cal = wand_calibrate(&truth, &WandingParams::default(), 3).unwrap();
     // The lab registers the volume once with the good calibration (as for a fixed mock-up)...
     let (measured, true_w) = averaged_grid(&truth, &cal, 20);
@@ -204,7 +204,7 @@ fn a_camera_bumped_after_calibration_raises_the_3d_error_tenfold() {
 
 #[test]
 fn a_wrong_wand_length_scales_the_volume_unnoticed() {
-    let truth = Rig::lab_default();
+    let truth = Rig::lab_default().unwrap();
     let params = WandingParams {
         declared_length_mm: Some(255.0),
         samples: 300,
@@ -224,7 +224,7 @@ fn a_wrong_wand_length_scales_the_volume_unnoticed() {
 
 #[test]
 fn too_few_wand_samples_are_refused_or_worse() {
-    let truth = Rig::lab_default();
+    let truth = Rig::lab_default().unwrap();
     let few = WandingParams {
         samples: 10,
         ..WandingParams::default()

@@ -74,7 +74,7 @@ fn triangulation_rms(
 
 #[test]
 fn triangulation_error_follows_the_centroid_noise() {
-    let lab = Rig::lab_default();
+    let lab = Rig::lab_default().unwrap();
     // Without noise and pixel grid only the sphere-centroid bias (~0.01 px) and the
     // refinement remain.
     let clean = triangulation_rms(&lab, &lab, 0.0, false, 1);
@@ -88,7 +88,7 @@ fn triangulation_error_follows_the_centroid_noise() {
 
 #[test]
 fn the_pixel_grid_adds_a_systematic_error_of_hundredths_of_a_mm() {
-    let lab = Rig::lab_default();
+    let lab = Rig::lab_default().unwrap();
     // 12.7 mm spheres image at r ≈ 3.4 px at 1.4 m; thresholded centroiding errs by a few
     // hundredths of a px there (centroiding.rs), i.e. ~0.02–0.1 mm across each ray. The same
     // in every noiseless frame: it is a bias, not noise.
@@ -105,7 +105,7 @@ fn residual_lens_distortion_is_a_bias_that_only_knowing_the_lenses_removes() {
         rms_px: 0.29,
         correlation_px: 45.0,
     };
-    let model = Rig::lab_default();
+    let model = Rig::lab_default().unwrap();
     let lenses = model
         .clone()
         .with_lens_residuals(&residual, &mut SeededRng::seed_from_u64(11))
@@ -134,7 +134,7 @@ fn expected_pose(
 
 #[test]
 fn two_markers_are_labelled_with_one_partly_occluded() {
-    let rig = Rig::lab_default();
+    let rig = Rig::lab_default().unwrap();
     let (a0, b0) = TwoMarkers::truth(0.0);
     let scene = TwoMarkers {
         hidden_b: vec![2],
@@ -192,7 +192,7 @@ fn two_markers_are_labelled_with_one_partly_occluded() {
 
 #[test]
 fn a_body_out_of_view_is_reported_invalid() {
-    let rig = Rig::lab_default();
+    let rig = Rig::lab_default().unwrap();
     let (a0, _) = TwoMarkers::truth(0.0);
     let (def, _) = RigidBodyDef::from_markers(1, "A", &a0).unwrap();
     let mut tracker = SimTracker::new(
@@ -212,7 +212,7 @@ fn a_body_out_of_view_is_reported_invalid() {
 
 #[test]
 fn one_seed_gives_bit_identical_frames() {
-    let rig = Rig::lab_default();
+    let rig = Rig::lab_default().unwrap();
     let params = TrackerParams {
         drop_probability: 0.1,
         ..TrackerParams::default()
@@ -249,7 +249,7 @@ fn one_seed_gives_bit_identical_frames() {
 fn frames_are_in_the_calibrated_frame_not_the_world() {
     // A calibration that believes the whole rig stands 100 mm higher and turned by 30°:
     // the tracker reports in that K, the frame its software knows.
-    let truth = Rig::lab_default();
+    let truth = Rig::lab_default().unwrap();
     let k_t_w = Pose::from(nalgebra::Isometry3::from_parts(
         nalgebra::Translation3::new(0.0, 0.0, 100.0),
         UnitQuaternion::from_euler_angles(0.0, 0.0, 0.5),
