@@ -5,7 +5,7 @@
 //! service uses `Mi_T_M` only with a passed [`Verification`], held with the three
 //! calibrations in a [`CalibrationSet`].
 
-use crate::CoreError;
+use crate::error::CoreError;
 use crate::pose::Pose;
 use crate::registration::{random_half_study, register};
 use nalgebra::Point3;
