@@ -5,6 +5,8 @@
 //! stderr says why), 2 on a usage error (clap).
 
 #![warn(missing_docs)]
+// The CLI is the one place that prints: reports on stdout, refusals on stderr.
+#![allow(clippy::print_stdout, clippy::print_stderr)]
 
 mod input;
 mod verbs;

@@ -10,6 +10,9 @@
 //! service does not turn on, so the set read is at least the linked one). No network, no
 //! subprocess: it holds on a fresh clone offline.
 
+// Test code: its helpers outside #[test] unwrap too (clippy.toml covers #[test] only).
+#![allow(clippy::expect_used)]
+
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 

@@ -1,4 +1,8 @@
 //! End-to-end tests of the CLI verbs: the built binary on small files in a temp dir.
+
+// Test code: its helpers outside #[test] unwrap too (clippy.toml covers #[test] only).
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use nalgebra::{Isometry3, Point3, Rotation3, UnitQuaternion, Vector3};
 use navtwin_core::{Pose, formats};
 use serde_json::Value;

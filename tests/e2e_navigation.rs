@@ -10,6 +10,9 @@
 //! try, 36 fiducials at the CI frame count; apparatus length: a 4×4×4 grid, 0.1 mm sweep
 //! step; robot registration: live-sim's 3×3×3 grid, 20 frames a point), not the thesis'.
 
+// Test code: its helpers outside #[test] unwrap and print too (clippy.toml covers #[test] only).
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::print_stderr)]
+
 mod e2e_support;
 
 use e2e_support::*;

@@ -9,6 +9,9 @@
 //! Relays on 127.0.0.1 (ephemeral ports, read timeouts, stop flags) sit between the
 //! emulators and the clients so that a test can lose, stall or cut traffic.
 
+// Test code: its helpers outside #[test] unwrap and print too (clippy.toml covers #[test] only).
+#![allow(clippy::unwrap_used, clippy::print_stderr)]
+
 mod e2e_support;
 
 use e2e_support::*;

@@ -8,6 +8,9 @@
 //! `devices/tests/calibration_files.rs`; the cargo-fuzz targets are in `fuzz/` and
 //! `devices/fuzz/` (docs/fuzzing.md).
 
+// Test code: its helpers outside #[test] unwrap too (clippy.toml covers #[test] only).
+#![allow(clippy::unwrap_used)]
+
 use nalgebra::{Matrix3, Point3, UnitQuaternion};
 use navtwin_core::Pose;
 use navtwin_core::formats::{

@@ -7,6 +7,9 @@
 //! `config/live-lab.toml`'s shape (its FILL-IN values replaced by the emulators' addresses),
 //! from the plan to the first corner in T1 at 10 % override.
 
+// Test code: its helpers outside #[test] unwrap and print too (clippy.toml covers #[test] only).
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::print_stderr)]
+
 mod lab_support;
 
 use lab_support::{

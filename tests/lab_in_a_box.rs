@@ -9,6 +9,9 @@
 //! stand-in operator 7001, Slicer 18944): this test binary holds this one test, and cargo
 //! runs test binaries one after another.
 
+// Test code: its helpers outside #[test] unwrap and print too (clippy.toml covers #[test] only).
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::print_stderr)]
+
 mod lab_support;
 
 use lab_support::{

@@ -1,6 +1,9 @@
 //! End-to-end tests of `navtwin live`, `navtwin replay` and `navtwin emulate kukavarproxy`:
 //! the built binary on 127.0.0.1 with ephemeral ports and bounded time.
 
+// Test code: its helpers outside #[test] unwrap too (clippy.toml covers #[test] only).
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use nalgebra::{Rotation3, Vector3};
 use navtwin_core::Pose;
 use navtwin_devices::kukavarproxy::{ClientConfig, E6Pos, KukaVarProxyClient};

@@ -2,6 +2,9 @@
 //! placeholder addresses pointed at 127.0.0.1): the NatNet stall timeout of
 //! `config/live-lab.toml` against a Motive emulator whose stream stalls.
 
+// Test code: its helpers outside #[test] unwrap too (clippy.toml covers #[test] only).
+#![allow(clippy::unwrap_used)]
+
 use navtwin_core::{DeviceError, Tracker, TrackerFrame};
 use navtwin_devices::natnet::{EmulatorConfig, MotiveEmulator};
 use navtwin_lab::device_set::TrackerConfig;

@@ -6,6 +6,9 @@
 //! (`tests/peers/markups_read.py`, standard-library Python). `navtwin register` writes the
 //! same pair from two point files.
 
+// Test code: its helpers outside #[test] unwrap too (clippy.toml covers #[test] only).
+#![allow(clippy::unwrap_used)]
+
 use nalgebra::Point3;
 use navtwin_devices::markups::Markups;
 use std::io::{BufRead, BufReader};

@@ -5,6 +5,9 @@
 //! `navtwin register --config` registers measured points onto the same phantom
 //! (`--phantom` first, as for `calibrate mockup`).
 
+// Test code: its helpers outside #[test] unwrap too (clippy.toml covers #[test] only).
+#![allow(clippy::unwrap_used)]
+
 use navtwin_devices::markups::Markups;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};

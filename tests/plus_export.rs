@@ -6,6 +6,9 @@
 //! imported with `navtwin import` and pivoted (refused: its stylus was not pivoted); a
 //! pivot written as a sequence file, imported and calibrated to its tip.
 
+// Test code: its helpers outside #[test] unwrap too (clippy.toml covers #[test] only).
+#![allow(clippy::unwrap_used)]
+
 use nalgebra::{Rotation3, Vector3};
 use navtwin_core::{Pose, RigidBodyState, TrackerFrame};
 use navtwin_devices::plus_sequence::{recording_tracker_frames, write_sequence_file};

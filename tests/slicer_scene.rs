@@ -2,6 +2,9 @@
 //! a bad configuration with one line on stderr (the files themselves are checked in
 //! nav/tests/slicer_scene.rs).
 
+// Test code: its helpers outside #[test] unwrap too (clippy.toml covers #[test] only).
+#![allow(clippy::unwrap_used)]
+
 use navtwin_nav::slicer_scene::{END_EFFECTOR_STL, MOCKUP_STL, SCENE_MRML};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};

@@ -10,6 +10,9 @@
 //! simulated lab of `config/live-sim.toml` in the service's process (its OpenIGTLink server
 //! still on the wire) checks the names without the emulated lab's calibrations.
 
+// Test code: its helpers outside #[test] unwrap and print too (clippy.toml covers #[test] only).
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::print_stderr)]
+
 mod lab_support;
 
 use lab_support::{

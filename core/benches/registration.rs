@@ -1,4 +1,8 @@
 //! Benchmarks of the core's hot paths: registration, pivot calibration, FWM prediction.
+
+// A bench: its setup unwraps (clippy.toml covers #[test] only).
+#![allow(clippy::unwrap_used)]
+
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use nalgebra::{Isometry3, Point3, Rotation3, UnitQuaternion, Vector3};
 use navtwin_core::{PivotSettings, Pose, calibrate_pivot, predict};

@@ -6,15 +6,6 @@
 //! seeded generator every crate of the workspace draws from (ChaCha12, a pinned stream).
 
 #![warn(missing_docs)]
-// Library code neither panics on a value it did not check nor prints (clippy.toml exempts
-// #[test] and #[cfg(test)] code).
-#![deny(
-    clippy::unwrap_used,
-    clippy::expect_used,
-    clippy::print_stdout,
-    clippy::print_stderr,
-    clippy::dbg_macro
-)]
 
 pub mod affine;
 pub mod closed_loop;

@@ -2,6 +2,9 @@
 //! (decode, map to mm, encode) and over loopback (UDP datagram → our decoder → our
 //! OpenIGTLink server → our client's reader), with p50/p99 of the loopback path printed.
 
+// A bench: its setup unwraps and prints (clippy.toml covers #[test] only).
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::print_stdout)]
+
 use criterion::{Criterion, criterion_group, criterion_main};
 use navtwin_devices::natnet::{Packet, Version, decode_packet, to_tracker_frame};
 use navtwin_devices::openigtlink::{

@@ -3,15 +3,6 @@
 //! recorded bytes read back as the session's devices).
 
 #![warn(missing_docs)]
-// Library code neither panics on a value it did not check nor prints (clippy.toml exempts
-// #[test] and #[cfg(test)] code).
-#![deny(
-    clippy::unwrap_used,
-    clippy::expect_used,
-    clippy::print_stdout,
-    clippy::print_stderr,
-    clippy::dbg_macro
-)]
 
 pub mod atomic_file;
 pub mod calibration_files;

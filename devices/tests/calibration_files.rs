@@ -1,6 +1,9 @@
 //! Calibration files: numpy `savetxt` 4×4 matrices and ITK/Slicer `.tfm`, round trips,
 //! numpy interop, known-value conventions and refusals.
 
+// Test code: its helpers outside #[test] unwrap and print too (clippy.toml covers #[test] only).
+#![allow(clippy::unwrap_used, clippy::print_stderr)]
+
 use nalgebra::{Rotation3, Vector3};
 use navtwin_core::{KukaPose, Pose};
 use navtwin_devices::calibration_files::{

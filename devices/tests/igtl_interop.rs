@@ -2,6 +2,9 @@
 //! server with several clients, bad messages and GET_/STT_/STP_ requests, and Slicer served
 //! when idle or half-open connections have taken every place.
 
+// Test code: its helpers outside #[test] unwrap and print too (clippy.toml covers #[test] only).
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::print_stderr)]
+
 mod natnet_support;
 
 use nalgebra::{Point3, Rotation3, Vector3};

@@ -2,6 +2,9 @@
 //! messages (CRC fixed up so the body parsers are reached), and what it accepts survives
 //! an encode/decode round trip.
 
+// Test code: its helpers outside #[test] unwrap and print too (clippy.toml covers #[test] only).
+#![allow(clippy::expect_used, clippy::print_stderr)]
+
 mod natnet_support;
 
 use navtwin_devices::openigtlink::{Content, crc64, decode_message, encode_message};

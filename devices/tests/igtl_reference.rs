@@ -1,6 +1,9 @@
 //! The OpenIGTLink library's reference messages of `devices/tests/data/openigtlink` decode to
 //! their known values and re-encode byte for byte; bad CRCs and cut messages are refused.
 
+// Test code: its helpers outside #[test] unwrap and print too (clippy.toml covers #[test] only).
+#![allow(clippy::expect_used, clippy::print_stderr)]
+
 mod natnet_support;
 
 use nalgebra::{Rotation3, Vector3};

@@ -4,6 +4,9 @@
 //! speed, the approach), the variable interface against `krl/navtwin_server.dat`, a lost
 //! reply mid-move (no duplicated motion), and py-openshowvar 1.1.7 against the emulator.
 
+// Test code: its helpers outside #[test] unwrap and print too (clippy.toml covers #[test] only).
+#![allow(clippy::unwrap_used, clippy::print_stderr)]
+
 use navtwin_core::envelope::OperatingMode;
 use navtwin_core::{
     CartesianTarget, DeviceError, Joints, KukaPose, MotionCommand, Pose, Robot, RobotState,

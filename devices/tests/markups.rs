@@ -2,6 +2,9 @@
 //! read to the right points, `.mrk.json` in Slicer's field set with LPS/RAS honoured, the
 //! writer read back exactly, and every bad file refused with the field named.
 
+// Test code: its helpers outside #[test] unwrap too (clippy.toml covers #[test] only).
+#![allow(clippy::unwrap_used)]
+
 use nalgebra::Point3;
 use navtwin_devices::markups::{Markups, MarkupsError};
 use std::path::PathBuf;

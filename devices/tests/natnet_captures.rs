@@ -1,6 +1,9 @@
 //! The real Motive 1.7.2 captures of `devices/tests/data/natnet` decode to the values in its
 //! README and re-encode byte for byte; the tracker-frame mapping converts metres to mm.
 
+// Test code: its helpers outside #[test] unwrap and print too (clippy.toml covers #[test] only).
+#![allow(clippy::expect_used, clippy::print_stderr)]
+
 mod natnet_support;
 
 use natnet_support::reference;

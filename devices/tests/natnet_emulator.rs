@@ -3,6 +3,9 @@
 //! reconnection work, it listens to Motive only (a second sender's stream is dropped and
 //! counted) and a signal during its wait is not a socket failure.
 
+// Test code: its helpers outside #[test] unwrap and print too (clippy.toml covers #[test] only).
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::print_stderr)]
+
 mod natnet_support;
 
 use nalgebra::{Point3, Rotation3, Vector3};

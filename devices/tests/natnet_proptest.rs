@@ -1,6 +1,9 @@
 //! The NatNet decoder never panics on arbitrary bytes nor on mutated Motive captures, and
 //! whatever it accepts survives an encode/decode round trip.
 
+// Test code: its helpers outside #[test] unwrap and print too (clippy.toml covers #[test] only).
+#![allow(clippy::expect_used, clippy::print_stderr)]
+
 mod natnet_support;
 
 use navtwin_devices::natnet::{Version, decode_packet, encode_packet};

@@ -2,6 +2,9 @@
 //! as tracker frames, the writer's header field for field PLUS's, what is written read back
 //! to the same transforms, and bad files refused naming the line and field.
 
+// Test code: its helpers outside #[test] unwrap too (clippy.toml covers #[test] only).
+#![allow(clippy::unwrap_used)]
+
 use nalgebra::{Rotation3, Vector3};
 use navtwin_core::{Pose, RigidBodyState, TrackerFrame};
 use navtwin_devices::plus_sequence::{

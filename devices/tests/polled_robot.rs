@@ -2,6 +2,9 @@
 //! robot's reads run on their own thread, and a loop that stops stepping still stops the
 //! robot — the heartbeat follows the loop's steps, not the thread.
 
+// Test code: its helpers outside #[test] unwrap too (clippy.toml covers #[test] only).
+#![allow(clippy::unwrap_used)]
+
 use navtwin_core::{DeviceError, MotionCommand, Pose, Robot, RobotState};
 use navtwin_devices::kukavarproxy::{
     ClientConfig, EmulatorConfig, KrlValue, KukaRobot, KukaRobotConfig, KukaVarProxyEmulator,

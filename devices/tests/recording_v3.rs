@@ -3,6 +3,9 @@
 //! dropped by the replay; the header (navtwin's version, the start, the files' SHA-256)
 //! round-trips; files of the older versions are refused naming their version.
 
+// Test code: its helpers outside #[test] unwrap too (clippy.toml covers #[test] only).
+#![allow(clippy::unwrap_used)]
+
 use navtwin_devices::record::{
     Channel, FileDigest, Header, MAGIC, RecordError, RecordReader, Recorder,
 };

@@ -4,6 +4,9 @@
 //! `navtwin_server` over the simulated KR6: the program takes the model's S/T at every
 //! point and moves to the joints the model checked; a wrong Turn is refused (status 14).
 
+// Test code: its helpers outside #[test] unwrap too (clippy.toml covers #[test] only).
+#![allow(clippy::unwrap_used)]
+
 use navtwin_core::device::KUKA_ZERO_BAND_RAD;
 use navtwin_core::{CartesianTarget, DeviceError, Joints, MotionCommand, Robot, RobotState};
 use navtwin_devices::kukavarproxy::{

@@ -1,6 +1,9 @@
 //! KR6 R900 sixx kinematics: FK check values, IK round trips on every branch, Status/Turn,
 //! singularities and refusals.
 
+// Test code: its helpers outside #[test] unwrap too (clippy.toml covers #[test] only).
+#![allow(clippy::expect_used)]
+
 use nalgebra::Vector3;
 use navtwin_core::seeded::SeededRng;
 use navtwin_core::{CartesianTarget, Joints, Pose};

@@ -3,6 +3,9 @@
 //! and 3: Turn bit i−1 = 0 for Ai ≥ 0°, 1 for Ai < 0°; Status bit 2 = 0 for 0° ≤ A5 < 180°,
 //! 1 for −180° ≤ A5 < 0°), 0° within `KUKA_ZERO_BAND_RAD` counting as 0°.
 
+// Test code: its helpers outside #[test] unwrap too (clippy.toml covers #[test] only).
+#![allow(clippy::expect_used)]
+
 use navtwin_core::device::{KUKA_ZERO_BAND_RAD, kuka_turn, kuka_wrist_bit};
 use navtwin_core::{CartesianTarget, Joints};
 use navtwin_model::ik::Kr6Ik;

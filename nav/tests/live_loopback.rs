@@ -6,6 +6,9 @@
 //! captured on their way, the proxy's replies, the peer's message), and its replay must
 //! give the session's steps (commands, statuses, holds) exactly, twice.
 
+// Test code: its helpers outside #[test] unwrap too (clippy.toml covers #[test] only).
+#![allow(clippy::unwrap_used)]
+
 use nalgebra::{Rotation3, Vector3};
 use navtwin_core::Pose;
 use navtwin_devices::kukavarproxy::codec::decode_reply;

@@ -4,6 +4,9 @@
 //! unreachable targets, an incomplete calibration chain and an unverified tracker
 //! calibration are refused; verification files round-trip; the shipped configurations parse.
 
+// Test code: its helpers outside #[test] unwrap too (clippy.toml covers #[test] only).
+#![allow(clippy::unwrap_used)]
+
 use nalgebra::{Point3, Rotation3, Vector3};
 use navtwin_core::CalibrationSet;
 use navtwin_core::{

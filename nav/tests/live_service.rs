@@ -1,5 +1,8 @@
 //! The navigation service in process on the simulated lab (config/live-sim.toml).
 
+// Test code: its helpers outside #[test] unwrap too (clippy.toml covers #[test] only).
+#![allow(clippy::unwrap_used)]
+
 use nalgebra::{Rotation3, Vector3};
 use navtwin_core::{MotionCommand, Pose};
 use navtwin_lab::device_set::SlicerConfig;

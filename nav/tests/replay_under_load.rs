@@ -5,6 +5,9 @@
 //! step as the session did — holds, commands, refusals and statuses — because the service
 //! takes its time from the recorded clock readings.
 
+// Test code: its helpers outside #[test] unwrap too (clippy.toml covers #[test] only).
+#![allow(clippy::unwrap_used)]
+
 use nalgebra::{Rotation3, Vector3};
 use navtwin_core::Pose;
 use navtwin_devices::openigtlink::{Content, IgtlClient, Message, Transform};

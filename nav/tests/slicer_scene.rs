@@ -2,6 +2,9 @@
 //! independent parsers: the STLs with stl_io, the scene with quick-xml. Tolerances: STL
 //! coordinates are f32, so positions of the ~100 mm models are checked to 1e-4 mm.
 
+// Test code: its helpers outside #[test] unwrap too (clippy.toml covers #[test] only).
+#![allow(clippy::unwrap_used)]
+
 use nalgebra::{Matrix4, Point3, Vector3};
 use navtwin_core::mockup::fiducials;
 use navtwin_devices::openigtlink::names;

@@ -10,15 +10,6 @@
 //! (the root binary) print its [`RunReport`]s.
 
 #![warn(missing_docs)]
-// Library code neither panics on a value it did not check nor prints (clippy.toml exempts
-// #[test] and #[cfg(test)] code).
-#![deny(
-    clippy::unwrap_used,
-    clippy::expect_used,
-    clippy::print_stdout,
-    clippy::print_stderr,
-    clippy::dbg_macro
-)]
 
 pub mod error;
 pub mod outcome;

@@ -5,6 +5,9 @@
 //! is what the suite then measures, and that every estimate carries a bootstrap interval
 //! around it.
 
+// Test code: its helpers outside #[test] unwrap too (clippy.toml covers #[test] only).
+#![allow(clippy::unwrap_used)]
+
 use navtwin_scenarios::{RunOptions, Size, run_scenario};
 use std::path::{Path, PathBuf};
 

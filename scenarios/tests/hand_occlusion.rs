@@ -4,6 +4,9 @@
 //! switch reaches the lab (the control's figures differ from theirs). Not a test of its
 //! score (docs/fidelity.md, "Occlusion by the hand and the shaft").
 
+// Test code: its helpers outside #[test] unwrap too (clippy.toml covers #[test] only).
+#![allow(clippy::unwrap_used)]
+
 mod common;
 
 use navtwin_lab::params::ErrorParams;

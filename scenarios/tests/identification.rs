@@ -3,6 +3,9 @@
 //! the stated rule applied to the medians it reports. The full-size figures are in
 //! docs/fidelity.md (`scripts/identify.sh`).
 
+// Test code: its helpers outside #[test] unwrap too (clippy.toml covers #[test] only).
+#![allow(clippy::unwrap_used)]
+
 mod common;
 
 #[test]

@@ -8,6 +8,9 @@
 //! a 0.2° knock, which moves the tool's mean residual from 0.35 to 1.76 mm on average at full
 //! size against its 0.2 mm change rule. The detection curves themselves are measurements (docs/live.md), not pass marks.
 
+// Test code: its helpers outside #[test] unwrap too (clippy.toml covers #[test] only).
+#![allow(clippy::unwrap_used)]
+
 mod common;
 
 #[test]

@@ -4,6 +4,9 @@
 //! length from one figure, the other figure is predicted there, and running that point
 //! reproduces the interpolated prediction — not where the prediction lands.
 
+// Test code: its helpers outside #[test] unwrap too (clippy.toml covers #[test] only).
+#![allow(clippy::unwrap_used)]
+
 mod common;
 
 #[test]

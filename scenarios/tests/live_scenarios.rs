@@ -11,6 +11,9 @@
 //! (the emulator's tracker has one random stream for the whole session, the in-process
 //! procedure one per step), so the tolerances are statistical, derived in each test.
 
+// Test code: its helpers outside #[test] unwrap too (clippy.toml covers #[test] only).
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use nalgebra::Point3;
 use navtwin_devices::kukavarproxy::{EmulatorConfig as KvpConfig, KukaVarProxyEmulator};
 use navtwin_devices::natnet::{EmulatorConfig, MotiveEmulator, RigidBodyDescription};

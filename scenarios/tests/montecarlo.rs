@@ -1,6 +1,9 @@
 //! Monte Carlo mechanics: shards merge into the single run byte for byte, and the result
 //! does not depend on the number of threads.
 
+// Test code: its helpers outside #[test] unwrap too (clippy.toml covers #[test] only).
+#![allow(clippy::unwrap_used)]
+
 use navtwin_scenarios::{RunOptions, Shard, Size, merge, run_scenario};
 use std::path::{Path, PathBuf};
 

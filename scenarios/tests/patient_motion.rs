@@ -4,6 +4,9 @@
 //! contact force. The study's figures (tip error against nudge size and
 //! timing) are reported by `navtwin run scenarios/patient_motion.toml`, not asserted here.
 
+// Test code: its helpers outside #[test] unwrap too (clippy.toml covers #[test] only).
+#![allow(clippy::unwrap_used)]
+
 use nalgebra::{Point3, Rotation3, Vector3};
 use navtwin_core::{CartesianTarget, MotionCommand, Pose, Robot};
 use navtwin_lab::bench::Optics;

@@ -3,6 +3,9 @@
 //! frames, pivot calibration and the 36 fiducials where the model has them; the run's
 //! outputs are byte-identical with and without the recording.
 
+// Test code: its helpers outside #[test] unwrap too (clippy.toml covers #[test] only).
+#![allow(clippy::expect_used)]
+
 use navtwin_lab::calibrated_tracker::mockup_fiducials_m;
 use navtwin_lab::placement::{Mount, w_t_m};
 use navtwin_scenarios::{RunOptions, Size, run_scenario_recorded};

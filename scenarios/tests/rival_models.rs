@@ -3,6 +3,9 @@
 //! (the thesis' values come from its printed tables), and the summary table is produced;
 //! the new switches are off by default and do what they say when on.
 
+// Test code: its helpers outside #[test] unwrap too (clippy.toml covers #[test] only).
+#![allow(clippy::unwrap_used)]
+
 mod common;
 
 use navtwin_lab::params::ErrorParams;

@@ -3,6 +3,9 @@
 //! written (points2remove deletes columns first, best_sorted[:N] registers the N
 //! best-fitting fiducials, the fixed half is the script's 18 columns).
 
+// Test code: its helpers outside #[test] unwrap too (clippy.toml covers #[test] only).
+#![allow(clippy::unwrap_used)]
+
 use navtwin_scenarios::studies::thesis_analysis::SCRIPT_FIXED_HALF;
 use navtwin_scenarios::{RunOptions, RunReport, Size, run_scenario};
 use std::path::{Path, PathBuf};

@@ -9,6 +9,9 @@
 //! The pivot and spin figures are SlicerIGT's statistics of 2016–2022 (core's
 //! `slicerigt_2021`), as Tables 6.4–6.5 print them.
 
+// Test code: its helpers outside #[test] unwrap too (clippy.toml covers #[test] only).
+#![allow(clippy::unwrap_used)]
+
 use navtwin_scenarios::{RunOptions, RunReport, run_scenario};
 use std::path::Path;
 

@@ -3,6 +3,9 @@
 //! plots, and its theory side agrees with itself. Where the twin lands against the thesis
 //! is a reported result (docs/fidelity.md), not asserted.
 
+// Test code: its helpers outside #[test] unwrap too (clippy.toml covers #[test] only).
+#![allow(clippy::unwrap_used)]
+
 use navtwin_scenarios::studies::tre_fre_ratio::thesis_ratios;
 
 mod common;

@@ -2,6 +2,9 @@
 //! the analytic inverse (all branches and ±360° copies, limit-filtered), and the world's
 //! contact query at one set-point next to the mock-up.
 
+// A bench: its setup unwraps (clippy.toml covers #[test] only).
+#![allow(clippy::expect_used)]
+
 use criterion::{Criterion, criterion_group, criterion_main};
 use navtwin_model::ik::Kr6Ik;
 use navtwin_model::kr6::Kr6;

@@ -2,6 +2,9 @@
 //! table with the KR6 and the navigation end-effector following a motion, four 2.5 ms steps
 //! per 10 ms frame; and the same frame while the end-effector pushes the mock-up.
 
+// A bench: its setup unwraps (clippy.toml covers #[test] only).
+#![allow(clippy::expect_used)]
+
 use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::{Point3, Rotation3, Vector3};
 use navtwin_core::{CartesianTarget, MotionCommand, Pose, Robot};

@@ -5,6 +5,9 @@
 //! §7's single-marker frame: one sphere standing still (73 % of a thesis run's frames),
 //! whose noise-free image the tracker keeps from frame to frame.
 
+// A bench: its setup unwraps (clippy.toml covers #[test] only).
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use criterion::{Criterion, criterion_group, criterion_main};
 use navtwin_core::seeded::SeededRng;
 use navtwin_sim::lens_residual::LensResidualParams;

@@ -1,6 +1,9 @@
 //! The world around the KR6: tools, mock-up, contacts and breakaway, the sphere scene the
 //! tracker sees, and the controller's motions and refusals.
 
+// Test code: its helpers outside #[test] unwrap too (clippy.toml covers #[test] only).
+#![allow(clippy::unwrap_used)]
+
 use nalgebra::{Point3, Rotation3, Vector3};
 use navtwin_core::marker_design::MarkerDesignRules;
 use navtwin_core::{CartesianTarget, DeviceError, Joints, MotionCommand, Pose, Robot};

@@ -1,5 +1,8 @@
 //! Wand calibration: recovery of the true rig, and the "broken calibration" events.
 
+// Test code: its helpers outside #[test] unwrap too (clippy.toml covers #[test] only).
+#![allow(clippy::unwrap_used)]
+
 use nalgebra::{Point3, Vector3};
 use navtwin_core::seeded::SeededRng;
 use navtwin_core::{Pose, fit_rigid};

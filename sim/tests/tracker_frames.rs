@@ -1,5 +1,8 @@
 //! Frames of the simulated tracker: triangulation accuracy, labelling, determinism, timing.
 
+// Test code: its helpers outside #[test] unwrap too (clippy.toml covers #[test] only).
+#![allow(clippy::unwrap_used)]
+
 mod tracker_common;
 
 use nalgebra::{Point3, UnitQuaternion};

@@ -3,6 +3,9 @@
 //! recorder; and 1000 such frames including the final flush, which also charges the
 //! background encoding and writing threads.
 
+// A bench: its setup unwraps and prints (clippy.toml covers #[test] only).
+#![allow(clippy::unwrap_used, clippy::print_stdout)]
+
 use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion};
 use navtwin_core::{Pose, RigidBodyState, TrackerFrame};

@@ -2,6 +2,9 @@
 //! tree can be inspected without running a scenario:
 //! `cargo run -p navtwin-viz --example synthetic -- /tmp/synthetic.rrd`, then `rerun /tmp/synthetic.rrd`.
 
+// An example program: it says on stdout what it wrote.
+#![allow(clippy::print_stdout)]
+
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion};
 use navtwin_core::{Pose, RigidBodyState, TrackerFrame};
 use navtwin_viz::{

@@ -62,15 +62,6 @@
 //! name is kept inside the part, not split.
 
 #![warn(missing_docs)]
-// Library code neither panics on a value it did not check nor prints (clippy.toml exempts
-// #[test] and #[cfg(test)] code).
-#![deny(
-    clippy::unwrap_used,
-    clippy::expect_used,
-    clippy::print_stdout,
-    clippy::print_stderr,
-    clippy::dbg_macro
-)]
 
 mod calibration;
 mod camera;

@@ -1,6 +1,9 @@
 //! Writes a recording to a temporary .rrd, decodes it with Rerun's own decoder and checks
 //! the entity paths, row counts and a few values a viewer would show.
 
+// Test code: its helpers outside #[test] unwrap too (clippy.toml covers #[test] only).
+#![allow(clippy::expect_used)]
+
 use nalgebra::{Point3, Translation3, UnitQuaternion, Vector3};
 use navtwin_core::{Pose, RigidBodyState, TrackerFrame};
 use navtwin_viz::readback::{self, batches, has_data};
