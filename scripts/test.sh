@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The test command of README.md: sets up the Python interop peers, then builds once (release)
-# and runs every test of the workspace (after a formatting check), then every fuzz target
-# briefly (scripts/fuzz.sh, docs/fuzzing.md).
+# and runs every test of the workspace (after a formatting and a lint check), then every fuzz
+# target briefly (scripts/fuzz.sh, docs/fuzzing.md).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 if [ ! -x .venv/bin/python ]; then
@@ -10,6 +10,9 @@ fi
 .venv/bin/pip install --quiet --disable-pip-version-check -r requirements-test.txt
 export NAVTWIN_PYTHON="$PWD/.venv/bin/python"
 cargo fmt --all --check
+# The workspace lints (root Cargo.toml, docs/architecture.md): no unwrap, expect or print in
+# library code.
+cargo clippy --release --workspace --all-targets --locked -- -D warnings
 # No import circle between the modules of the crates that have none today (issue 30;
 # scripts/module_cycles.py lists the others': lab, scenarios, core, devices, nav).
 python3 scripts/module_cycles.py model sim viz python .
