@@ -16,6 +16,7 @@
 
 pub mod config;
 pub mod error;
+pub mod kinematics;
 pub mod motion_path;
 pub mod observe;
 pub mod recording;

@@ -3,7 +3,7 @@
 //! PTP moves all axes on one profile), sampled so that the tip moves at most about a
 //! millimetre between two poses.
 
-use crate::service::Kinematics;
+use crate::kinematics::Kinematics;
 use navtwin_core::envelope::{Envelope, ToolAxis};
 use navtwin_core::{Joints, Pose};
 

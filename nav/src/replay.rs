@@ -8,9 +8,8 @@
 //! clock records (format version 3) is replayed on the wall clock, as before.
 
 use crate::error::{LiveError, Result};
-use crate::service::{
-    IssuedCommand, Kr6Reach, NavigationService, ServiceSettings, StepReport, SystemClock,
-};
+use crate::kinematics::Kr6Reach;
+use crate::service::{IssuedCommand, NavigationService, ServiceSettings, StepReport, SystemClock};
 use navtwin_core::Clock;
 use navtwin_devices::record::Channel;
 use navtwin_devices::replay::{Feed, ReplayClock, ReplayRobot, ReplaySlicer, ReplayTracker};

@@ -5,10 +5,10 @@
 
 use crate::config::{LiveConfig, StartupCalibration};
 use crate::error::{LiveError, Result};
+use crate::kinematics::Kr6Reach;
 use crate::recording::{Recorded, RecordedClock};
 use crate::service::{
-    Kr6Reach, NavigationService, ServiceSettings, StepReport, SystemClock, VerificationBinding,
-    unix_now_s,
+    NavigationService, ServiceSettings, StepReport, SystemClock, VerificationBinding, unix_now_s,
 };
 use navtwin_core::{CalibrationSet, DeviceError, Pose, Robot, SlicerLink, Tracker, Verification};
 use navtwin_devices::calibration_files::{read_calibration, write_calibration};
