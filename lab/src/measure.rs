@@ -55,7 +55,7 @@ pub fn define_body(
         tracker.define_rigid_body(def.clone())?;
     }
     for _ in 0..100 {
-        crate::occlusion::hold_for_next_frame(&mut tracker);
+        crate::scenes::hold_for_next_frame(&mut tracker);
         let f = tracker.frame()?;
         if f.unlabelled.len() == n {
             return Ok(RigidBodyDef::from_markers(id, name, &f.unlabelled)?.0);
@@ -82,7 +82,7 @@ pub fn record(
     }
     let recorded = (0..frames)
         .map(|_| {
-            crate::occlusion::hold_for_next_frame(&mut tracker);
+            crate::scenes::hold_for_next_frame(&mut tracker);
             tracker.frame().map_err(LabError::from)
         })
         .collect::<Result<Vec<_>>>()?;

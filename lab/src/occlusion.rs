@@ -1,7 +1,11 @@
 //! The operator's hand and the pointer's shaft as opaque solids that hide marker spheres
 //! from a camera, and how a hand-held trial differs from the last (issue 29.4): a new grip
 //! on the shaft every trial and, when pivoting, a new cone. A rival model, off unless
-//! `[hand.occlusion] enabled` (`scenarios/params.toml`).
+//! `[hand.occlusion] enabled` (`scenarios/params.toml`). The model only (its parameters,
+//! the hand, the hold, the [`Grip`]): a step's tool gets its grip from
+//! [`crate::operator::Step::hold`], a pivot its cone from
+//! [`crate::params::HandParams::pivot_of_trial`], and the tracker's occluders follow the hand
+//! by [`crate::scenes::hold_for_next_frame`].
 //!
 //! Sizes are anthropometric, declared in `params.toml` before any run scored the mechanism:
 //! the hand's breadth across the metacarpal heads of British adults aged 19–65 (Pheasant,
@@ -27,15 +31,11 @@
 //! the radius (a grid cell's centre, 1 − √(1 − 1/8)).
 
 use crate::error::{LabError, Result};
-use crate::operator::{Act, Step};
-use crate::params::HandParams;
-use crate::scenes::ToolScene;
 use crate::seeds::stage_rng;
 use nalgebra::{Point3, Rotation3, Unit, Vector3};
 use navtwin_core::Pose;
 use navtwin_core::seeded::SeededRng;
 use navtwin_sim::scene::Sphere;
-use navtwin_sim::tracker::SimTracker;
 use rand::RngExt;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
@@ -256,21 +256,13 @@ impl OcclusionParams {
         Grip { solids_u }
     }
 
-    /// The grip of one trial of `scene`'s tool (none when switched off): the operator's
-    /// hand, a hold drawn from `label`'s stream (`{label}/grip`), redrawn while the hand
-    /// would pass through one of the marker's spheres.
-    pub fn grip_for(&self, scene: &ToolScene, seed: u64, label: &str) -> Result<Option<Grip>> {
+    /// The grip of one trial of the tool whose marker's spheres are `marker_u` (in U; none
+    /// when switched off): the operator's hand, a hold drawn from `label`'s stream
+    /// (`{label}/grip`), redrawn while the hand would pass through one of those spheres.
+    pub fn grip_for(&self, marker_u: &[Sphere], seed: u64, label: &str) -> Result<Option<Grip>> {
         if !self.enabled {
             return Ok(None);
         }
-        let marker_u: Vec<Sphere> = scene
-            .spheres_i
-            .iter()
-            .map(|p| Sphere {
-                center: scene.u_t_i.transform_point(p),
-                radius_mm: scene.radius_mm,
-            })
-            .collect();
         let shaft_top = marker_u
             .iter()
             .map(|s| s.center.z - s.radius_mm)
@@ -350,44 +342,12 @@ impl Grip {
     }
 }
 
-/// Gives the tool in hand of `step` the grip of its trial (`{label}/grip`, see
-/// [`OcclusionParams::grip_for`]) when `hand`'s occlusion model is on; any other step, or
-/// the model off, leaves it as it is.
-pub fn hold_step(step: &mut Step, hand: &HandParams, seed: u64, label: &str) -> Result<()> {
-    if let (Some(o), Act::Hand(scene)) = (&hand.occlusion, &mut step.act) {
-        scene.grip = o.grip_for(scene, seed, label)?;
-    }
-    Ok(())
-}
-
-/// Where and how wide a pivot trial rocks (`{label}/cone`, see
-/// [`OcclusionParams::pivot_cone`]): `station` and `hand.pivot_cone_rad` when the model is
-/// off.
-pub fn pivot_of_trial(hand: &HandParams, station: Pose, seed: u64, label: &str) -> (Pose, f64) {
-    match &hand.occlusion {
-        Some(o) => o.pivot_cone(station, hand.pivot_cone_rad, seed, label),
-        None => (station, hand.pivot_cone_rad),
-    }
-}
-
-/// Puts the scene's hand and shaft where they are at the tracker's next exposure (the
-/// occluders of a scene without a grip are left as they are: none). A frame dropped on the
-/// link shifts the next exposure by one frame (10 ms at 100 Hz), which the hand's pose then
-/// lags by.
-pub fn hold_for_next_frame(tracker: &mut SimTracker<ToolScene>) {
-    let scene = tracker.scene();
-    if let Some(grip) = &scene.grip {
-        let occluders = grip.occluders_in(&scene.hand_frame(tracker.next_exposure_s()));
-        tracker.set_occluders(occluders);
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::measure::{pointer_u_t_i, tool_scene};
     use crate::params::ErrorParams;
-    use crate::scenes::{Motion, Tremor};
+    use crate::scenes::{Motion, ToolScene, Tremor};
     use navtwin_model::tools::Pointer;
     use navtwin_sim::camera::SensorParams;
     use navtwin_sim::camera::{BlobDetector, SphereImages};
@@ -469,31 +429,29 @@ mod tests {
     #[test]
     fn the_hold_is_drawn_from_the_seed_and_keeps_the_hand_clear_of_the_marker() {
         let p = params();
-        let scene = pointer_scene();
-        let a = p.grip_for(&scene, 7, "try/0").unwrap().unwrap();
-        assert_eq!(a, p.grip_for(&scene, 7, "try/0").unwrap().unwrap());
-        assert_ne!(a, p.grip_for(&scene, 7, "try/1").unwrap().unwrap());
-        assert_ne!(a, p.grip_for(&scene, 8, "try/0").unwrap().unwrap());
+        let marker = pointer_scene().spheres_u();
+        let a = p.grip_for(&marker, 7, "try/0").unwrap().unwrap();
+        assert_eq!(a, p.grip_for(&marker, 7, "try/0").unwrap().unwrap());
+        assert_ne!(a, p.grip_for(&marker, 7, "try/1").unwrap().unwrap());
+        assert_ne!(a, p.grip_for(&marker, 8, "try/0").unwrap().unwrap());
         // The operator's hand is one a seed; the hold changes by trial.
         assert_eq!(p.operator_hand(7), p.operator_hand(7));
-        let marker: Vec<Point3<f64>> = scene
-            .spheres_i
-            .iter()
-            .map(|q| scene.u_t_i.transform_point(q))
-            .collect();
         for t in 0..20 {
-            let g = p.grip_for(&scene, 3, &format!("try/{t}")).unwrap().unwrap();
+            let g = p
+                .grip_for(&marker, 3, &format!("try/{t}"))
+                .unwrap()
+                .unwrap();
             assert!(g.is_valid());
             for s in &g.solids_u {
                 for m in &marker {
                     // The shaft joins the marker below its lowest sphere; the hand stays out.
-                    assert!((s.center - m).norm() >= s.radius_mm + scene.radius_mm - 1e-9);
+                    assert!((s.center - m.center).norm() >= s.radius_mm + m.radius_mm - 1e-9);
                 }
             }
         }
         let mut off = p.clone();
         off.enabled = false;
-        assert_eq!(off.grip_for(&scene, 7, "try/0").unwrap(), None);
+        assert_eq!(off.grip_for(&marker, 7, "try/0").unwrap(), None);
         assert_eq!(
             off.pivot_cone(Pose::identity(), 0.5, 7, "pivot"),
             (Pose::identity(), 0.5)

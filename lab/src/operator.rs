@@ -5,6 +5,7 @@
 //! the stage and the stand-in all speak it, and it imports none of them.
 
 use crate::error::{LabError, Result};
+use crate::params::HandParams;
 use crate::scenes::ToolScene;
 use nalgebra::Point3;
 use serde::{Deserialize, Serialize};
@@ -56,6 +57,16 @@ impl Step {
             instruction: instruction.into(),
             act: Act::Stand(scene),
         }
+    }
+
+    /// Gives the tool in hand the grip of its trial (`{label}/grip`, see
+    /// [`crate::occlusion::OcclusionParams::grip_for`]) when `hand`'s occlusion model is on;
+    /// any other step, or the model off, is left as it is.
+    pub fn hold(&mut self, hand: &HandParams, seed: u64, label: &str) -> Result<()> {
+        if let (Some(o), Act::Hand(scene)) = (&hand.occlusion, &mut self.act) {
+            scene.grip = o.grip_for(&scene.spheres_u(), seed, label)?;
+        }
+        Ok(())
     }
 }
 

@@ -5,6 +5,8 @@
 //! documents where each value comes from. There is no per-experiment fudge factor.
 
 use crate::error::{LabError, Result};
+use crate::occlusion::OcclusionParams;
+use navtwin_core::Pose;
 use navtwin_model::mockup::MockupVariant;
 use navtwin_model::tools::{MARKER_SPHERE_RADIUS_MM, MarkerLayout, Pointer};
 use navtwin_sim::geometric_errors::{GeometricErrorParams, ThermalDriftParams};
@@ -80,7 +82,19 @@ pub struct HandParams {
     /// The hand and the pointer's shaft hiding spheres, and a new grip and cone every trial
     /// (issue 29.4's rival model, [`crate::occlusion`]); absent or not enabled: neither.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub occlusion: Option<crate::occlusion::OcclusionParams>,
+    pub occlusion: Option<OcclusionParams>,
+}
+
+impl HandParams {
+    /// Where and how wide a pivot trial rocks (`{label}/cone`, see
+    /// [`OcclusionParams::pivot_cone`]): `station` and `pivot_cone_rad` when the occlusion
+    /// model is off.
+    pub fn pivot_of_trial(&self, station: Pose, seed: u64, label: &str) -> (Pose, f64) {
+        match &self.occlusion {
+            Some(o) => o.pivot_cone(station, self.pivot_cone_rad, seed, label),
+            None => (station, self.pivot_cone_rad),
+        }
+    }
 }
 
 /// The tracked pointer.

@@ -12,6 +12,7 @@ use crate::seeds::stage_rng;
 use nalgebra::{Point3, Rotation3, Unit, Vector3};
 use navtwin_core::Pose;
 use navtwin_sim::scene::{Sphere, SphereScene};
+use navtwin_sim::tracker::SimTracker;
 use rand::RngExt;
 use serde::{Deserialize, Serialize};
 use std::f64::consts::TAU;
@@ -242,6 +243,29 @@ impl ToolScene {
     /// The tool's tip (the origin of U) in W at time `t_s`.
     pub fn tip_w(&self, t_s: f64) -> Point3<f64> {
         Point3::from((self.w_t_i(t_s) * self.u_t_i.inverse()).translation())
+    }
+
+    /// The tool's marker spheres in the tip frame U (where a [`Grip`] is built).
+    pub fn spheres_u(&self) -> Vec<Sphere> {
+        self.spheres_i
+            .iter()
+            .map(|p| Sphere {
+                center: self.u_t_i.transform_point(p),
+                radius_mm: self.radius_mm,
+            })
+            .collect()
+    }
+}
+
+/// Puts the scene's hand and shaft where they are at the tracker's next exposure (the
+/// occluders of a scene without a grip are left as they are: none). A frame dropped on the
+/// link shifts the next exposure by one frame (10 ms at 100 Hz), which the hand's pose then
+/// lags by.
+pub fn hold_for_next_frame(tracker: &mut SimTracker<ToolScene>) {
+    let scene = tracker.scene();
+    if let Some(grip) = &scene.grip {
+        let occluders = grip.occluders_in(&scene.hand_frame(tracker.next_exposure_s()));
+        tracker.set_occluders(occluders);
     }
 }
 

@@ -236,7 +236,7 @@ pub fn touch_fiducials(
                 ),
                 scene,
             );
-            crate::occlusion::hold_step(&mut step, &params.hand, seed, &grip_label)?;
+            step.hold(&params.hand, seed, &grip_label)?;
             let rec = optics.record(&step, &bodies, frames, seed, &label)?;
             match measure_tip(&rec, POINTER_BODY, &cal.tip_in_marker, frame) {
                 Ok(sample) if sample.n * 2 >= frames => return Ok((sample.mean, attempt)),

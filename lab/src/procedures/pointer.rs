@@ -63,7 +63,7 @@ pub fn record_pivot_by_hand(
     seed: u64,
     label: &str,
 ) -> Result<Vec<navtwin_core::Pose>> {
-    let (w_t_u, cone_rad) = crate::occlusion::pivot_of_trial(hand, pointer_station(), seed, label);
+    let (w_t_u, cone_rad) = hand.pivot_of_trial(pointer_station(), seed, label);
     let mut step = pointer_step(
         pointer,
         Motion::Pivot {
@@ -77,7 +77,7 @@ pub fn record_pivot_by_hand(
              (a cone, one turn every {period_s} s) for {frames} frames"
         ),
     );
-    crate::occlusion::hold_step(&mut step, hand, seed, label)?;
+    step.hold(hand, seed, label)?;
     let rec = optics.record(&step, std::slice::from_ref(body), frames, seed, label)?;
     Ok(poses_of(&rec, POINTER_BODY))
 }

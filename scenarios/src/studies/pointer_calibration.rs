@@ -112,7 +112,7 @@ impl PointerCalibration {
                 self.spin_period_s
             ),
         );
-        navtwin_lab::occlusion::hold_step(&mut step, hand, ctx.seed, label)?;
+        step.hold(hand, ctx.seed, label)?;
         let rec = optics.record(&step, std::slice::from_ref(body), frames, ctx.seed, label)?;
         spin_rmse(&poses_of(&rec, POINTER_BODY))
     }
