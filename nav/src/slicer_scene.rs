@@ -50,9 +50,9 @@ use navtwin_devices::markups::Markups;
 use navtwin_model::mockup::{Block, MARK_DEPTH_MM, NominalMockup, TriMesh};
 use navtwin_model::phantom::NavigationModel;
 use navtwin_model::tools::NavigationTip;
+use quick_xml::Writer;
+use quick_xml::events::{BytesDecl, BytesStart, BytesText, Event};
 use std::collections::HashMap;
-use std::fmt::Write as _;
-use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use thiserror::Error;
 
@@ -273,13 +273,13 @@ pub fn write_scene(dir: &Path, config: &LiveConfig) -> Result<SceneFiles> {
         names: names.clone(),
         connector: connector.clone(),
     };
-    write_atomic(&files.mockup, &stl_bytes(&model_mesh, &title))?;
+    write_file(&files.mockup, stl_bytes(&model_mesh, &title))?;
     if let Some(path) = &files.fiducials {
         Markups::from_positions("Fiducials", model.fiducials()).write_mrk_json(path)?;
     }
-    write_atomic(
+    write_file(
         &files.end_effector,
-        &stl_bytes(&tool_mesh, "navtwin end-effector in its tip frame, mm"),
+        stl_bytes(&tool_mesh, "navtwin end-effector in its tip frame, mm"),
     )?;
     let spec = SceneSpec {
         names,
@@ -288,32 +288,21 @@ pub fn write_scene(dir: &Path, config: &LiveConfig) -> Result<SceneFiles> {
         model: model_nodes,
         end_effector_file: END_EFFECTOR_STL.to_owned(),
     };
-    write_atomic(&files.scene, scene_xml(&spec).as_bytes())?;
+    write_file(&files.scene, scene_xml(&spec))?;
     Ok(files)
 }
 
-/// Writes `bytes` to `path` through a temporary file in the same directory, synced and
-/// renamed over `path`: a reader sees the old file or the whole new one.
-fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let err = |source| SlicerSceneError::Write {
-        path: path.to_owned(),
-        source,
-    };
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = path.with_file_name(format!(".{name}.tmp-{}", std::process::id()));
-    let written = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()
-    })();
-    if let Err(e) = written.and_then(|()| std::fs::rename(&tmp, path)) {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(err(e));
-    }
-    Ok(())
+/// Replaces `path` with the `bytes` made for it, atomically
+/// ([`navtwin_devices::atomic_file::write`]: a temporary file in the directory, synced,
+/// renamed over `path`, the directory synced): a reader sees the old file or the whole new
+/// one.
+fn write_file(path: &Path, bytes: std::io::Result<Vec<u8>>) -> Result<()> {
+    bytes
+        .and_then(|b| navtwin_devices::atomic_file::write(path, &b))
+        .map_err(|source| SlicerSceneError::Write {
+            path: path.to_owned(),
+            source,
+        })
 }
 
 // ---------------------------------------------------------------------------------------
@@ -684,37 +673,36 @@ fn lathe(profile: &[(f64, f64)], n: usize) -> TriMesh {
     pool.mesh
 }
 
-/// A binary STL of `mesh` (f32, normals from the winding); the 80-byte header carries
-/// `title` and `SPACE=RAS` (Slicer then takes the coordinates as they are).
-pub fn stl_bytes(mesh: &TriMesh, title: &str) -> Vec<u8> {
+/// A binary STL of `mesh` (f32, normals from the winding), written by stl_io; the 80-byte
+/// header (stl_io leaves it zero) carries `title` and `SPACE=RAS` (Slicer then takes the
+/// coordinates as they are). An in-memory write: the `io::Result` is stl_io's.
+pub fn stl_bytes(mesh: &TriMesh, title: &str) -> std::io::Result<Vec<u8>> {
     let mut header = format!("{title}; SPACE=RAS").into_bytes();
     // A binary STL must not start like an ASCII one.
     if header.starts_with(b"solid") {
         header.insert(0, b' ');
     }
-    header.resize(80, b' ');
-    let mut out = Vec::with_capacity(84 + 50 * mesh.triangles.len());
-    out.extend_from_slice(&header[..80]);
-    out.extend_from_slice(&(mesh.triangles.len() as u32).to_le_bytes());
-    let f32s = |out: &mut Vec<u8>, v: &Vector3<f64>| {
-        for x in v.iter() {
-            out.extend_from_slice(&(*x as f32).to_le_bytes());
-        }
-    };
-    for t in &mesh.triangles {
+    header.resize(STL_HEADER_BYTES, b' ');
+    let f32s = |v: &Vector3<f64>| stl_io::Vector::new([v.x as f32, v.y as f32, v.z as f32]);
+    let triangles = mesh.triangles.iter().map(|t| {
         let [a, b, c] = t.map(|i| mesh.vertices[i as usize]);
         let normal = (b - a)
             .cross(&(c - a))
             .try_normalize(0.0)
             .unwrap_or_default();
-        f32s(&mut out, &normal);
-        for p in [a, b, c] {
-            f32s(&mut out, &p.coords);
+        stl_io::Triangle {
+            normal: f32s(&normal),
+            vertices: [a, b, c].map(|p| f32s(&p.coords)),
         }
-        out.extend_from_slice(&0u16.to_le_bytes());
-    }
-    out
+    });
+    let mut out = Vec::with_capacity(STL_HEADER_BYTES + 4 + 50 * mesh.triangles.len());
+    stl_io::write_stl(&mut out, triangles)?;
+    out[..STL_HEADER_BYTES].copy_from_slice(&header);
+    Ok(out)
 }
+
+/// Bytes of a binary STL's header.
+const STL_HEADER_BYTES: usize = 80;
 
 // ---------------------------------------------------------------------------------------
 // The scene
@@ -774,29 +762,19 @@ mod id {
     pub const CONNECTOR: &str = "vtkMRMLIGTLConnectorNodeNavtwin";
 }
 
-/// Escapes text for an XML attribute value.
-fn xml_escape(s: &str) -> String {
-    let mut out = String::with_capacity(s.len());
-    for c in s.chars() {
-        match c {
-            '&' => out.push_str("&amp;"),
-            '<' => out.push_str("&lt;"),
-            '>' => out.push_str("&gt;"),
-            '"' => out.push_str("&quot;"),
-            '\'' => out.push_str("&apos;"),
-            _ => out.push(c),
-        }
-    }
-    out
-}
+/// quick-xml's writer of the scene, one space of indent a level.
+type Mrml = Writer<Vec<u8>>;
 
-/// One element with its attributes (values escaped here).
-fn element(out: &mut String, tag: &str, attributes: &[(&str, String)]) {
-    let _ = write!(out, " <{tag}");
-    for (k, v) in attributes {
-        let _ = write!(out, "\n  {k}=\"{}\"", xml_escape(v));
-    }
-    let _ = writeln!(out, "></{tag}>");
+/// One element without content, `<tag` and each attribute on a line of its own, then
+/// `></tag>` (quick-xml escapes the values).
+fn element(out: &mut Mrml, tag: &str, attributes: &[(&str, String)]) -> std::io::Result<()> {
+    attributes
+        .iter()
+        .fold(out.create_element(tag), |e, (k, v)| {
+            e.new_line().with_attribute((*k, v.as_str()))
+        })
+        .write_text_content(BytesText::new(""))
+        .map(|_| ())
 }
 
 /// A 4×4 matrix as MRML writes it: 16 numbers, row by row.
@@ -826,7 +804,7 @@ struct ModelNodes<'a> {
     description: &'a str,
 }
 
-fn model(out: &mut String, m: &ModelNodes) {
+fn model(out: &mut Mrml, m: &ModelNodes) -> std::io::Result<()> {
     let display = format!("vtkMRMLModelDisplayNode{}", m.key);
     let storage = format!("vtkMRMLModelStorageNode{}", m.key);
     element(
@@ -839,7 +817,7 @@ fn model(out: &mut String, m: &ModelNodes) {
             ("fileName", m.file.to_owned()),
             ("coordinateSystem", "RAS".into()),
         ],
-    );
+    )?;
     element(
         out,
         "ModelDisplay",
@@ -854,7 +832,7 @@ fn model(out: &mut String, m: &ModelNodes) {
             ("visibility3D", "true".into()),
             ("backfaceCulling", "false".into()),
         ],
-    );
+    )?;
     element(
         out,
         "Model",
@@ -870,13 +848,14 @@ fn model(out: &mut String, m: &ModelNodes) {
                 ),
             ),
         ],
-    );
+    )?;
+    Ok(())
 }
 
 /// A point list node with its display and storage nodes under `Reference` (the tags and
 /// attributes of Slicer's vtkMRMLMarkupsFiducialNode, vtkMRMLMarkupsFiducialDisplayNode and
 /// vtkMRMLMarkupsJsonStorageNode; the file is LPS, as navtwin's markups writer writes it).
-fn fiducials(out: &mut String, file: &str) {
+fn fiducials(out: &mut Mrml, file: &str) -> std::io::Result<()> {
     let (node, display, storage) = (
         "vtkMRMLMarkupsFiducialNodeFiducials",
         "vtkMRMLMarkupsFiducialDisplayNodeFiducials",
@@ -892,7 +871,7 @@ fn fiducials(out: &mut String, file: &str) {
             ("fileName", file.to_owned()),
             ("coordinateSystem", "LPS".into()),
         ],
-    );
+    )?;
     element(
         out,
         "MarkupsFiducialDisplay",
@@ -902,7 +881,7 @@ fn fiducials(out: &mut String, file: &str) {
             ("hideFromEditors", "true".into()),
             ("visibility", "true".into()),
         ],
-    );
+    )?;
     element(
         out,
         "MarkupsFiducial",
@@ -922,16 +901,24 @@ fn fiducials(out: &mut String, file: &str) {
                 ),
             ),
         ],
-    );
+    )?;
+    Ok(())
 }
 
 /// The scene: transforms, models, status node and connector (MRML, XML).
-pub fn scene_xml(spec: &SceneSpec) -> String {
+///
+/// Written by quick-xml's [`Writer`] (an in-memory write: the `io::Result` is quick-xml's):
+/// the declaration, then `<MRML>` with one element a line, each attribute on a line of its
+/// own, and a final newline.
+pub fn scene_xml(spec: &SceneSpec) -> std::io::Result<Vec<u8>> {
     let n = &spec.names;
     let identity = matrix_text(&Pose::identity());
-    let mut out = String::from("<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n");
+    let mut out = Writer::new_with_indent(Vec::new(), b' ', 1);
+    out.write_event(Event::Decl(BytesDecl::new("1.0", Some("UTF-8"), None)))?;
     // Old-style version: Slicer 4.11, the first to read the models' SPACE header.
-    out.push_str("<MRML version=\"Slicer4.11.0\" userTags=\"\">\n");
+    let root =
+        BytesStart::new("MRML").with_attributes([("version", "Slicer4.11.0"), ("userTags", "")]);
+    out.write_event(Event::Start(root.borrow()))?;
     element(
         &mut out,
         "LinearTransform",
@@ -945,7 +932,7 @@ pub fn scene_xml(spec: &SceneSpec) -> String {
             ),
             ("matrixTransformToParent", identity.clone()),
         ],
-    );
+    )?;
     element(
         &mut out,
         "LinearTransform",
@@ -958,7 +945,7 @@ pub fn scene_xml(spec: &SceneSpec) -> String {
             ),
             ("matrixTransformToParent", identity),
         ],
-    );
+    )?;
     element(
         &mut out,
         "TransformDisplayNode",
@@ -974,7 +961,7 @@ pub fn scene_xml(spec: &SceneSpec) -> String {
             ("EditorRotationEnabled", "1".into()),
             ("EditorScalingEnabled", "0".into()),
         ],
-    );
+    )?;
     element(
         &mut out,
         "LinearTransform",
@@ -995,7 +982,7 @@ pub fn scene_xml(spec: &SceneSpec) -> String {
                 ),
             ),
         ],
-    );
+    )?;
     model(
         &mut out,
         &ModelNodes {
@@ -1007,9 +994,9 @@ pub fn scene_xml(spec: &SceneSpec) -> String {
             opacity: spec.model.opacity,
             description: &spec.model.description,
         },
-    );
+    )?;
     if let Some(file) = &spec.model.fiducials_file {
-        fiducials(&mut out, file);
+        fiducials(&mut out, file)?;
     }
     model(
         &mut out,
@@ -1022,7 +1009,7 @@ pub fn scene_xml(spec: &SceneSpec) -> String {
             opacity: 1.0,
             description: "the end-effector where the robot is (opaque)",
         },
-    );
+    )?;
     model(
         &mut out,
         &ModelNodes {
@@ -1034,7 +1021,7 @@ pub fn scene_xml(spec: &SceneSpec) -> String {
             opacity: 0.5,
             description: "the end-effector at the target (half-transparent): move it",
         },
-    );
+    )?;
     element(
         &mut out,
         "IGTLStatus",
@@ -1043,7 +1030,7 @@ pub fn scene_xml(spec: &SceneSpec) -> String {
             ("name", n.status.clone()),
             ("description", "STATUS messages of navtwin".into()),
         ],
-    );
+    )?;
     element(
         &mut out,
         "Text",
@@ -1056,7 +1043,7 @@ pub fn scene_xml(spec: &SceneSpec) -> String {
             ),
             ("text", String::new()),
         ],
-    );
+    )?;
     if let Some(c) = &spec.connector {
         element(
             &mut out,
@@ -1083,10 +1070,12 @@ pub fn scene_xml(spec: &SceneSpec) -> String {
                     ),
                 ),
             ],
-        );
+        )?;
     }
-    out.push_str("</MRML>\n");
-    out
+    out.write_event(Event::End(root.to_end()))?;
+    let mut bytes = out.into_inner();
+    bytes.push(b'\n');
+    Ok(bytes)
 }
 
 #[cfg(test)]
@@ -1146,8 +1135,11 @@ mod tests {
     }
 
     #[test]
-    fn escaping() {
-        assert_eq!(xml_escape("a<\"&'>"), "a&lt;&quot;&amp;&apos;&gt;");
+    fn attribute_values_are_escaped() {
+        let mut w = Writer::new_with_indent(Vec::new(), b' ', 1);
+        element(&mut w, "Text", &[("name", "a<\"&'>".into())]).unwrap();
+        let xml = String::from_utf8(w.into_inner()).unwrap();
+        assert_eq!(xml, "<Text\n name=\"a&lt;&quot;&amp;&apos;&gt;\"></Text>");
     }
 
     #[test]
@@ -1177,7 +1169,7 @@ mod tests {
         let written = std::fs::read(&files.mockup).unwrap();
         assert_eq!(
             written,
-            stl_bytes(&solid, &format!("navtwin phantom solid in M, mm: {model}"))
+            stl_bytes(&solid, &format!("navtwin phantom solid in M, mm: {model}")).unwrap()
         );
         let shown = Markups::read(files.fiducials.as_ref().unwrap()).unwrap();
         assert_eq!(shown.positions(), points);
