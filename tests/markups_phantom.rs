@@ -1,8 +1,9 @@
-//! A phantom of one's own, given as a Slicer-written markups file
-//! (devices/tests/data/slicer/TrXFiducials.fcsv, 26 landmarks), registered by `navtwin
-//! calibrate mockup --phantom` on the lab in a box (`navtwin emulate lab`, the stand-in
-//! operator touching the phantom's fiducials over the wire), and its measured and registered
-//! fiducials written as `.mrk.json` read back by an independent reader
+//! A phantom of one's own, given as a markups file Slicer saved — a `.mrk.json`
+//! (tests/data/slicer/001_T1_CB.mrk.json, 7 landmarks, Slicer 5.1) and a legacy `.fcsv`
+//! (devices/tests/data/slicer/TrXFiducials.fcsv, 26 landmarks, Slicer 4.5) — registered by
+//! `navtwin calibrate mockup --phantom` on the lab in a box (`navtwin emulate lab`, the
+//! stand-in operator touching the phantom's fiducials over the wire), and its measured and
+//! registered fiducials written as `.mrk.json` read back by an independent reader
 //! (`tests/peers/markups_read.py`, standard-library Python). `navtwin register` writes the
 //! same pair from two point files.
 
@@ -86,6 +87,11 @@ fn phantom_file() -> PathBuf {
     workspace().join("devices/tests/data/slicer/TrXFiducials.fcsv")
 }
 
+/// The `.mrk.json` a Slicer session saved (tests/data/slicer/README.md).
+fn slicer_mrk_json() -> PathBuf {
+    workspace().join("tests/data/slicer/001_T1_CB.mrk.json")
+}
+
 /// The rigid part of two point sets' agreement: every pairwise distance the same.
 fn same_shape(a: &[Point3<f64>], b: &[Point3<f64>], tol: f64) {
     assert_eq!(a.len(), b.len());
@@ -134,7 +140,7 @@ impl Drop for Running {
 }
 
 #[test]
-fn calibrate_mockup_registers_a_slicer_phantom_on_the_lab_in_a_box() {
+fn calibrate_mockup_registers_slicer_phantoms_on_the_lab_in_a_box() {
     let d = tempfile::tempdir().unwrap();
     // config/lab-in-a-box.toml with its files in d and ports of its own, the emulated lab
     // serving on them.
@@ -207,47 +213,57 @@ fn calibrate_mockup_registers_a_slicer_phantom_on_the_lab_in_a_box() {
     ok(&navtwin(&["calibrate", "pointer", "--config", cfg])
         .output()
         .unwrap());
-    let out_dir = d.path().join("markups");
-    std::fs::create_dir(&out_dir).unwrap();
-    let phantom = phantom_file();
-    let said = ok(&navtwin(&[
-        "calibrate",
-        "mockup",
-        "--config",
-        cfg,
-        "--phantom",
-        phantom.to_str().unwrap(),
-        "--markups-out",
-        out_dir.to_str().unwrap(),
-    ])
-    .output()
-    .unwrap());
-    eprintln!("{}", said.trim());
-    assert!(d.path().join("reference_calib_trans.csv").exists());
-    assert!(d.path().join("verification.toml").exists());
-    let fre: f64 = said
-        .split("mock-up FRE ")
-        .nth(1)
-        .and_then(|s| s.split(' ').next())
-        .and_then(|s| s.parse().ok())
-        .unwrap_or_else(|| panic!("no mock-up FRE in {said}"));
+    // The Slicer-saved `.mrk.json`, then the Slicer-saved `.fcsv`, on the same lab. The
+    // FRE bounds: the skull's 7 landmarks sit within the mock-up's mount, so the thesis'
+    // acceptance band (1 mm) holds (measured on this lab, seven runs over seeds 1–6: FRE
+    // 0.27–0.55 mm, TRE 0.37–0.89 mm); the spine's 26 reach far beyond it (four runs: FRE
+    // 0.65–0.68 mm, TRE 0.92–0.97 mm). The TRE is held to the widened band above either way.
+    for (phantom, fiducials, fre_max) in [(slicer_mrk_json(), 7, 1.0), (phantom_file(), 26, 1.5)] {
+        let name = phantom.file_stem().unwrap().to_str().unwrap().to_owned();
+        let out_dir = d.path().join(&name);
+        std::fs::create_dir(&out_dir).unwrap();
+        let said = ok(&navtwin(&[
+            "calibrate",
+            "mockup",
+            "--config",
+            cfg,
+            "--phantom",
+            phantom.to_str().unwrap(),
+            "--markups-out",
+            out_dir.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap());
+        eprintln!("{name}: {}", said.trim());
+        assert!(d.path().join("reference_calib_trans.csv").exists());
+        assert!(d.path().join("verification.toml").exists());
+        let figure = |what: &str| -> f64 {
+            said.split(&format!("{what} "))
+                .nth(1)
+                .and_then(|s| s.split([' ', ',']).next())
+                .and_then(|s| s.parse().ok())
+                .unwrap_or_else(|| panic!("no {what} in {said}"))
+        };
+        let (fre, tre) = (figure("mock-up FRE"), figure("verification TRE"));
 
-    let (measured, registered) = (
-        out_dir.join("measured.mrk.json"),
-        out_dir.join("registered.mrk.json"),
-    );
-    let read = read_in_python(&[&measured, &registered]);
-    let [(m_labels, m), (r_labels, r)] = read.as_slice() else {
-        panic!("{read:?}")
-    };
-    assert_eq!(m.len(), 26);
-    assert_eq!(m_labels[0], "measured-1");
-    assert_eq!(r_labels[25], "registered-26");
-    // The registered design is the phantom moved rigidly; the touches sit on it within the
-    // FRE the verb printed (rounded to 3 decimals).
-    same_shape(r, &Markups::read(&phantom).unwrap().positions(), 1e-6);
-    assert!((rms(m, r) - fre).abs() < 6e-4, "{} vs {fre}", rms(m, r));
-    assert!(fre < 1.5, "FRE {fre} mm");
+        let (measured, registered) = (
+            out_dir.join("measured.mrk.json"),
+            out_dir.join("registered.mrk.json"),
+        );
+        let read = read_in_python(&[&measured, &registered]);
+        let [(m_labels, m), (r_labels, r)] = read.as_slice() else {
+            panic!("{read:?}")
+        };
+        assert_eq!(m.len(), fiducials);
+        assert_eq!(m_labels[0], "measured-1");
+        assert_eq!(r_labels[fiducials - 1], format!("registered-{fiducials}"));
+        // The registered design is the phantom moved rigidly; the touches sit on it within
+        // the FRE the verb printed (rounded to 3 decimals).
+        same_shape(r, &Markups::read(&phantom).unwrap().positions(), 1e-6);
+        assert!((rms(m, r) - fre).abs() < 6e-4, "{} vs {fre}", rms(m, r));
+        assert!(fre < fre_max, "{name}: FRE {fre} mm");
+        assert!(tre < 2.0, "{name}: TRE {tre} mm");
+    }
 }
 
 #[test]
@@ -338,4 +354,31 @@ fn slicers_example_mrk_json_reads_in_ras_and_registers_synthetic_touches() {
         assert!((got - shift[r]).abs() < 1e-9, "t[{r}] {got}");
     }
     assert!(fit["fre_rms"].as_f64().unwrap() < 1e-9, "{fit}");
+}
+
+/// The `.mrk.json` a Slicer session saved (tests/data/slicer/README.md: Q3DC's cranial-base
+/// landmarks, LPS, Slicer 5.1's schema URL) reads the same in navtwin and in the independent
+/// Python reader: seven labelled points, x and y negated into RAS.
+#[test]
+fn a_slicer_saved_mrk_json_reads_the_same_in_navtwin_and_python() {
+    let file = slicer_mrk_json();
+    let m = Markups::read(&file).unwrap();
+    let read = read_in_python(&[&file]);
+    let [(labels, ras)] = read.as_slice() else {
+        panic!("{read:?}")
+    };
+    let ours: Vec<&str> = m.points.iter().map(|p| p.label.as_str()).collect();
+    assert_eq!(ours, ["Ba", "S", "N", "RPo", "LPo", "RFZyg", "LFZyg"]);
+    assert_eq!(labels, &ours);
+    // 1e-12 mm: both readers only negate what they parse, but serde_json's default float
+    // parser is not correctly rounded (its `float_roundtrip` feature is off): measured, 5 of
+    // the 21 numbers land 1 ulp (≤ 1.5e-14 mm) from Python's nearest f64.
+    assert_eq!(m.positions().len(), ras.len());
+    for (p, q) in m.positions().iter().zip(ras) {
+        assert!((p - q).norm() < 1e-12, "{p} vs {q}");
+    }
+    // The first point: the file's LPS (-2.7511976152836459, 11.548120707313825,
+    // 2.631440281340156) with x and y negated (the literals are those numbers' nearest f64s).
+    let ba = Point3::new(2.7511976152836457, -11.548120707313824, 2.631440281340156);
+    assert!((m.positions()[0] - ba).norm() < 1e-12);
 }
