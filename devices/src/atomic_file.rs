@@ -4,6 +4,8 @@
 //! (`tempfile::NamedTempFile`), which is synced, renamed over the target
 //! (`NamedTempFile::persist`, rename(2)) and then the directory is synced so that the rename
 //! itself survives a power cut (as SQLite and PostgreSQL do: fsync(2) on the directory).
+//! The new file gets the mode `File::create` would give it (0o666 less the umask), not
+//! tempfile's private 0o600.
 
 use std::io::Write as _;
 use std::path::Path;
@@ -15,11 +17,25 @@ pub fn write(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
         Some(d) if !d.as_os_str().is_empty() => d,
         _ => Path::new("."),
     };
-    let mut tmp = tempfile::NamedTempFile::new_in(dir)?;
+    let mut tmp = like_file_create().tempfile_in(dir)?;
     tmp.write_all(bytes)?;
     tmp.as_file().sync_all()?;
     tmp.persist(path).map_err(|e| e.error)?;
     sync_dir(dir)
+}
+
+/// A temporary file's builder whose files are made as `File::create` makes them: on Unix
+/// mode 0o666, which open(2) masks with the umask (tempfile's default is 0o600, which would
+/// leave a replaced file readable by its owner only).
+fn like_file_create() -> tempfile::Builder<'static, 'static> {
+    #[allow(unused_mut)]
+    let mut builder = tempfile::Builder::new();
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt as _;
+        builder.permissions(std::fs::Permissions::from_mode(0o666));
+    }
+    builder
 }
 
 /// Syncs a directory's entries (the rename) to disk; a no-op where directories cannot be
@@ -48,6 +64,18 @@ mod tests {
             .map(|e| e.unwrap().file_name())
             .collect();
         assert_eq!(names, [std::ffi::OsString::from("K_T_R.txt")]);
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn the_file_gets_the_mode_file_create_gives() {
+        use std::os::unix::fs::PermissionsExt as _;
+        let dir = tempfile::tempdir().unwrap();
+        let (path, plain) = (dir.path().join("a.mrml"), dir.path().join("b.mrml"));
+        write(&path, b"x").unwrap();
+        std::fs::File::create(&plain).unwrap();
+        let mode = |p: &Path| std::fs::metadata(p).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode(&path), mode(&plain));
     }
 
     #[test]
