@@ -24,8 +24,8 @@ use navtwin_devices::openigtlink::{IgtlSlicerLink, names};
 use navtwin_lab::calibrated_tracker::{CalibratedTracker, CalibrationState};
 use navtwin_lab::world::SimLab;
 use navtwin_nav::config::LiveConfig;
-use navtwin_scenarios::Scenario;
-use navtwin_scenarios::{AnyStudy, Context, Size};
+use navtwin_scenarios::studies::apparatus_length::ApparatusLength;
+use navtwin_scenarios::{Context, Scenario, Size};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -40,7 +40,7 @@ pub const VERIFICATION_LIMIT_MM: f64 = 1.0;
 const STANDOFF_MM: f64 = 10.0;
 
 fn scenario(name: &str) -> Scenario {
-    Scenario::load(&workspace().join("scenarios").join(name)).unwrap()
+    navtwin_scenarios::scenario::load(&workspace().join("scenarios").join(name)).unwrap()
 }
 
 /// What the calibration steps produced.
@@ -119,7 +119,7 @@ fn calibrate_lab(dir: &std::path::Path) -> Calibrated {
         seed,
         size: Size::Ci,
     };
-    let AnyStudy::ApparatusLength(study) = &s.file.study else {
+    let Some(study) = s.file.study.downcast_ref::<ApparatusLength>() else {
         panic!("not an apparatus study")
     };
     let (_, length) = study.calibrate(&ctx, &first.tracker).unwrap();

@@ -93,7 +93,7 @@ fn knocked(file: &str, knock_rad: f64, lenses: Option<i64>) -> Scenario {
     {
         v.insert("broken".into(), toml::Value::Boolean(true));
     }
-    Scenario::from_table(table, &path).unwrap()
+    navtwin_scenarios::scenario::from_table(table, &path).unwrap()
 }
 
 /// The broken-calibration verification (thesis Table 6.8: wanded, pointer calibrated, then

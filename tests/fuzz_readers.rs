@@ -251,7 +251,7 @@ fn read_scenario(text: &str) {
         return;
     }
     if let Ok(file) = toml::Value::Table(table).try_into::<ScenarioFile>() {
-        let _ = file.study.validate();
+        let _ = file.study.into_study().validate();
     }
 }
 
@@ -325,7 +325,7 @@ fn shipped_files_read() {
             Priors::parse(&text, &path).unwrap_or_else(|e| panic!("{path:?}: {e}"));
         } else {
             let f: ScenarioFile = toml::from_str(&text).unwrap_or_else(|e| panic!("{path:?}: {e}"));
-            f.study.validate().unwrap();
+            f.study.into_study().validate().unwrap();
         }
     }
     for (path, text) in shipped("config", "toml") {
@@ -348,7 +348,7 @@ fn absurd_grid_counts_are_refused_before_anything_is_allocated() {
         )
         .replace("subvolumes = [3, 3, 4]", "subvolumes = [1, 1, 1]");
     let file: ScenarioFile = toml::from_str(&text).unwrap();
-    let checked = std::panic::catch_unwind(|| file.study.validate());
+    let checked = std::panic::catch_unwind(|| file.study.into_study().validate());
     assert!(
         matches!(checked, Ok(Err(_))),
         "validate must refuse, not panic or accept"

@@ -3,7 +3,8 @@
 //!
 //! Main type: [`Scenario`] — a TOML file naming its device set (navtwin-lab's `[tracker]`,
 //! `[robot]`, `[slicer]`, `[operator]`), its seed, the shared parameter file
-//! (`scenarios/params.toml`) with overrides, and its study. [`run_scenario`] runs it on the
+//! (`scenarios/params.toml`) with overrides, and its study ([`scenario::load`] reads one).
+//! [`run_scenario`] runs it on the
 //! lab navtwin-lab builds (simulated or live); [`merge`] joins shard outputs. Each study is
 //! one module of [`studies`] implementing [`study::Study`] and one variant of
 //! [`AnyStudy`]. The library prints nothing: the `navtwin run` and `navtwin merge` verbs
@@ -30,6 +31,6 @@ pub use output::Shard;
 pub use runner::{
     RunOptions, RunReport, merge, run_scenario, run_scenario_recorded, run_trial, run_trial_live,
 };
-pub use scenario::{AnyStudy, Scenario};
-pub use study::{Context, Setting, Size, Study};
+pub use scenario::AnyStudy;
+pub use study::{Context, Scenario, Setting, Size, Study};
 pub use thesis::{Basis, Figure};

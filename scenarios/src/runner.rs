@@ -12,8 +12,8 @@ use crate::output::{
     write_notes, write_table, write_trials,
 };
 use crate::rerun_log::Recording;
-use crate::scenario::Scenario;
-use crate::study::Size;
+use crate::scenario;
+use crate::study::{Scenario, Size};
 use crate::thesis::Figure;
 use indicatif::{ProgressBar, ProgressStyle};
 use navtwin_lab::LabError;
@@ -155,7 +155,7 @@ pub fn run_scenario_recorded(
     opts: &RunOptions,
     viz: &VizOptions,
 ) -> Result<RunReport> {
-    let scenario = Scenario::load(path)?;
+    let scenario = scenario::load(path)?;
     let live = open_live(&scenario)?;
     if opts.trials == 0 {
         return Err(ScenarioError::invalid("trials", "must be at least 1"));

@@ -1,6 +1,9 @@
-//! The scenario file and the registry of the studies it can name: a [`Scenario`] is a
-//! [`Setting`] (devices, parameters, directory) and an [`AnyStudy`], whose `kind` selects
-//! one of [`crate::studies`].
+//! The registry of the studies a scenario file can name: [`AnyStudy`], whose `kind`
+//! selects one of [`crate::studies`], and the reader of scenario files ([`read_file`],
+//! [`load`]). A loaded [`Scenario`] (in [`crate::study`], beside [`Study`] and its
+//! context) is a [`crate::study::Setting`] (devices, parameters, directory, this reader) and
+//! its study as a `dyn Study`; the studies that run other scenario files read them through
+//! the setting's reader, so this module imports every study and none imports it.
 //!
 //! ```toml
 //! name = "fixed_mockup"
@@ -20,105 +23,39 @@
 //! ```
 
 use crate::error::Result;
-use crate::outcome::Outcome;
 use crate::studies;
-use crate::study::{Context, Setting, Size, Study};
-use navtwin_lab::bench::LiveDevices;
-use navtwin_lab::device_set::DeviceSet;
-use navtwin_lab::params::{ErrorParams, from_table, read_table};
+use crate::study::{self, Scenario, Study};
+use navtwin_lab::params;
 use serde::{Deserialize, Serialize};
-use std::ops::{Deref, DerefMut};
 use std::path::Path;
 
-fn default_params_file() -> String {
-    "params.toml".into()
+/// A scenario file as written, its study as the registry reads it.
+pub type ScenarioFile = study::ScenarioFile<AnyStudy>;
+
+/// Reads a scenario file's table (its device sections taken out) at `path`: the
+/// [`study::ReadFile`] of every scenario this registry loads, and so of the scenarios their
+/// studies load in turn.
+pub fn read_file(table: toml::Table, path: &Path) -> Result<study::ScenarioFile<Box<dyn Study>>> {
+    let file: ScenarioFile = params::from_table(table, path)?;
+    Ok(study::ScenarioFile {
+        name: file.name,
+        description: file.description,
+        seed: file.seed,
+        params_file: file.params_file,
+        params: file.params,
+        study: file.study.into_study(),
+    })
 }
 
-/// A scenario file as written.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ScenarioFile {
-    /// Short name (also the report's title).
-    pub name: String,
-    /// What the scenario reproduces or studies.
-    #[serde(default)]
-    pub description: String,
-    /// Seed of the run (trial seeds derive from it, see [`navtwin_lab::seeds`]).
-    #[serde(default)]
-    pub seed: u64,
-    /// The shared parameter file, relative to this file.
-    #[serde(default = "default_params_file")]
-    pub params_file: String,
-    /// Overrides of the parameter file, key by key.
-    #[serde(default)]
-    pub params: toml::Table,
-    /// The study and its parameters.
-    pub study: AnyStudy,
+/// Reads and checks a scenario file and its parameter file, its study any of the registry's.
+pub fn load(path: &Path) -> Result<Scenario> {
+    Scenario::load(path, read_file)
 }
 
-/// A loaded scenario: the file as written (but for its device sections) and the setting
-/// its study runs in.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Scenario {
-    /// The file as written (but for its device sections).
-    pub file: ScenarioFile,
-    /// Its name, device set, directory and merged parameter set.
-    pub setting: Setting,
-}
-
-/// A scenario reads as its setting (`scenario.params`, `scenario.devices`, `scenario.dir()`).
-impl Deref for Scenario {
-    type Target = Setting;
-
-    fn deref(&self) -> &Setting {
-        &self.setting
-    }
-}
-
-impl DerefMut for Scenario {
-    fn deref_mut(&mut self) -> &mut Setting {
-        &mut self.setting
-    }
-}
-
-impl Scenario {
-    /// Reads and checks a scenario file and its parameter file.
-    pub fn load(path: &Path) -> Result<Self> {
-        Self::from_table(read_table(path)?, path)
-    }
-
-    /// A scenario from its parsed table, as if read from `path` (the parameter file is
-    /// found relative to it).
-    pub fn from_table(mut table: toml::Table, path: &Path) -> Result<Self> {
-        let devices = DeviceSet::take_from(&mut table, path)?;
-        let file: ScenarioFile = from_table(table, path)?;
-        let params_path = path
-            .parent()
-            .unwrap_or(Path::new("."))
-            .join(&file.params_file);
-        let params = ErrorParams::load(&params_path, &file.params)?;
-        file.study.validate()?;
-        devices.refuse_live_robot_with_sim_tracker()?;
-        devices.refuse_slicer()?;
-        Ok(Self {
-            setting: Setting {
-                name: file.name.clone(),
-                devices,
-                path: path.to_owned(),
-                params,
-            },
-            file,
-        })
-    }
-
-    /// A trial of this scenario's study with `seed` at `size`.
-    pub fn context(&self, seed: u64, size: Size) -> Context<'_> {
-        Context {
-            scenario: &self.setting,
-            seed,
-            size,
-        }
-    }
+/// A scenario from its parsed table, as if read from `path` (the parameter file is found
+/// relative to it).
+pub fn from_table(table: toml::Table, path: &Path) -> Result<Scenario> {
+    Scenario::from_table(table, path, read_file)
 }
 
 /// The study of a scenario and its parameters (`[study]`, selected by `kind`).
@@ -166,47 +103,27 @@ pub enum AnyStudy {
 }
 
 impl AnyStudy {
-    /// The study behind the `kind`.
-    pub fn study(&self) -> &dyn Study {
+    /// The study behind the `kind`, as a scenario holds it.
+    pub fn into_study(self) -> Box<dyn Study> {
         match self {
-            AnyStudy::FiducialLayout(s) => s,
-            AnyStudy::RobotRegistration(s) => s,
-            AnyStudy::ApparatusLength(s) => s,
-            AnyStudy::PointerCalibration(s) => s,
-            AnyStudy::MockupVerification(s) => s,
-            AnyStudy::WandCalibration(s) => s,
-            AnyStudy::Navigation(s) => s.as_ref(),
-            AnyStudy::PatientMotion(s) => s.as_ref(),
-            AnyStudy::Variants(s) => s,
-            AnyStudy::Suite(s) => s,
-            AnyStudy::KnockDetection(s) => s,
-            AnyStudy::TreFreRatio(s) => s,
-            AnyStudy::ThesisAnalysis(s) => s,
-            AnyStudy::LensCrossValidation(s) => s,
-            AnyStudy::Identification(s) => s,
-            AnyStudy::RivalModels(s) => s.as_ref(),
-            AnyStudy::ParameterIntervals(s) => s,
-            AnyStudy::ConditionedIntervals(s) => s,
+            AnyStudy::FiducialLayout(s) => Box::new(s),
+            AnyStudy::RobotRegistration(s) => Box::new(s),
+            AnyStudy::ApparatusLength(s) => Box::new(s),
+            AnyStudy::PointerCalibration(s) => Box::new(s),
+            AnyStudy::MockupVerification(s) => Box::new(s),
+            AnyStudy::WandCalibration(s) => Box::new(s),
+            AnyStudy::Navigation(s) => s,
+            AnyStudy::PatientMotion(s) => s,
+            AnyStudy::Variants(s) => Box::new(s),
+            AnyStudy::Suite(s) => Box::new(s),
+            AnyStudy::KnockDetection(s) => Box::new(s),
+            AnyStudy::TreFreRatio(s) => Box::new(s),
+            AnyStudy::ThesisAnalysis(s) => Box::new(s),
+            AnyStudy::LensCrossValidation(s) => Box::new(s),
+            AnyStudy::Identification(s) => Box::new(s),
+            AnyStudy::RivalModels(s) => s,
+            AnyStudy::ParameterIntervals(s) => Box::new(s),
+            AnyStudy::ConditionedIntervals(s) => Box::new(s),
         }
-    }
-
-    /// Checks the study's own parameters ([`Study::validate`]).
-    pub fn validate(&self) -> Result<()> {
-        self.study().validate()
-    }
-
-    /// Runs one trial on the simulated lab ([`Study::run`]).
-    pub fn run(&self, ctx: &Context) -> Result<Outcome> {
-        self.study().run(ctx)
-    }
-
-    /// Whether the study runs on live devices ([`Study::runs_live`]).
-    pub fn runs_live(&self) -> bool {
-        self.study().runs_live()
-    }
-
-    /// Runs one trial on live devices ([`Study::run_live`]).
-    pub fn run_live(&self, ctx: &Context, live: &LiveDevices) -> Result<Outcome> {
-        self.study().run_live(ctx, live)
     }
 }

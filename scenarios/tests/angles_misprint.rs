@@ -5,13 +5,13 @@
 //! offsets fall below it, the misprint lands in it; and the compensated FRE does not rise by
 //! the thesis' 15 % with the larger offsets (docs/fidelity.md, the measured gap pinned).
 
-use navtwin_scenarios::{Scenario, Size, run_trial};
+use navtwin_scenarios::{Size, run_trial, scenario};
 use std::path::Path;
 
 #[test]
 fn read_as_twenty_degrees_the_angles_fre_is_the_thesis_one_and_the_compensated_fre_is_not() {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("angles_misprint.toml");
-    let s = Scenario::load(&path).unwrap();
+    let s = scenario::load(&path).unwrap();
     let out = run_trial(&s, s.file.seed, Size::Ci).unwrap();
     let get = |k: &str| out.get(k).unwrap_or_else(|| panic!("{k}"));
     let band = [0.85 * 1.945, 1.15 * 1.945];

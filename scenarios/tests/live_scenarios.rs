@@ -133,7 +133,7 @@ fn scenario(dir: &Path, study: &str, devices: &str) -> Scenario {
     let path = dir.join("live_test.toml");
     let table: toml::Table = text.parse().unwrap();
     std::fs::copy(scenarios_dir().join("params.toml"), dir.join("params.toml")).unwrap();
-    Scenario::from_table(table, &path).unwrap()
+    navtwin_scenarios::scenario::from_table(table, &path).unwrap()
 }
 
 /// Runs `study` in process and live against the emulators (the live devices opened from

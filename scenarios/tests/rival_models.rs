@@ -11,9 +11,10 @@ mod common;
 use navtwin_lab::params::ErrorParams;
 use navtwin_model::tools::Pointer;
 use navtwin_scenarios::outcome::Outcome;
+use navtwin_scenarios::studies::mockup_verification::MockupVerification;
+use navtwin_scenarios::studies::rival_models::RivalModels;
 use navtwin_scenarios::studies::rival_models::pattern::Pattern;
-use navtwin_scenarios::{AnyStudy, Context, Size};
-use navtwin_scenarios::{Scenario, ScenarioError};
+use navtwin_scenarios::{Context, Scenario, ScenarioError, Size, scenario};
 use std::path::{Path, PathBuf};
 
 fn dir() -> &'static Path {
@@ -67,8 +68,8 @@ fn every_rival_runs_and_is_scored_against_the_thesis_pattern() {
     let tmp = tempfile::tempdir().unwrap();
     let report = common::run_ci("rival_models.toml", tmp.path());
     assert!(tmp.path().join("trial0/rival_models.csv").exists());
-    let scenario = Scenario::load(&dir().join("rival_models.toml")).unwrap();
-    let AnyStudy::RivalModels(study) = &scenario.file.study else {
+    let scenario = scenario::load(&dir().join("rival_models.toml")).unwrap();
+    let Some(study) = scenario.file.study.downcast_ref::<RivalModels>() else {
         panic!("not a rival_models study");
     };
     let out = run(&scenario, 1704).unwrap();
@@ -159,8 +160,8 @@ fn a_drifting_extrinsic_moves_the_camera_from_try_to_try() {
     .parse()
     .unwrap();
     navtwin_lab::params::merge_tables(&mut table, &over);
-    let s = Scenario::from_table(table, &dir().join("broken_calibration.toml")).unwrap();
-    let AnyStudy::MockupVerification(v) = &s.file.study else {
+    let s = scenario::from_table(table, &dir().join("broken_calibration.toml")).unwrap();
+    let Some(v) = s.file.study.downcast_ref::<MockupVerification>() else {
         panic!("not a verification");
     };
     let ctx = Context {
@@ -186,7 +187,7 @@ fn a_drifting_extrinsic_moves_the_camera_from_try_to_try() {
 
 #[test]
 fn a_warming_arm_spoils_the_robot_registration() {
-    let base = Scenario::load(&dir().join("robot_registration.toml")).unwrap();
+    let base = scenario::load(&dir().join("robot_registration.toml")).unwrap();
     let mut warm = base.clone();
     // 10⁻⁵ a motion over the CI grid's 64 visits: up to 6·10⁻⁴, ~0.4 mm at R's 0.7 m.
     warm.params.robot.thermal.strain_per_motion = 1e-5;
@@ -203,21 +204,21 @@ fn a_wrong_key_or_figure_is_refused_before_anything_runs() {
             "params.pointer.no_such_key",
         )
     });
-    let err = Scenario::load(&path)
+    let err = scenario::load(&path)
         .and_then(|s| run(&s, 1).map(|_| ()))
         .unwrap_err();
     assert!(err.to_string().contains("no_such_key"), "{err}");
     let path = edited(tmp.path(), |t| {
         t.replace("figure = \"pivot_rms_mm\"", "figure = \"pivot\"")
     });
-    assert!(Scenario::load(&path).is_err());
+    assert!(scenario::load(&path).is_err());
     let path = edited(tmp.path(), |t| {
         t.replace(
             "key = \"params.broken_calibration.rotation_rad\", component = 1",
             "key = \"params.broken_calibration.rotation_rad\", component = 7",
         )
     });
-    let err = Scenario::load(&path)
+    let err = scenario::load(&path)
         .and_then(|s| run(&s, 1).map(|_| ()))
         .unwrap_err();
     assert!(err.to_string().contains("element 7"), "{err}");

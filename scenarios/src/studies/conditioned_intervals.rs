@@ -37,14 +37,14 @@
 use super::lens_cross_validation::{
     THESIS_FRE36_MM, THESIS_ROBOT_FRE_MM, eval, quadrature_fit, solve,
 };
+use super::mockup_verification::MockupVerification;
 use super::parameter_intervals::{Drawn, Priors, draw_until, params_table, with_draws};
-use super::suite::run_members;
+use super::suite::{members_of, run_members};
 use crate::error::{Result, ScenarioError};
 use crate::outcome::{Outcome, num};
 use crate::printed::thesis_value;
-use crate::scenario::{AnyStudy, Scenario};
 use crate::stats::quantile_sorted;
-use crate::study::{Context, Study};
+use crate::study::{Context, Scenario, Study};
 use crate::thesis::{FIGURES, ThesisFigure};
 use navtwin_core::seeded::{SeededRng, seeded};
 use navtwin_lab::seeds::stage_seed;
@@ -274,7 +274,7 @@ impl ConditionedIntervals {
                         let mut s = with_draws(m, draws)?;
                         s.params.lenses.residual.correlation_px = correlation_px;
                         if s.file.name == MOBILE
-                            && let AnyStudy::MockupVerification(v) = &mut s.file.study
+                            && let Some(v) = s.file.study.downcast_mut::<MockupVerification>()
                         {
                             v.mi_position_mm = Some(mi_mm);
                         }
@@ -574,14 +574,7 @@ impl Study for ConditionedIntervals {
 
     /// One trial: every draw, then the predictive distributions (module docs).
     fn run(&self, ctx: &Context) -> Result<Outcome> {
-        let suite = Scenario::load(&ctx.scenario.dir().join(&self.suite))?;
-        let AnyStudy::Suite(s) = &suite.file.study else {
-            return Err(ScenarioError::invalid(
-                "conditioned_intervals.suite",
-                "must be a suite (e.g. thesis.toml)",
-            ));
-        };
-        let members = s.members(&suite)?;
+        let members = members_of(ctx, &self.suite, "conditioned_intervals.suite")?;
         for name in [FIXED.0, ROBOT.0, POINTER.0, MOBILE] {
             member(&members, name)?;
         }

@@ -16,11 +16,11 @@
 //!   (every figure of [`crate::thesis::FIGURES`] the suite gives with a positive value).
 
 use super::lens_sets::{LensField, on_lenses};
+use super::suite::members_of;
 use crate::error::{Result, ScenarioError};
 use crate::outcome::{Outcome, num};
-use crate::scenario::{AnyStudy, Scenario};
 use crate::stats::quantile_sorted;
-use crate::study::{Context, Study};
+use crate::study::{Context, Scenario, Study};
 use crate::thesis::FIGURES;
 use navtwin_lab::seeds::stage_seed;
 use rayon::prelude::*;
@@ -151,14 +151,7 @@ impl Study for Identification {
 
     /// One trial: scan, fit, medoid.
     fn run(&self, ctx: &Context) -> Result<Outcome> {
-        let suite = Scenario::load(&ctx.scenario.dir().join(&self.suite))?;
-        let AnyStudy::Suite(s) = &suite.file.study else {
-            return Err(ScenarioError::invalid(
-                "identification.suite",
-                "must be a suite (e.g. thesis.toml)",
-            ));
-        };
-        let members = s.members(&suite)?;
+        let members = members_of(ctx, &self.suite, "identification.suite")?;
         let field = |r: f64, l: f64| LensField {
             rms_px: r,
             correlation_px: l,

@@ -8,8 +8,7 @@
 
 use super::mockup_verification::MockupVerification;
 use crate::error::{Result, ScenarioError};
-use crate::scenario::{AnyStudy, Scenario};
-use crate::study::{Context, Size};
+use crate::study::{Context, Scenario, Size};
 use nalgebra::Point3;
 
 /// A lens field's two statistics (`[lenses.residual]` of `params.toml`).
@@ -24,8 +23,8 @@ pub struct LensField {
 /// The single-study scenario `file`, relative to the scenario of `ctx`, on the simulated
 /// lab (ensembles vary the simulated lenses).
 pub fn load_base(ctx: &Context, file: &str, what: &str) -> Result<Scenario> {
-    let s = Scenario::load(&ctx.scenario.dir().join(file))?;
-    if matches!(s.file.study, AnyStudy::Suite(_) | AnyStudy::Variants(_)) {
+    let s = ctx.scenario.load(file)?;
+    if !s.file.study.is_single() {
         return Err(ScenarioError::invalid(what, "must name a single study"));
     }
     s.devices.require_sim()?;
@@ -55,8 +54,8 @@ pub fn pick_sets<'a>(size: Size, full: &'a [u64], ci: &'a [u64], what: &str) -> 
 
 /// The mock-up verification study of a base scenario, refused for any other study.
 pub fn mockup_study<'a>(base: &'a Scenario, what: &str) -> Result<&'a MockupVerification> {
-    match &base.file.study {
-        AnyStudy::MockupVerification(m) if !m.broken => Ok(m),
+    match base.file.study.downcast_ref::<MockupVerification>() {
+        Some(m) if !m.broken => Ok(m),
         _ => Err(ScenarioError::invalid(
             what,
             "must be an intact mockup_verification scenario (e.g. fixed_mockup.toml)",

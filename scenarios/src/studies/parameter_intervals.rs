@@ -19,11 +19,10 @@
 //! marker rules (Table 6.3, [`MarkerDesignRules::default`]) and stays distinguishable from
 //! every other layout of the draw.
 
-use super::suite::run_members;
+use super::suite::{members_of, run_members};
 use crate::error::{PriorError, Result, ScenarioError};
 use crate::outcome::{Outcome, num};
-use crate::scenario::{AnyStudy, Scenario};
-use crate::study::{Context, Study};
+use crate::study::{Context, Scenario, Study};
 use crate::thesis::FIGURES;
 use nalgebra::Point3;
 use navtwin_core::MarkerDesignRules;
@@ -647,14 +646,7 @@ impl Study for ParameterIntervals {
 
     /// One trial: one draw of the priors, the thesis suite run on it.
     fn run(&self, ctx: &Context) -> Result<Outcome> {
-        let suite = Scenario::load(&ctx.scenario.dir().join(&self.suite))?;
-        let AnyStudy::Suite(s) = &suite.file.study else {
-            return Err(ScenarioError::invalid(
-                "parameter_intervals.suite",
-                "must be a suite (e.g. thesis.toml)",
-            ));
-        };
-        let members = s.members(&suite)?;
+        let members = members_of(ctx, &self.suite, "parameter_intervals.suite")?;
         let first = members
             .first()
             .ok_or_else(|| ScenarioError::invalid("parameter_intervals.suite", "no members"))?;
@@ -838,7 +830,7 @@ mod tests {
         let wide = p.draw(&table, &mut seeded(3)).unwrap();
         assert!(wide[0].metric.is_finite());
         let scenario =
-            Scenario::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("fixed_mockup.toml"))
+            crate::scenario::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("fixed_mockup.toml"))
                 .unwrap();
         let negative = [Drawn {
             key: "lenses.seed".into(),
@@ -856,7 +848,7 @@ mod tests {
         assert_eq!(priors.uncovered(&file), Vec::<String>::new());
         let params = shipped_params();
         let table = params_table(&params).unwrap();
-        let scenario = Scenario::load(&dir.join("fixed_mockup.toml")).unwrap();
+        let scenario = crate::scenario::load(&dir.join("fixed_mockup.toml")).unwrap();
         for seed in 0..20 {
             let draws = priors.draw(&table, &mut seeded(seed)).unwrap();
             assert_eq!(draws.len(), priors.priors.len());

@@ -4,8 +4,7 @@
 
 use crate::error::{Result, ScenarioError};
 use crate::outcome::Outcome;
-use crate::scenario::{AnyStudy, Scenario};
-use crate::study::{Context, Setting, Study};
+use crate::study::{Context, Scenario, Setting, Study};
 use navtwin_lab::seeds::stage_seed;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -24,8 +23,8 @@ impl Suite {
         self.scenarios
             .iter()
             .map(|f| {
-                let s = Scenario::load(&suite.dir().join(f))?;
-                if matches!(s.file.study, AnyStudy::Suite(_)) {
+                let s = suite.load(f)?;
+                if s.file.study.downcast_ref::<Suite>().is_some() {
                     return Err(ScenarioError::invalid(
                         format!("suite member {f}"),
                         "a suite cannot contain a suite",
@@ -38,6 +37,19 @@ impl Suite {
     }
 }
 
+/// The members of the suite `file` (relative to the scenario of `ctx`), for a study that
+/// re-runs them; anything but a suite is refused, `what` naming the setting.
+pub fn members_of(ctx: &Context, file: &str, what: &str) -> Result<Vec<Scenario>> {
+    let suite = ctx.scenario.load(file)?;
+    let Some(s) = suite.file.study.downcast_ref::<Suite>() else {
+        return Err(ScenarioError::invalid(
+            what,
+            "must be a suite (e.g. thesis.toml)",
+        ));
+    };
+    s.members(&suite)
+}
+
 impl Study for Suite {
     /// A suite needs members.
     fn validate(&self) -> Result<()> {
@@ -45,6 +57,11 @@ impl Study for Suite {
             return Err(ScenarioError::invalid("suite.scenarios", "empty"));
         }
         Ok(())
+    }
+
+    /// A suite runs its member files.
+    fn is_single(&self) -> bool {
+        false
     }
 
     /// Runs every member once.

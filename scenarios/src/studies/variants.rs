@@ -7,9 +7,8 @@
 use crate::error::{Result, ScenarioError};
 use crate::outcome::{Outcome, num};
 use crate::plots::{Plot, Series, Style};
-use crate::scenario::{AnyStudy, Scenario};
 use crate::stats::Summary;
-use crate::study::{Context, Study};
+use crate::study::{Context, Scenario, Study};
 use navtwin_lab::params::{merge_tables, read_table};
 use navtwin_lab::seeds::stage_seed;
 use rayon::prelude::*;
@@ -69,8 +68,8 @@ pub fn overridden(
     over.insert("params".into(), toml::Value::Table(params.clone()));
     over.insert("study".into(), toml::Value::Table(study.clone()));
     merge_tables(&mut table, &over);
-    let s = Scenario::from_table(table, &path)?;
-    if matches!(s.file.study, AnyStudy::Variants(_) | AnyStudy::Suite(_)) {
+    let s = Scenario::from_table(table, &path, ctx.scenario.read)?;
+    if !s.file.study.is_single() {
         return Err(ScenarioError::invalid(what, "must be a single study"));
     }
     s.devices.require_sim()?;
@@ -91,6 +90,11 @@ impl Variants {
 }
 
 impl Study for Variants {
+    /// Variants run their base file.
+    fn is_single(&self) -> bool {
+        false
+    }
+
     /// Checks names, metrics and counts.
     fn validate(&self) -> Result<()> {
         if self.variants.is_empty()

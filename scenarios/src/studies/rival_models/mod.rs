@@ -38,8 +38,7 @@ pub mod pattern;
 use super::variants::{key_safe, overridden};
 use crate::error::{Result, ScenarioError};
 use crate::outcome::{Outcome, num};
-use crate::scenario::Scenario;
-use crate::study::{Context, Study};
+use crate::study::{Context, Scenario, Study};
 use crate::thesis::FIGURES;
 use navtwin_lab::seeds::stage_seed;
 use pattern::Pattern;
@@ -265,7 +264,7 @@ impl Setting {
         }
         let (target, current) = match *section {
             "params" => (params, toml::Value::try_from(&base.params)),
-            "study" => (study, toml::Value::try_from(&base.file.study)),
+            "study" => (study, base.file.study.to_toml()),
             _ => return Err(bad(format!("{}: starts with params. or study.", self.key))),
         };
         let current = current.map_err(|e| bad(format!("{}: {e}", self.key)))?;
