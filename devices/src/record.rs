@@ -106,8 +106,14 @@ impl FileDigest {
 
     /// The SHA-256 in lower-case hex (as `sha256sum` prints it).
     pub fn sha256_hex(&self) -> String {
-        self.sha256.iter().map(|b| format!("{b:02x}")).collect()
+        sha256_hex(&self.sha256)
     }
+}
+
+/// A SHA-256 in lower-case hex (as `sha256sum` prints it): sha2's digest output, formatted
+/// by its `LowerHex`.
+pub fn sha256_hex(sha256: &[u8; 32]) -> String {
+    format!("{:x}", sha2::digest::Output::<Sha256>::from(*sha256))
 }
 
 /// What a recording says about the session it is of: the first thing in the file.

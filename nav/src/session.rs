@@ -15,7 +15,9 @@ use navtwin_devices::calibration_files::{read_calibration, write_calibration};
 use navtwin_devices::device_set::{DeviceSections, RobotConfig, SlicerConfig, TrackerConfig};
 use navtwin_devices::kukavarproxy::PolledRobot;
 use navtwin_devices::openigtlink::IgtlSlicerLink;
-use navtwin_devices::record::{Device, FileDigest, Header, Recorder, SharedRecorder, Tap};
+use navtwin_devices::record::{
+    Device, FileDigest, Header, Recorder, SharedRecorder, Tap, sha256_hex,
+};
 use std::fs::File;
 use std::io::BufWriter;
 use std::net::{SocketAddr, SocketAddrV4};
@@ -136,10 +138,6 @@ pub fn file_sha256(path: &Path) -> Result<Option<[u8; 32]>> {
     Ok(FileDigest::of_file("reference", path)?.map(|d| d.sha256))
 }
 
-fn hex(d: &[u8; 32]) -> String {
-    d.iter().map(|b| format!("{b:02x}")).collect()
-}
-
 /// How the verification of `cal` (read from `cfg`'s files) stands to the reference file in
 /// use at `now_unix_s`: bound to that file's SHA-256 and at most
 /// `safety.verification_max_age_h` old, or refused with the reason. Unchecked without a
@@ -164,8 +162,8 @@ pub fn verification_binding(
     if recorded != digest {
         return Ok(VerificationBinding::Refused(format!(
             "{vf} was measured with another reference file (SHA-256 {}…; {rf} is {}…): verify the tracker calibration again",
-            &hex(&recorded)[..12],
-            &hex(&digest)[..12]
+            &sha256_hex(&recorded)[..12],
+            &sha256_hex(&digest)[..12]
         )));
     }
     Ok(by_age(
@@ -229,13 +227,13 @@ fn record_environment(cfg: &LiveConfig) -> Result<()> {
     let same = std::fs::read_to_string(&path)
         .ok()
         .and_then(|t| toml::from_str::<EnvironmentRecord>(&t).ok())
-        .is_some_and(|r| r.environment_sha256 == hex(&digest));
+        .is_some_and(|r| r.environment_sha256 == sha256_hex(&digest));
     if same {
         return Ok(());
     }
     let record = EnvironmentRecord {
         when_unix_s: unix_now_s(),
-        environment_sha256: hex(&digest),
+        environment_sha256: sha256_hex(&digest),
     };
     let text = toml::to_string(&record).map_err(|e| err(e.to_string()))?;
     navtwin_devices::calibration_files::write_text(
@@ -266,10 +264,10 @@ pub fn environment_binding(cfg: &LiveConfig, now_unix_s: u64) -> Result<Verifica
         path: path.clone(),
         message: e.to_string(),
     })?;
-    if record.environment_sha256 != hex(&digest) {
+    if record.environment_sha256 != sha256_hex(&digest) {
         return Ok(VerificationBinding::Refused(format!(
             "R_T_K: {ef} is not the file {rf} dates (SHA-256 {}…, recorded {}…): register the robot again",
-            &hex(&digest)[..12],
+            &sha256_hex(&digest)[..12],
             record.environment_sha256.get(..12).unwrap_or("?")
         )));
     }
@@ -647,7 +645,7 @@ mod tests {
         let text = std::fs::read_to_string(cfg.calibration.verification_file()).unwrap();
         let digest = file_sha256(&cfg.calibration.reference).unwrap().unwrap();
         assert!(
-            text.contains(&format!("reference_sha256 = \"{}\"", hex(&digest))),
+            text.contains(&format!("reference_sha256 = \"{}\"", sha256_hex(&digest))),
             "{text}"
         );
         let loaded = load_calibration(&cfg).unwrap();
@@ -745,7 +743,7 @@ mod tests {
         save_verification(&path, &v).unwrap();
         assert_eq!(load_verification(&path).unwrap(), v);
         let text = std::fs::read_to_string(&path).unwrap();
-        let hexed = hex(&digest);
+        let hexed = sha256_hex(&digest);
         assert!(text.contains(&hexed), "{text}");
         std::fs::write(&path, text.replace(&hexed, &format!("zz{}", &hexed[2..]))).unwrap();
         assert!(load_verification(&path).is_err());
