@@ -109,3 +109,24 @@ fn the_navigation_service_links_no_simulator() {
         "{lab:?}"
     );
 }
+
+#[test]
+fn the_testkit_is_a_dev_dependency_only() {
+    let deps = normal_dependencies();
+    let users: Vec<_> = deps
+        .iter()
+        .filter(|(_, d)| d.contains("navtwin-testkit"))
+        .map(|(name, _)| name.as_str())
+        .collect();
+    assert!(
+        users.is_empty(),
+        "{users:?} depend on navtwin-testkit in [dependencies]: it is test support, for [dev-dependencies]"
+    );
+    // Of the workspace it depends on core alone, so that the unit tests of devices and nav
+    // can use it (a unit test's crate seen twice, through the testkit, has other types).
+    let workspace: Vec<_> = deps["navtwin-testkit"]
+        .iter()
+        .filter(|d| d.starts_with("navtwin"))
+        .collect();
+    assert_eq!(workspace, ["navtwin-core"]);
+}

@@ -189,6 +189,13 @@ impl FakeRobot {
         lock(&self.0).cut = None;
     }
 
+    /// Sets a [`Motion::UntilStopped`] robot moving (or not) as a command (or a stop)
+    /// would, without being one: a motion already on when the code under test takes the
+    /// robot over.
+    pub fn set_moving(&self, moving: bool) {
+        lock(&self.0).moving = moving;
+    }
+
     /// The commands accepted, in order.
     pub fn commands(&self) -> Vec<MotionCommand> {
         lock(&self.0).commands.clone()
