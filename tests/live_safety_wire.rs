@@ -35,7 +35,7 @@ impl Tracker for Stallable {
     fn next_frame(&mut self) -> Result<TrackerFrame, DeviceError> {
         if self.stalled.load(Ordering::Relaxed) {
             std::thread::sleep(Duration::from_secs(2));
-            return Err(DeviceError::Timeout("stalled".into()));
+            return Err(DeviceError::timeout("stalled"));
         }
         self.n += 1;
         Ok(TrackerFrame {

@@ -82,3 +82,44 @@ fn refuses_a_bad_configuration() {
     assert!(stderr.contains("tool length 2 mm"), "{stderr}");
     assert!(!out_dir.join(SCENE_MRML).exists());
 }
+
+#[test]
+fn refuses_a_broken_lab_section() {
+    // nav hands [sim], [operator] and [procedures] on unread; the verbs that do not use
+    // them still refuse a configuration lab would refuse, as `navtwin live` does: naming
+    // the section's rule, or the file and the unknown key.
+    let dir = tempfile::tempdir().unwrap();
+    let out_dir = dir.path().join("slicer");
+    let text = std::fs::read_to_string(workspace().join("config/live-sim.toml")).unwrap();
+    assert!(!text.contains("[procedures]"));
+    let root = format!("\"{}/", workspace().display());
+    let text = text.replace("\"../", &root);
+    for (name, section, needle) in [
+        ("few.toml", "[procedures]\nfiducials = 3\n", "fiducials ≥ 6"),
+        (
+            "typo.toml",
+            "[procedures]\nfidcials = 8\n",
+            "typo.toml: unknown field `fidcials`",
+        ),
+    ] {
+        let broken = dir.path().join(name);
+        std::fs::write(&broken, format!("{text}\n{section}")).unwrap();
+        let broken = broken.to_str().unwrap();
+        for args in [
+            &[
+                "slicer-scene",
+                "--out",
+                out_dir.to_str().unwrap(),
+                "--config",
+                broken,
+            ][..],
+            &["replay", "never-read.bin", "--config", broken][..],
+        ] {
+            let out = navtwin(args);
+            assert_eq!(out.status.code(), Some(1), "{args:?}");
+            let stderr = String::from_utf8_lossy(&out.stderr);
+            assert!(stderr.contains(needle), "{args:?}: {stderr}");
+        }
+        assert!(!out_dir.join(SCENE_MRML).exists());
+    }
+}

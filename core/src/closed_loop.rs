@@ -19,6 +19,7 @@
 //! An alarm stays until the process starts again: a knocked camera does not mend itself.
 
 use crate::error::{CoreError, Result};
+use crate::finite::{is_non_negative, is_positive};
 use nalgebra::{Point3, Vector3};
 use std::collections::VecDeque;
 
@@ -54,11 +55,9 @@ impl Default for ClosedLoopSettings {
 impl ClosedLoopSettings {
     /// Refuses settings that would check nothing.
     pub fn validate(&self) -> Result<()> {
-        let positive = |v: f64| v.is_finite() && v > 0.0;
-        if positive(self.band_mm)
-            && positive(self.change_mm)
-            && self.change_sigmas.is_finite()
-            && self.change_sigmas >= 0.0
+        if is_positive(self.band_mm)
+            && is_positive(self.change_mm)
+            && is_non_negative(self.change_sigmas)
             && self.frames >= 3
         {
             Ok(())

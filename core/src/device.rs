@@ -141,37 +141,122 @@ pub enum SlicerMessage {
     },
 }
 
-/// How a device failed.
-#[derive(Debug, Clone, PartialEq, Error)]
-pub enum DeviceError {
+/// The class of a device failure: what a caller decides by (a timeout is waited out, a
+/// lost link ends a session, a refusal is reported to the operator).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum DeviceErrorKind {
     /// No answer in time.
-    #[error("timeout: {0}")]
-    Timeout(String),
+    Timeout,
     /// The link is down.
-    #[error("disconnected: {0}")]
-    Disconnected(String),
+    Disconnected,
     /// The peer sent something the protocol does not allow.
-    #[error("protocol error: {0}")]
-    Protocol(String),
+    Protocol,
     /// The device refused the request (out of reach, limits, unknown variable…).
-    #[error("refused: {0}")]
-    Refused(String),
+    Refused,
     /// The data is too old to act on.
-    #[error("stale: {0}")]
-    Stale(String),
+    Stale,
     /// An operating-system I/O error.
-    #[error("i/o: {0}")]
-    Io(String),
+    Io,
+}
+
+impl std::fmt::Display for DeviceErrorKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::Timeout => "timeout",
+            Self::Disconnected => "disconnected",
+            Self::Protocol => "protocol error",
+            Self::Refused => "refused",
+            Self::Stale => "stale",
+            Self::Io => "i/o",
+        })
+    }
+}
+
+/// How a device failed: its class ([`DeviceError::kind`]), what failed in words
+/// ([`DeviceError::context`]), and, when an operating-system error caused it, that error's
+/// [`std::io::ErrorKind`] ([`DeviceError::io_kind`]: a refused connection told from a
+/// reset one or a timeout without reading the text).
+///
+/// The I/O error's own text is part of the context and the error has no `source()`: a
+/// `DeviceError` is cloned into reports, compared in tests and written into recordings
+/// (class and text; [`std::io::Error`] is neither `Clone` nor comparable), and its one
+/// line is what a hold reason or a STATUS message says.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+#[error("{kind}: {context}")]
+pub struct DeviceError {
+    kind: DeviceErrorKind,
+    context: String,
+    io: Option<std::io::ErrorKind>,
+}
+
+impl DeviceError {
+    /// A failure of class `kind`, said by `context`.
+    pub fn new(kind: DeviceErrorKind, context: impl Into<String>) -> Self {
+        Self {
+            kind,
+            context: context.into(),
+            io: None,
+        }
+    }
+
+    /// No answer in time.
+    pub fn timeout(context: impl Into<String>) -> Self {
+        Self::new(DeviceErrorKind::Timeout, context)
+    }
+
+    /// The link is down.
+    pub fn disconnected(context: impl Into<String>) -> Self {
+        Self::new(DeviceErrorKind::Disconnected, context)
+    }
+
+    /// The peer broke the protocol.
+    pub fn protocol(context: impl Into<String>) -> Self {
+        Self::new(DeviceErrorKind::Protocol, context)
+    }
+
+    /// The device refused the request.
+    pub fn refused(context: impl Into<String>) -> Self {
+        Self::new(DeviceErrorKind::Refused, context)
+    }
+
+    /// The data is too old to act on.
+    pub fn stale(context: impl Into<String>) -> Self {
+        Self::new(DeviceErrorKind::Stale, context)
+    }
+
+    /// This failure, caused by an operating-system error of kind `io`.
+    pub fn with_io_kind(mut self, io: std::io::ErrorKind) -> Self {
+        self.io = Some(io);
+        self
+    }
+
+    /// The class of the failure.
+    pub fn kind(&self) -> DeviceErrorKind {
+        self.kind
+    }
+
+    /// What failed, in words (the text after the class in [`std::fmt::Display`]).
+    pub fn context(&self) -> &str {
+        &self.context
+    }
+
+    /// The operating-system error kind that caused it, if one did.
+    pub fn io_kind(&self) -> Option<std::io::ErrorKind> {
+        self.io
+    }
 }
 
 impl From<std::io::Error> for DeviceError {
+    /// A timeout for `TimedOut` and `WouldBlock` (a socket's read timeout), an I/O failure
+    /// otherwise; the error's kind kept.
     fn from(e: std::io::Error) -> Self {
-        match e.kind() {
+        let kind = match e.kind() {
             std::io::ErrorKind::TimedOut | std::io::ErrorKind::WouldBlock => {
-                DeviceError::Timeout(e.to_string())
+                DeviceErrorKind::Timeout
             }
-            _ => DeviceError::Io(e.to_string()),
-        }
+            _ => DeviceErrorKind::Io,
+        };
+        Self::new(kind, e.to_string()).with_io_kind(e.kind())
     }
 }
 
@@ -252,4 +337,25 @@ pub struct Received {
     pub peer: Option<PeerId>,
     /// The message.
     pub message: SlicerMessage,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::io::{Error, ErrorKind};
+
+    #[test]
+    fn an_io_error_keeps_its_kind_and_says_its_text_once() {
+        let refused =
+            DeviceError::from(Error::new(ErrorKind::ConnectionRefused, "refused by peer"));
+        assert_eq!(refused.kind(), DeviceErrorKind::Io);
+        assert_eq!(refused.io_kind(), Some(ErrorKind::ConnectionRefused));
+        assert_eq!(refused.to_string(), "i/o: refused by peer");
+        assert!(std::error::Error::source(&refused).is_none());
+        let slow = DeviceError::from(Error::new(ErrorKind::WouldBlock, "no data"));
+        assert_eq!(slow.kind(), DeviceErrorKind::Timeout);
+        assert_eq!(slow.io_kind(), Some(ErrorKind::WouldBlock));
+        assert_eq!(DeviceError::refused("busy").to_string(), "refused: busy");
+        assert_eq!(DeviceError::refused("busy").io_kind(), None);
+    }
 }

@@ -339,12 +339,15 @@ impl Envelope {
             ("full_speed_mm_s", s.full_speed_mm_s),
             ("max_override_percent", s.max_override_percent),
         ];
-        if let Some((name, v)) = positive.iter().find(|(_, v)| !(v.is_finite() && *v > 0.0)) {
+        if let Some((name, v)) = positive
+            .iter()
+            .find(|(_, v)| !crate::finite::is_positive(*v))
+        {
             return Err(CoreError::InvalidSetting(format!(
                 "envelope.{name} must be a finite number > 0 (the envelope cannot be switched off), got {v}"
             )));
         }
-        if !(s.max_depth_mm.is_finite() && s.max_depth_mm >= 0.0) {
+        if !crate::finite::is_non_negative(s.max_depth_mm) {
             return Err(CoreError::InvalidSetting(format!(
                 "envelope.max_depth_mm must be a finite number ≥ 0, got {}",
                 s.max_depth_mm
@@ -400,11 +403,7 @@ impl Envelope {
                     .into(),
             ));
         }
-        if !(tool_length_mm.is_finite() && tool_length_mm > 0.0) {
-            return Err(CoreError::InvalidSetting(format!(
-                "the tool's length must be finite and > 0 mm, got {tool_length_mm}"
-            )));
-        }
+        crate::finite::positive("the tool's length (mm)", tool_length_mm)?;
         Ok(Self {
             normal: normal.normalize(),
             settings,

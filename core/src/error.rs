@@ -38,6 +38,9 @@ pub enum CoreError {
     /// A setting that cannot work (out of its range).
     #[error("invalid setting: {0}")]
     InvalidSetting(String),
+    /// A setting that is not a finite number in its range.
+    #[error(transparent)]
+    OutOfRange(#[from] crate::finite::OutOfRange),
     /// A calibration refused by its quality gates.
     #[error("calibration refused: {0}")]
     Refused(String),

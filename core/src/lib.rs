@@ -13,6 +13,7 @@ pub mod device;
 pub mod envelope;
 pub mod error;
 pub mod error_prediction;
+pub mod finite;
 pub mod formats;
 pub mod frames;
 pub mod marker_design;
@@ -27,11 +28,12 @@ pub mod sampling;
 pub mod seeded;
 pub mod slicerigt_2021;
 pub mod spin;
+pub mod sync;
 pub mod verification;
 
 pub use device::{
-    CartesianTarget, Clock, DeviceError, Joints, MotionCommand, PeerId, Received, RigidBodyState,
-    Robot, RobotState, SlicerLink, SlicerMessage, Tracker, TrackerFrame,
+    CartesianTarget, Clock, DeviceError, DeviceErrorKind, Joints, MotionCommand, PeerId, Received,
+    RigidBodyState, Robot, RobotState, SlicerLink, SlicerMessage, Tracker, TrackerFrame,
 };
 pub use error::{CoreError, Result};
 pub use frames::{Frame, FrameGraph};

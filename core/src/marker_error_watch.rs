@@ -11,6 +11,7 @@
 //! Once raised, an alarm stays until [`MeanErrorWatch::reset`].
 
 use crate::error::{CoreError, Result};
+use crate::finite::{is_non_negative, is_positive};
 
 /// The settings of a [`MeanErrorWatch`].
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -48,13 +49,11 @@ impl Default for WatchSettings {
 impl WatchSettings {
     /// Refuses settings that cannot watch anything.
     pub fn validate(&self) -> Result<()> {
-        let positive = |v: f64| v.is_finite() && v > 0.0;
         let usable = self.baseline_frames >= 2
-            && self.k_sigma.is_finite()
-            && self.k_sigma >= 0.0
-            && positive(self.h_sigma)
-            && positive(self.min_sigma_mm)
-            && positive(self.absolute_max_mm);
+            && is_non_negative(self.k_sigma)
+            && is_positive(self.h_sigma)
+            && is_positive(self.min_sigma_mm)
+            && is_positive(self.absolute_max_mm);
         if !usable {
             return Err(CoreError::InvalidSetting(format!(
                 "mean-error watch: baseline_frames ≥ 2, k ≥ 0 and h, min_sigma_mm, \
@@ -171,7 +170,7 @@ impl MeanErrorWatch {
             return self.alarm;
         }
         let x = mean_error_mm;
-        if !(x.is_finite() && x >= 0.0) {
+        if !is_non_negative(x) {
             self.alarm = Some(ErrorAlarm::Invalid);
             return self.alarm;
         }

@@ -98,7 +98,7 @@ impl MotionPolicy {
             self.settle_s,
         ]
         .iter()
-        .all(|v| v.is_finite() && *v >= 0.0)
+        .all(|v| crate::finite::is_non_negative(*v))
             && self.average_frames >= 1;
         if usable {
             Ok(())

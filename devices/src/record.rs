@@ -27,7 +27,7 @@
 //! `fsync`s a file when it finishes or is dropped.
 
 use crc::{CRC_32_ISO_HDLC, Crc};
-use navtwin_core::DeviceError;
+use navtwin_core::{DeviceError, DeviceErrorKind};
 use sha2::{Digest, Sha256};
 use std::io::{BufReader, BufWriter, ErrorKind, Read, Write};
 use std::path::Path;
@@ -312,8 +312,10 @@ pub enum Device {
 }
 
 /// A failed device call: the payload of a [`Channel::Failure`] record, `device: u8`
-/// (1 tracker, 2 robot, 3 Slicer), `kind: u8` (the [`DeviceError`] variant, 1–6 in
-/// declaration order), then the error's text in UTF-8.
+/// (1 tracker, 2 robot, 3 Slicer), `kind: u8` (the [`DeviceErrorKind`], 1–6 in
+/// declaration order), then the error's context in UTF-8. The operating-system error kind
+/// ([`DeviceError::io_kind`]) is not recorded: a replayed failure has none (the service
+/// decides by the class alone).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Failure {
     /// Which device.
@@ -330,14 +332,15 @@ impl Failure {
             Device::Robot => 2,
             Device::Slicer => 3,
         };
-        let (kind, text) = match &self.error {
-            DeviceError::Timeout(s) => (1, s),
-            DeviceError::Disconnected(s) => (2, s),
-            DeviceError::Protocol(s) => (3, s),
-            DeviceError::Refused(s) => (4, s),
-            DeviceError::Stale(s) => (5, s),
-            DeviceError::Io(s) => (6, s),
+        let kind = match self.error.kind() {
+            DeviceErrorKind::Timeout => 1,
+            DeviceErrorKind::Disconnected => 2,
+            DeviceErrorKind::Protocol => 3,
+            DeviceErrorKind::Refused => 4,
+            DeviceErrorKind::Stale => 5,
+            DeviceErrorKind::Io => 6,
         };
+        let text = self.error.context();
         let mut out = Vec::with_capacity(2 + text.len());
         out.extend_from_slice(&[device, kind]);
         out.extend_from_slice(text.as_bytes());
@@ -354,16 +357,19 @@ impl Failure {
             _ => return None,
         };
         let text = std::str::from_utf8(text).ok()?.to_owned();
-        let error = match kind {
-            1 => DeviceError::Timeout(text),
-            2 => DeviceError::Disconnected(text),
-            3 => DeviceError::Protocol(text),
-            4 => DeviceError::Refused(text),
-            5 => DeviceError::Stale(text),
-            6 => DeviceError::Io(text),
+        let kind = match kind {
+            1 => DeviceErrorKind::Timeout,
+            2 => DeviceErrorKind::Disconnected,
+            3 => DeviceErrorKind::Protocol,
+            4 => DeviceErrorKind::Refused,
+            5 => DeviceErrorKind::Stale,
+            6 => DeviceErrorKind::Io,
             _ => return None,
         };
-        Some(Self { device, error })
+        Some(Self {
+            device,
+            error: DeviceError::new(kind, text),
+        })
     }
 }
 
@@ -831,7 +837,7 @@ mod tests {
     fn failure() -> Vec<u8> {
         Failure {
             device: Device::Robot,
-            error: DeviceError::Refused("busy".into()),
+            error: DeviceError::refused("busy"),
         }
         .encode()
     }
@@ -886,7 +892,7 @@ mod tests {
             Failure::decode(&records[3].bytes),
             Some(Failure {
                 device: Device::Robot,
-                error: DeviceError::Refused("busy".into()),
+                error: DeviceError::refused("busy"),
             })
         );
     }
@@ -1109,12 +1115,12 @@ mod tests {
     #[test]
     fn failures_of_every_kind_round_trip() {
         let errors = [
-            DeviceError::Timeout("a".into()),
-            DeviceError::Disconnected("b".into()),
-            DeviceError::Protocol("c".into()),
-            DeviceError::Refused("d".into()),
-            DeviceError::Stale("é".into()),
-            DeviceError::Io(String::new()),
+            DeviceError::timeout("a"),
+            DeviceError::disconnected("b"),
+            DeviceError::protocol("c"),
+            DeviceError::refused("d"),
+            DeviceError::stale("é"),
+            DeviceError::new(DeviceErrorKind::Io, String::new()),
         ];
         for (device, error) in [Device::Tracker, Device::Robot, Device::Slicer]
             .into_iter()

@@ -145,14 +145,14 @@ impl Feed {
     fn out_of_place(&self, what: &str) -> DeviceError {
         let mut s = self.lock();
         let Some(r) = s.records.front() else {
-            return DeviceError::Disconnected("end of recording".into());
+            return DeviceError::disconnected("end of recording");
         };
         let why = format!(
             "{what} met a {:?} record (t = {} ns): the recording is not of this pipeline",
             r.channel, r.t_ns
         );
         s.desync.get_or_insert(why.clone());
-        DeviceError::Protocol(why)
+        DeviceError::protocol(why)
     }
 
     /// Why the recording stopped matching what the pipeline consumed, if it did (a
@@ -352,7 +352,7 @@ impl ReplayRobot {
 }
 
 fn protocol(e: impl std::fmt::Display) -> DeviceError {
-    DeviceError::Protocol(e.to_string())
+    DeviceError::protocol(e.to_string())
 }
 
 impl Robot for ReplayRobot {
@@ -406,6 +406,7 @@ impl Robot for ReplayRobot {
 mod tests {
     use super::*;
     use crate::record::Recorder;
+    use navtwin_core::DeviceErrorKind;
 
     #[test]
     fn a_cut_last_record_is_dropped_and_a_damaged_one_refused() {
@@ -452,8 +453,8 @@ mod tests {
             t_ns: 0,
             bytes,
         };
-        let timeout = DeviceError::Timeout("no NatNet frame".into());
-        let refused = DeviceError::Refused("busy".into());
+        let timeout = DeviceError::timeout("no NatNet frame");
+        let refused = DeviceError::refused("busy");
         let feed = Feed::new(VecDeque::from([
             rec(Channel::Failure, fail(Device::Tracker, timeout.clone())),
             rec(Channel::Failure, fail(Device::Robot, refused.clone())),
@@ -473,7 +474,7 @@ mod tests {
         assert_eq!(ReplaySlicer { feed: feed.clone() }.poll(), Ok(vec![]));
         assert_eq!(
             tracker.next_frame().err(),
-            Some(DeviceError::Disconnected("end of recording".into()))
+            Some(DeviceError::disconnected("end of recording"))
         );
         assert!(feed.desync().is_none());
         let feed = Feed::new(VecDeque::from([rec(Channel::KukaVarProxy, vec![])]));
@@ -483,7 +484,7 @@ mod tests {
         };
         assert!(matches!(
             tracker.next_frame(),
-            Err(DeviceError::Protocol(_))
+            Err(ref e) if e.kind() == DeviceErrorKind::Protocol
         ));
         assert!(feed.desync().is_some());
     }

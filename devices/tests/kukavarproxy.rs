@@ -9,7 +9,8 @@
 
 use navtwin_core::envelope::OperatingMode;
 use navtwin_core::{
-    CartesianTarget, DeviceError, Joints, KukaPose, MotionCommand, Pose, Robot, RobotState,
+    CartesianTarget, DeviceError, DeviceErrorKind, Joints, KukaPose, MotionCommand, Pose, Robot,
+    RobotState,
 };
 use navtwin_devices::kukavarproxy::codec::{MODE_WRITE, decode_request, split_frame};
 use navtwin_devices::kukavarproxy::robot::{KrlType, Writer, names};
@@ -89,7 +90,7 @@ impl StandIn {
     fn inverse(t: &CartesianTarget) -> Result<Joints, DeviceError> {
         let k = t.r_t_f.to_kuka();
         if t.r_t_f.translation().norm() > REACH_MM {
-            return Err(DeviceError::Refused("out of reach".into()));
+            return Err(DeviceError::refused("out of reach"));
         }
         Ok([
             k.x / 1000.0,
@@ -280,7 +281,10 @@ fn kuka_robot_moves_at_the_robots_speed_and_refuses_the_unreachable() {
     assert!(r.state().unwrap().moving);
     // Busy: a second trigger while the first runs is refused, not queued or lost.
     let busy = r.command(&MotionCommand::PtpJoints(HOME));
-    assert!(matches!(busy, Err(DeviceError::Refused(_))), "{busy:?}");
+    assert!(
+        matches!(busy, Err(ref e) if e.kind() == DeviceErrorKind::Refused),
+        "{busy:?}"
+    );
     let done = r.wait_idle(5.0).unwrap();
     let took = t0.elapsed().as_secs_f64();
     // Largest joint step 0.2 rad at 0.5 rad/s: 0.4 s, never less; polling (20 ms) and a
@@ -321,7 +325,7 @@ fn kuka_robot_moves_at_the_robots_speed_and_refuses_the_unreachable() {
     let before = count(&commands);
     let refused = r.command(&MotionCommand::Ptp(far));
     assert!(
-        matches!(refused, Err(DeviceError::Refused(_))),
+        matches!(refused, Err(ref e) if e.kind() == DeviceErrorKind::Refused),
         "{refused:?}"
     );
     assert_eq!(count(&commands), before);
@@ -357,7 +361,10 @@ fn variable_names_come_from_the_configuration() {
     // An adapter expecting the default names finds no such program variables.
     let mut default_names = robot(emu.local_addr());
     let e = default_names.command(&MotionCommand::PtpJoints(HOME));
-    assert!(matches!(e, Err(DeviceError::Refused(_))), "{e:?}");
+    assert!(
+        matches!(e, Err(ref e) if e.kind() == DeviceErrorKind::Refused),
+        "{e:?}"
+    );
     assert_eq!(count(&commands), 1);
     emu.stop();
 }
@@ -490,8 +497,9 @@ fn a_silent_heartbeat_at_start_refuses_the_trigger_and_says_so() {
 
 fn refused_with(result: Result<(), DeviceError>, code: ProgramStatus) {
     match result {
-        Err(DeviceError::Refused(why)) => assert!(
-            why.contains(&format!("= {}:", code.code())) && why.contains(code.meaning()),
+        Err(why) if why.kind() == DeviceErrorKind::Refused => assert!(
+            why.context().contains(&format!("= {}:", code.code()))
+                && why.context().contains(code.meaning()),
             "{why}"
         ),
         other => panic!("expected a refusal {code:?}, got {other:?}"),
@@ -544,7 +552,7 @@ fn refusals_come_back_through_com_status_with_their_reason() {
     };
     assert!(matches!(
         r.approach(&other_branch, &far),
-        Err(DeviceError::Refused(_))
+        Err(ref e) if e.kind() == DeviceErrorKind::Refused
     ));
     assert_eq!(count(&commands), 0, "no refused command reached the robot");
     r.command(&step).unwrap();

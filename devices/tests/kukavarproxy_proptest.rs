@@ -103,7 +103,7 @@ struct Parked;
 
 impl Robot for Parked {
     fn command(&mut self, _: &MotionCommand) -> Result<(), DeviceError> {
-        Err(DeviceError::Refused("parked".into()))
+        Err(DeviceError::refused("parked"))
     }
     fn state(&mut self) -> Result<RobotState, DeviceError> {
         Ok(RobotState {

@@ -10,7 +10,7 @@ mod natnet_support;
 
 use nalgebra::{Point3, Rotation3, Vector3};
 use natnet_support::{finish, free_udp_port, python, spawn_python};
-use navtwin_core::{DeviceError, Pose, RigidBodyState, Tracker, TrackerFrame};
+use navtwin_core::{DeviceError, DeviceErrorKind, Pose, RigidBodyState, Tracker, TrackerFrame};
 use navtwin_devices::natnet::{
     EmulatorConfig, MotiveEmulator, NatNetConfig, NatNetTracker, RigidBodyDescription,
 };
@@ -241,7 +241,7 @@ fn client_reports_timeout_goes_stale_and_reconnects() {
     let command_port = free_udp_port();
     let mut tracker = NatNetTracker::new(client_config(command_port, data_port, None));
     // Nobody there: a timeout, not a hang, and the tracker is stale and disconnected.
-    assert!(matches!(tracker.next_frame(), Err(DeviceError::Timeout(_))));
+    assert!(matches!(tracker.next_frame(), Err(ref e) if e.kind() == DeviceErrorKind::Timeout));
     assert!(tracker.is_stale() && !tracker.is_connected());
 
     let config = EmulatorConfig {
@@ -258,7 +258,7 @@ fn client_reports_timeout_goes_stale_and_reconnects() {
     emu.stop();
     std::thread::sleep(Duration::from_millis(150));
     assert!(tracker.is_stale(), "stale once frames stop");
-    assert!(matches!(tracker.next_frame(), Err(DeviceError::Timeout(_))));
+    assert!(matches!(tracker.next_frame(), Err(ref e) if e.kind() == DeviceErrorKind::Timeout));
     assert!(
         !tracker.is_connected(),
         "silent server dropped for reconnection"
@@ -285,7 +285,7 @@ struct Finite(u64);
 impl Tracker for Finite {
     fn next_frame(&mut self) -> Result<TrackerFrame, DeviceError> {
         if self.0 == 0 {
-            return Err(DeviceError::Disconnected("scenario over".into()));
+            return Err(DeviceError::disconnected("scenario over"));
         }
         self.0 -= 1;
         Ok(scripted_frame(self.0))

@@ -22,7 +22,8 @@ use nalgebra::{Point3, Rotation3};
 use navtwin_core::envelope::ControllerSpeed;
 use navtwin_core::sampling::{PointSample, single_marker};
 use navtwin_core::{
-    CartesianTarget, DeviceError, MotionCommand, Pose, Robot, RobotState, Tracker, TrackerFrame,
+    CartesianTarget, DeviceError, DeviceErrorKind, MotionCommand, Pose, Robot, RobotState, Tracker,
+    TrackerFrame,
 };
 use navtwin_sim::controller::SimRobot;
 use navtwin_sim::geometric_errors::ThermalDriftParams;
@@ -57,7 +58,7 @@ fn next_frame_waiting(tracker: &mut dyn Tracker) -> Result<TrackerFrame> {
     let deadline = Instant::now() + PROCEDURE_STALL_TIMEOUT;
     loop {
         match tracker.next_frame() {
-            Err(DeviceError::Timeout(why)) if Instant::now() < deadline => {
+            Err(why) if why.kind() == DeviceErrorKind::Timeout && Instant::now() < deadline => {
                 tracing::warn!(%why, "tracker silent during a procedure: waiting for the next frame");
             }
             other => return other.map_err(LabError::device("tracker")),
@@ -378,7 +379,8 @@ impl LiveDevices {
         loop {
             self.check_halt()?;
             match lock(robot).wait_idle(MOTION_POLL_S) {
-                Err(DeviceError::Timeout(_)) if Instant::now() < deadline => {}
+                Err(ref e) if e.kind() == DeviceErrorKind::Timeout && Instant::now() < deadline => {
+                }
                 other => return other.map_err(LabError::device("robot")),
             }
         }
@@ -958,7 +960,7 @@ mod tests {
             if self.silent > 0 {
                 self.silent -= 1;
                 std::thread::sleep(Duration::from_millis(30));
-                return Err(DeviceError::Timeout("no NatNet frame within 30ms".into()));
+                return Err(DeviceError::timeout("no NatNet frame within 30ms"));
             }
             self.hand.next_frame()
         }

@@ -398,7 +398,7 @@ impl Robot for WallClockRobot {
                 return Ok(s);
             }
             if Instant::now() >= deadline {
-                return Err(DeviceError::Timeout(format!(
+                return Err(DeviceError::timeout(format!(
                     "still moving after {timeout_s} s"
                 )));
             }

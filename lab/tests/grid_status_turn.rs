@@ -8,7 +8,9 @@
 #![allow(clippy::unwrap_used)]
 
 use navtwin_core::device::KUKA_ZERO_BAND_RAD;
-use navtwin_core::{CartesianTarget, DeviceError, Joints, MotionCommand, Robot, RobotState};
+use navtwin_core::{
+    CartesianTarget, DeviceError, DeviceErrorKind, Joints, MotionCommand, Robot, RobotState,
+};
 use navtwin_devices::kukavarproxy::{
     ClientConfig, E6Pos, EmulatorConfig, EmulatorHandle, KrlValue, KukaRobot, KukaRobotConfig,
     KukaVarProxyEmulator,
@@ -222,7 +224,7 @@ fn a_target_with_a_wrong_turn_is_refused_with_status_14_and_the_robot_stays() {
     };
     let err = robot.command(&MotionCommand::Ptp(wrong)).unwrap_err();
     assert!(
-        matches!(&err, DeviceError::Refused(why) if why.contains("= 14")),
+        err.kind() == DeviceErrorKind::Refused && err.context().contains("= 14"),
         "{err}"
     );
     // And A4's bit set at A4 = 0° (KUKA's 0° has bit 0): refused too — the emulator is the
@@ -233,7 +235,7 @@ fn a_target_with_a_wrong_turn_is_refused_with_status_14_and_the_robot_stays() {
     };
     let err = robot.command(&MotionCommand::Ptp(a4)).unwrap_err();
     assert!(
-        matches!(&err, DeviceError::Refused(why) if why.contains("= 14")),
+        err.kind() == DeviceErrorKind::Refused && err.context().contains("= 14"),
         "{err}"
     );
     let after = robot.state().unwrap().joints;

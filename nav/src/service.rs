@@ -57,8 +57,8 @@ use navtwin_core::motion_follow::{
 };
 use navtwin_core::{CalibrationSet, CoreError, Unverified};
 use navtwin_core::{
-    CartesianTarget, Clock, DeviceError, Joints, MotionCommand, NavigationChain, PeerId, Pose,
-    Received, Robot, RobotState, SlicerLink, SlicerMessage, Tracker, TrackerFrame,
+    CartesianTarget, Clock, DeviceError, DeviceErrorKind, Joints, MotionCommand, NavigationChain,
+    PeerId, Pose, Received, Robot, RobotState, SlicerLink, SlicerMessage, Tracker, TrackerFrame,
 };
 use navtwin_devices::calibration_files::{ThesisCalibration, write_calibration};
 use navtwin_devices::openigtlink::{IncomingTransform, status_code};
@@ -836,7 +836,7 @@ impl NavigationService {
         let frame = match self.tracker.next_frame() {
             Ok(f) => f,
             Err(e) => {
-                report.ended = matches!(e, DeviceError::Disconnected(_));
+                report.ended = e.kind() == DeviceErrorKind::Disconnected;
                 self.enter_hold(Hold::TrackerLost(e.to_string()), report);
                 return;
             }
@@ -1646,7 +1646,7 @@ impl NavigationService {
         let result = self.robot.command(&command);
         // Only a refusal is sure not to have started the motion (a lost reply may hide a
         // running one).
-        if !matches!(result, Err(DeviceError::Refused(_))) {
+        if !matches!(result, Err(ref e) if e.kind() == DeviceErrorKind::Refused) {
             self.in_motion = Some(m_t_target);
             if let (MotionCommand::Ptp(t) | MotionCommand::Lin(t), Some(r_t_k)) =
                 (&command, self.calibration.r_t_k)
@@ -1747,7 +1747,7 @@ mod tests {
             let (frame_number, timestamp_s, seen) = self
                 .0
                 .pop_front()
-                .ok_or_else(|| DeviceError::Disconnected("end".into()))?;
+                .ok_or_else(|| DeviceError::disconnected("end"))?;
             let reference = RigidBodyState {
                 id: 2,
                 name: "Reference".into(),
@@ -2023,7 +2023,7 @@ mod tests {
             let e = self
                 .0
                 .pop_front()
-                .ok_or_else(|| DeviceError::Disconnected("end".into()))?;
+                .ok_or_else(|| DeviceError::disconnected("end"))?;
             self.1 += 1;
             Ok(TrackerFrame {
                 frame_number: self.1,
@@ -2247,7 +2247,7 @@ mod tests {
     #[test]
     fn a_lost_slicer_drops_the_target_stops_the_motion_and_is_announced_when_back() {
         let frames: Vec<(u64, f64, bool)> = (0..6).map(|i| (i, i as f64 * 0.01, true)).collect();
-        let lost = || Err(DeviceError::Disconnected("Slicer lost".into()));
+        let lost = || Err(DeviceError::disconnected("Slicer lost"));
         for hold_on_slicer_loss in [true, false] {
             let slicer = ScriptedSlicer::default();
             slicer.then(Ok(vec![transform(names::TARGET, down())]));
@@ -2421,7 +2421,7 @@ mod tests {
     impl Tracker for Moving {
         fn next_frame(&mut self) -> Result<TrackerFrame, DeviceError> {
             if self.n >= self.frames {
-                return Err(DeviceError::Disconnected("end".into()));
+                return Err(DeviceError::disconnected("end"));
             }
             let n = self.n;
             self.n += 1;

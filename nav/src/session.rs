@@ -10,7 +10,9 @@ use crate::recording::{Recorded, RecordedClock};
 use crate::service::{
     NavigationService, ServiceSettings, StepReport, SystemClock, VerificationBinding, unix_now_s,
 };
-use navtwin_core::{CalibrationSet, DeviceError, Pose, Robot, SlicerLink, Tracker, Verification};
+use navtwin_core::{
+    CalibrationSet, DeviceError, DeviceErrorKind, Pose, Robot, SlicerLink, Tracker, Verification,
+};
 use navtwin_devices::calibration_files::{read_calibration, write_calibration};
 use navtwin_devices::device_set::{DeviceSections, RobotConfig, SlicerConfig, TrackerConfig};
 use navtwin_devices::kukavarproxy::PolledRobot;
@@ -591,7 +593,7 @@ fn open_robot(
         }
         let polled = PolledRobot::spawn(r).map_err(|e| LiveError::Device {
             device: "robot",
-            source: DeviceError::Io(format!("robot state thread: {e}")),
+            source: DeviceError::new(DeviceErrorKind::Io, format!("robot state thread: {e}")),
         })?;
         return Ok(Box::new(polled));
     }

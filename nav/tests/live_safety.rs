@@ -83,7 +83,7 @@ impl Tracker for FaultyTracker {
         let (from, to, kind) = self.fault;
         if (from..to).contains(&i) {
             match kind {
-                Fault::Silent => return Err(DeviceError::Timeout("no frame".into())),
+                Fault::Silent => return Err(DeviceError::timeout("no frame")),
                 Fault::Occluded => {
                     for b in f.rigid_bodies.iter_mut().filter(|b| b.name == "Reference") {
                         b.tracking_valid = false;
@@ -134,9 +134,7 @@ impl Robot for IdleRobot {
     }
     fn state(&mut self) -> Result<RobotState, DeviceError> {
         if self.down.load(std::sync::atomic::Ordering::Relaxed) {
-            return Err(DeviceError::Disconnected(
-                "proxy closed the connection".into(),
-            ));
+            return Err(DeviceError::disconnected("proxy closed the connection"));
         }
         Ok(self.state)
     }
@@ -427,7 +425,7 @@ struct FlakyRobot {
 impl FlakyRobot {
     fn link(&self) -> Result<(), DeviceError> {
         if self.down.load(std::sync::atomic::Ordering::Relaxed) {
-            return Err(DeviceError::Disconnected("proxy link cut".into()));
+            return Err(DeviceError::disconnected("proxy link cut"));
         }
         Ok(())
     }

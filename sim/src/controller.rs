@@ -287,7 +287,7 @@ pub struct SimRobot {
 }
 
 fn refused(e: impl std::fmt::Display) -> DeviceError {
-    DeviceError::Refused(e.to_string())
+    DeviceError::refused(e.to_string())
 }
 
 /// Normalised trapezoidal profile s(τ), τ ∈ [0, 1], ramp fraction `f` ∈ (0, 0.5].
@@ -659,7 +659,7 @@ impl Robot for SimRobot {
         let end = self.motion_end_s();
         if end - self.now_s > timeout_s {
             self.advance(timeout_s);
-            return Err(DeviceError::Timeout(format!(
+            return Err(DeviceError::timeout(format!(
                 "motion still running at t = {:.3} s (ends at {end:.3} s)",
                 self.now_s
             )));

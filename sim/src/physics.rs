@@ -688,7 +688,8 @@ mod tests {
     use crate::scene::{Sphere, SphereScene};
     use crate::world::WorldConfig;
     use nalgebra::Rotation3;
-    use navtwin_core::{CartesianTarget, DeviceError, Joints, MotionCommand, Robot};
+    use navtwin_core::DeviceErrorKind;
+    use navtwin_core::{CartesianTarget, Joints, MotionCommand, Robot};
     use navtwin_model::tools::{FlangeTool, NavigationTip};
 
     fn home() -> Joints {
@@ -835,7 +836,7 @@ mod tests {
         // The stop is latched: no motion until the operator acknowledges it.
         assert!(robot.halted());
         let back = MotionCommand::Lin(tip_at(fid + Vector3::new(0.0, 0.0, 50.0)));
-        assert!(matches!(robot.command(&back), Err(DeviceError::Refused(_))));
+        assert!(matches!(robot.command(&back), Err(ref e) if e.kind() == DeviceErrorKind::Refused));
         robot.acknowledge();
         // The robot backs off 50 mm; the broken part stays behind, under gravity.
         robot

@@ -277,7 +277,7 @@ fn same_bits(a: &[Sphere], b: &[Sphere]) -> bool {
 impl<S: SphereScene> Tracker for SimTracker<S> {
     fn next_frame(&mut self) -> Result<TrackerFrame, DeviceError> {
         self.frame()
-            .map_err(|e| DeviceError::Timeout(e.to_string()))
+            .map_err(|e| DeviceError::timeout(e.to_string()))
     }
 
     fn frame_rate_hz(&self) -> f64 {

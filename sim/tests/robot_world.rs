@@ -6,7 +6,7 @@
 
 use nalgebra::{Point3, Rotation3, Vector3};
 use navtwin_core::marker_design::MarkerDesignRules;
-use navtwin_core::{CartesianTarget, DeviceError, Joints, MotionCommand, Pose, Robot};
+use navtwin_core::{CartesianTarget, DeviceErrorKind, Joints, MotionCommand, Pose, Robot};
 use navtwin_model::mockup::{CNC_TOLERANCE_MM, HEIGHTS_MM, MockupVariant, TOWER_CENTRES_MM};
 use navtwin_model::tools::{Apparatus, FlangeTool, MarkerLayout, NavigationTip, SpinFixture};
 use navtwin_sim::controller::ControllerConfig;
@@ -198,7 +198,7 @@ fn breakaway_stops_the_motion() {
     );
     assert!(w.state().tool_broken && robot.halted());
     let r = robot.command(&MotionCommand::PtpJoints(home()));
-    assert!(matches!(r, Err(DeviceError::Refused(_))));
+    assert!(matches!(r, Err(ref e) if e.kind() == DeviceErrorKind::Refused));
     robot.acknowledge();
     robot.command(&MotionCommand::PtpJoints(home())).unwrap();
 }
@@ -310,7 +310,9 @@ fn refusals_carry_the_reason() {
     let mut robot = w.robot(ControllerConfig::default(), home()).unwrap();
     let bad = [0.0, 1.0, 0.0, 0.0, 0.0, 0.0];
     match robot.command(&MotionCommand::PtpJoints(bad)) {
-        Err(DeviceError::Refused(r)) => assert!(r.contains("A2"), "{r}"),
+        Err(r) if r.kind() == DeviceErrorKind::Refused => {
+            assert!(r.context().contains("A2"), "{r}")
+        }
         other => panic!("{other:?}"),
     }
     let far = Pose::from_translation(Vector3::new(1500.0, 0.0, 400.0));
@@ -319,7 +321,9 @@ fn refusals_carry_the_reason() {
         status: None,
         turn: None,
     })) {
-        Err(DeviceError::Refused(r)) => assert!(r.contains("out of reach"), "{r}"),
+        Err(r) if r.kind() == DeviceErrorKind::Refused => {
+            assert!(r.context().contains("out of reach"), "{r}")
+        }
         other => panic!("{other:?}"),
     }
     match robot.command(&MotionCommand::Lin(CartesianTarget {
@@ -327,7 +331,9 @@ fn refusals_carry_the_reason() {
         status: None,
         turn: None,
     })) {
-        Err(DeviceError::Refused(r)) => assert!(r.contains("LIN"), "{r}"),
+        Err(r) if r.kind() == DeviceErrorKind::Refused => {
+            assert!(r.context().contains("LIN"), "{r}")
+        }
         other => panic!("{other:?}"),
     }
     // A long move with a short timeout times out and leaves the robot moving.
@@ -336,7 +342,7 @@ fn refusals_carry_the_reason() {
         .unwrap();
     assert!(matches!(
         robot.wait_idle(0.05),
-        Err(DeviceError::Timeout(_))
+        Err(ref e) if e.kind() == DeviceErrorKind::Timeout
     ));
     assert!(robot.state().unwrap().moving);
     robot.stop().unwrap();
@@ -359,7 +365,9 @@ fn lin_through_the_wrist_singularity_is_refused() {
         turn: None,
     });
     match robot.command(&lin) {
-        Err(DeviceError::Refused(r)) => assert!(r.contains("LIN"), "{r}"),
+        Err(r) if r.kind() == DeviceErrorKind::Refused => {
+            assert!(r.context().contains("LIN"), "{r}")
+        }
         other => panic!("{other:?}"),
     }
     // PTP gets there (joint interpolation does not care).

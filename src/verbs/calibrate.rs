@@ -20,7 +20,6 @@ use navtwin_core::TrackerFrame;
 use navtwin_devices::markups::{Markups, read_phantom};
 use navtwin_lab::live::calibrate::{Gates, GridPlan, Procedure, Start, calibrate, plan_robot_grid};
 use navtwin_lab::observe::{Observer, set_thread_observer};
-use navtwin_nav::LiveConfig;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -80,7 +79,7 @@ impl Observer for Frames {
 
 /// Runs the verb.
 pub fn run(a: Args) -> VerbResult {
-    let cfg = LiveConfig::load(&a.config)?;
+    let cfg = super::live_config(&a.config)?;
     let phantom = match &a.phantom {
         None => None,
         Some(_) if !matches!(a.procedure, Which::Mockup) => {

@@ -178,7 +178,7 @@ pub fn run(a: Args) -> VerbResult {
                 truth,
                 observer: recording.clone().map(|r| r as Arc<dyn Observer>),
             };
-            let cfg = navtwin_nav::LiveConfig::load(&config)?;
+            let cfg = super::live_config(&config)?;
             let lab = LabEmulator::start(&cfg, seed, &servers)?;
             eprintln!(
                 "navtwin emulate lab: Motive on {} (frames to {destination}), KukaVarProxy on {}, \

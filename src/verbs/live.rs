@@ -8,7 +8,6 @@
 use super::VerbResult;
 use navtwin_lab::live::session::LabSession;
 use navtwin_lab::observe::{Observer, set_thread_observer};
-use navtwin_nav::LiveConfig;
 use navtwin_nav::session::HALT_TIMEOUT;
 use navtwin_scenarios::rerun_log::{LIVE_VIZ_EVERY, Recording};
 use std::path::PathBuf;
@@ -35,7 +34,7 @@ pub struct Args {
 
 /// Runs the verb.
 pub fn run(a: Args) -> VerbResult {
-    let cfg = LiveConfig::load(&a.config)?;
+    let cfg = super::live_config(&a.config)?;
     // The envelope cannot be switched off; every guard that can is named at start.
     for guard in cfg.switched_off_guards() {
         eprintln!("navtwin live: warning: guard off: {guard}");

@@ -19,7 +19,10 @@ pub mod viz_flags;
 
 use nalgebra::{Matrix3, Point3, Vector3};
 use navtwin_core::CoreError;
+use navtwin_lab::live::sections::LabSections;
+use navtwin_nav::{LiveConfig, LiveError};
 use serde_json::{Value, json};
+use std::path::Path;
 
 /// Why a verb failed (printed as one line on stderr, exit status 1).
 #[derive(Debug, thiserror::Error)]
@@ -73,6 +76,18 @@ pub enum CliError {
 
 /// Result of a verb.
 pub type VerbResult = Result<(), CliError>;
+
+/// The live configuration at `path`: read and checked by nav ([`LiveConfig::load`]), and
+/// its lab sections (`[sim]`, `[operator]`, `[procedures]`), which nav hands on unread, by
+/// lab ([`LabSections::of`]). Every verb reads its configuration here, so a broken lab
+/// section is refused by a verb that does not use it too (`replay`, `slicer-scene`,
+/// `register`), as it was before nav stopped depending on lab, and in the words `navtwin
+/// live` would use.
+pub fn live_config(path: &Path) -> Result<LiveConfig, CliError> {
+    let cfg = LiveConfig::load(path)?;
+    LabSections::of(&cfg).map_err(LiveError::from)?;
+    Ok(cfg)
+}
 
 /// A flag raised by SIGINT or SIGTERM, for a verb that must stop its devices before it
 /// exits (SIGKILL cannot be caught: the motion program's heartbeat stops the robot then).

@@ -14,7 +14,6 @@ use clap::ValueEnum;
 use nalgebra::{Matrix3, Point3, Vector3};
 use navtwin_core::{fit_affine, formats, register};
 use navtwin_devices::markups::{Markups, read_phantom};
-use navtwin_nav::LiveConfig;
 use serde_json::json;
 use std::path::{Path, PathBuf};
 
@@ -71,7 +70,7 @@ fn moving_points(a: &Args, n: usize) -> Result<Vec<Point3<f64>>, CliError> {
     }
     let phantom = match (&a.phantom, &a.config) {
         (Some(path), _) => read_phantom(path)?,
-        (None, Some(cfg)) => match LiveConfig::load(cfg)?.calibration.phantom {
+        (None, Some(cfg)) => match super::live_config(cfg)?.calibration.phantom {
             Some(path) => read_phantom(&path)?,
             None => {
                 return Err(CliError::Check(format!(

@@ -26,7 +26,7 @@ pub struct Args {
 
 /// Runs the verb.
 pub fn run(a: Args) -> VerbResult {
-    let cfg = LiveConfig::load(&a.config)?;
+    let cfg = super::live_config(&a.config)?;
     let calibration = load_calibration(&cfg)?;
     // A recorded simulated tracker went over the wire at the sim's 100 fps.
     let rate = cfg.devices.tracker.frame_rate_hz().unwrap_or(100.0);

@@ -3,8 +3,8 @@
 //! wiring them to the transforms `navtwin live CFG` streams and receives (docs/slicer.md).
 
 use super::{CliError, VerbResult};
+use navtwin_nav::LiveError;
 use navtwin_nav::slicer_scene::{SlicerSceneError, write_scene};
-use navtwin_nav::{LiveConfig, LiveError};
 use std::path::PathBuf;
 
 /// Arguments of `navtwin slicer-scene`.
@@ -22,7 +22,7 @@ pub struct Args {
 
 /// Runs the verb.
 pub fn run(a: Args) -> VerbResult {
-    let cfg = LiveConfig::load(&a.config)?;
+    let cfg = super::live_config(&a.config)?;
     let files = write_scene(&a.out, &cfg).map_err(|e| match e {
         SlicerSceneError::Write { path, source } => CliError::Write {
             path: path.display().to_string(),

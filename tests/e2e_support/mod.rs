@@ -174,7 +174,7 @@ impl Robot for Probe {
                 return Ok(s);
             }
             if Instant::now() >= deadline {
-                return Err(DeviceError::Timeout(format!(
+                return Err(DeviceError::timeout(format!(
                     "still moving after {timeout_s} s"
                 )));
             }

@@ -26,6 +26,8 @@ pub enum KvpError {
         addr: String,
         /// The last connection error.
         reason: String,
+        /// Its kind (a refused connection, a timeout, no address…).
+        kind: ErrorKind,
     },
     /// A write left but no valid reply came back: it may or may not have been applied.
     #[error("write of {name} may or may not have been applied: {reason}")]
@@ -78,13 +80,14 @@ impl From<KvpError> for DeviceError {
     fn from(e: KvpError) -> Self {
         let text = e.to_string();
         match e {
-            KvpError::Connect { .. } | KvpError::Link { .. } | KvpError::Indeterminate { .. } => {
-                DeviceError::Disconnected(text)
+            KvpError::Connect { kind, .. } => DeviceError::disconnected(text).with_io_kind(kind),
+            KvpError::Link { .. } | KvpError::Indeterminate { .. } => {
+                DeviceError::disconnected(text)
             }
-            KvpError::Timeout { .. } => DeviceError::Timeout(text),
-            KvpError::Refused { .. } => DeviceError::Refused(text),
+            KvpError::Timeout { .. } => DeviceError::timeout(text),
+            KvpError::Refused { .. } => DeviceError::refused(text),
             KvpError::Protocol(_) | KvpError::Codec(_) | KvpError::Value { .. } => {
-                DeviceError::Protocol(text)
+                DeviceError::protocol(text)
             }
         }
     }
@@ -191,7 +194,7 @@ impl KukaVarProxyClient {
         let mut pause = Duration::from_millis(self.config.backoff_initial_ms);
         let max_pause = Duration::from_millis(self.config.backoff_max_ms);
         let attempts = self.config.connect_attempts.max(1);
-        let mut reason = String::from("no address");
+        let mut last = std::io::Error::new(ErrorKind::AddrNotAvailable, "no address");
         for attempt in 0..attempts {
             if attempt > 0 {
                 std::thread::sleep(pause);
@@ -204,21 +207,27 @@ impl KukaVarProxyClient {
                     self.connects += 1;
                     return Ok(());
                 }
-                Err(e) => reason = e,
+                Err(e) => last = e,
             }
         }
-        Err(KvpError::Connect { addr, reason })
+        Err(KvpError::Connect {
+            addr,
+            reason: last.to_string(),
+            kind: last.kind(),
+        })
     }
 
-    fn open(addr: &str, timeout: Duration) -> Result<TcpStream, String> {
-        let mut last = String::from("no address");
-        for a in addr.to_socket_addrs().map_err(|e| e.to_string())? {
+    /// A connection to the first of `addr`'s addresses that answers; the last address's
+    /// error if none does.
+    fn open(addr: &str, timeout: Duration) -> std::io::Result<TcpStream> {
+        let mut last = std::io::Error::new(ErrorKind::AddrNotAvailable, "no address");
+        for a in addr.to_socket_addrs()? {
             match TcpStream::connect_timeout(&a, timeout) {
                 Ok(s) => {
-                    s.set_nodelay(true).map_err(|e| e.to_string())?;
+                    s.set_nodelay(true)?;
                     return Ok(s);
                 }
-                Err(e) => last = e.to_string(),
+                Err(e) => last = e,
             }
         }
         Err(last)

@@ -469,7 +469,7 @@ impl Controller {
         if scale != self.applied_scale {
             let applied = match self.speed_fn.as_mut() {
                 Some(f) if scale > 0.0 => f(scale),
-                _ => Err(DeviceError::Refused(format!(
+                _ => Err(DeviceError::refused(format!(
                     "speed scale {scale:.3}: the emulated robot has no speed control"
                 ))),
             };

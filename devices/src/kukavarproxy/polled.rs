@@ -142,7 +142,7 @@ impl Robot for PolledRobot {
         while !recent(&latest) {
             let left = deadline.saturating_duration_since(Instant::now());
             if left.is_zero() {
-                return Err(DeviceError::Timeout(match latest.read_at {
+                return Err(DeviceError::timeout(match latest.read_at {
                     Some(t) => format!("robot state not read for {} ms", t.elapsed().as_millis()),
                     None => format!("robot state: no first read within {} ms", wait.as_millis()),
                 }));
@@ -160,7 +160,7 @@ impl Robot for PolledRobot {
                 Ok(s)
             }
             Some(Err(e)) => Err(e),
-            None => Err(DeviceError::Timeout("robot state: none read".into())),
+            None => Err(DeviceError::timeout("robot state: none read")),
         }
     }
 
@@ -194,6 +194,7 @@ impl Drop for PolledRobot {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use navtwin_core::DeviceErrorKind;
     use navtwin_core::Pose;
     use std::sync::atomic::AtomicU64;
 
@@ -300,6 +301,6 @@ mod tests {
         robot.state().unwrap();
         std::thread::sleep(Duration::from_millis(600));
         let err = robot.state().unwrap_err();
-        assert!(matches!(err, DeviceError::Timeout(_)), "{err}");
+        assert!(err.kind() == DeviceErrorKind::Timeout, "{err}");
     }
 }

@@ -475,7 +475,7 @@ pub struct KukaRobot {
 }
 
 fn value_error(name: &str) -> impl Fn(ValueError) -> DeviceError + '_ {
-    move |e| DeviceError::Protocol(format!("{name}: {e}"))
+    move |e| DeviceError::protocol(format!("{name}: {e}"))
 }
 
 /// How a trigger write ended.
@@ -528,7 +528,7 @@ impl KukaRobot {
     /// Sets the program override `$OV_PRO` (percent, 0–100).
     pub fn set_override_percent(&mut self, percent: i32) -> Result<(), DeviceError> {
         if !(0..=100).contains(&percent) {
-            return Err(DeviceError::Refused(format!(
+            return Err(DeviceError::refused(format!(
                 "override {percent} % is outside 0–100"
             )));
         }
@@ -572,12 +572,12 @@ impl KukaRobot {
         let (Some(s), Some(_), Some(ts), Some(_)) =
             (standoff.status, standoff.turn, target.status, target.turn)
         else {
-            return Err(DeviceError::Refused(
-                "an approach needs Status and Turn on the stand-off and the target".into(),
+            return Err(DeviceError::refused(
+                "an approach needs Status and Turn on the stand-off and the target",
             ));
         };
         if s != ts {
-            return Err(DeviceError::Refused(format!(
+            return Err(DeviceError::refused(format!(
                 "the stand-off's Status {s} differs from the target's {ts}"
             )));
         }
@@ -646,7 +646,7 @@ impl KukaRobot {
                 Err(e) => return Err(e.into()),
             }
         }
-        Err(DeviceError::Disconnected(format!(
+        Err(DeviceError::disconnected(format!(
             "trigger {name} = {action} lost twice: {}",
             lost.unwrap_or_default()
         )))
@@ -663,12 +663,12 @@ impl KukaRobot {
             let action = self.action()?;
             let code: i32 = self.client.read_value(&status_name)?;
             let status = ProgramStatus::from_code(code).ok_or_else(|| {
-                DeviceError::Protocol(format!("{status_name} = {code} is no status code"))
+                DeviceError::protocol(format!("{status_name} = {code} is no status code"))
             })?;
             match (action, status) {
                 (0, ProgramStatus::Done) | (1.., ProgramStatus::Running) => return Ok(()),
                 (0, other) => {
-                    return Err(DeviceError::Refused(format!(
+                    return Err(DeviceError::refused(format!(
                         "{status_name} = {code}: {}",
                         other.meaning()
                     )));
@@ -676,7 +676,7 @@ impl KukaRobot {
                 _ => {}
             }
             if Instant::now() >= deadline {
-                return Err(DeviceError::Timeout(format!(
+                return Err(DeviceError::timeout(format!(
                     "navtwin_server did not take the command within {} ms (is it running? \
                      in T1/T2 the enabling switch and the start key must be held)",
                     self.config.accept_timeout_ms
@@ -699,7 +699,7 @@ impl KukaRobot {
         let vars = self.config.variables.clone();
         let busy = self.action()?;
         if busy != 0 {
-            return Err(DeviceError::Refused(format!(
+            return Err(DeviceError::refused(format!(
                 "a motion is in progress ({} = {busy})",
                 vars.com_action
             )));
@@ -720,7 +720,7 @@ impl KukaRobot {
 fn cartesian_value(target: &CartesianTarget) -> Result<String, DeviceError> {
     E6Pos::from_target(target)
         .and_then(|p| p.to_krl())
-        .map_err(|e| DeviceError::Refused(format!("target: {e}")))
+        .map_err(|e| DeviceError::refused(format!("target: {e}")))
 }
 
 impl Robot for KukaRobot {
@@ -733,7 +733,7 @@ impl Robot for KukaRobot {
             MotionCommand::PtpJoints(j) => {
                 let v = E6Axis::from_joints(j)
                     .and_then(|a| a.to_krl())
-                    .map_err(|e| DeviceError::Refused(format!("{}: {e}", vars.com_e6axis)))?;
+                    .map_err(|e| DeviceError::refused(format!("{}: {e}", vars.com_e6axis)))?;
                 (vars.com_e6axis, v, ACTION_PTP_E6AXIS)
             }
             MotionCommand::Ptp(t) | MotionCommand::Lin(t) => {
@@ -774,7 +774,7 @@ impl Robot for KukaRobot {
 
     fn wait_idle(&mut self, timeout_s: f64) -> Result<RobotState, DeviceError> {
         let timeout = Duration::try_from_secs_f64(timeout_s.max(0.0))
-            .map_err(|_| DeviceError::Refused(format!("timeout {timeout_s} s")))?;
+            .map_err(|_| DeviceError::refused(format!("timeout {timeout_s} s")))?;
         let deadline = Instant::now() + timeout;
         let period = Duration::from_millis(self.config.poll_interval_ms.max(1));
         loop {
@@ -784,7 +784,7 @@ impl Robot for KukaRobot {
             }
             let now = Instant::now();
             if now >= deadline {
-                return Err(DeviceError::Timeout(format!(
+                return Err(DeviceError::timeout(format!(
                     "motion still running after {timeout_s} s"
                 )));
             }
@@ -806,7 +806,7 @@ impl Robot for KukaRobot {
                 return Ok(());
             }
             if Instant::now() >= deadline {
-                return Err(DeviceError::Timeout(format!(
+                return Err(DeviceError::timeout(format!(
                     "{} not acknowledged within {} ms (is navtwin_server running?)",
                     vars.com_stop, self.config.stop_timeout_ms
                 )));

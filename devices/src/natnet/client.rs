@@ -519,7 +519,7 @@ impl Tracker for NatNetTracker {
                 }
             }
         }
-        Err(DeviceError::Timeout(format!(
+        Err(DeviceError::timeout(format!(
             "no NatNet frame within {:?}",
             self.config.timeout
         )))

@@ -8,7 +8,7 @@ use super::codec::{
 };
 use super::mapping::from_tracker_frame;
 use super::{COMMAND_PORT, DATA_PORT, MULTICAST_GROUP, NatNetError};
-use navtwin_core::{DeviceError, Tracker};
+use navtwin_core::{DeviceErrorKind, Tracker};
 use socket2::{Domain, Protocol, Socket, Type};
 use std::net::{Ipv4Addr, SocketAddr, SocketAddrV4, UdpSocket};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -285,8 +285,8 @@ fn stream(
                     Err(e) => tracing::error!("Motive emulator: frame not encodable: {e}"),
                 }
             }
-            Err(DeviceError::Disconnected(why)) => {
-                tracing::info!("Motive emulator: tracker ended ({why})");
+            Err(ref e) if e.kind() == DeviceErrorKind::Disconnected => {
+                tracing::info!("Motive emulator: tracker ended ({})", e.context());
                 break;
             }
             Err(e) => tracing::warn!("Motive emulator: tracker failed: {e}"),

@@ -21,7 +21,7 @@ pub use emulator::{EmulatorConfig, MotiveEmulator, run_motive_emulator};
 pub use mapping::{MM_PER_M, body_names, from_tracker_frame, to_tracker_frame};
 pub use wire::MAX_NAME_LENGTH;
 
-use navtwin_core::DeviceError;
+use navtwin_core::{DeviceError, DeviceErrorKind};
 use std::net::Ipv4Addr;
 use thiserror::Error;
 
@@ -89,8 +89,13 @@ pub enum NatNetError {
     #[error("invalid configuration: {0}")]
     Config(String),
     /// A socket error.
-    #[error("i/o: {0}")]
-    Io(String),
+    #[error("i/o: {message}")]
+    Io {
+        /// The error's text.
+        message: String,
+        /// Its kind.
+        kind: std::io::ErrorKind,
+    },
 }
 
 impl From<std::io::Error> for NatNetError {
@@ -99,7 +104,10 @@ impl From<std::io::Error> for NatNetError {
             std::io::ErrorKind::TimedOut | std::io::ErrorKind::WouldBlock => {
                 NatNetError::Timeout(e.to_string())
             }
-            _ => NatNetError::Io(e.to_string()),
+            kind => NatNetError::Io {
+                message: e.to_string(),
+                kind,
+            },
         }
     }
 }
@@ -107,10 +115,12 @@ impl From<std::io::Error> for NatNetError {
 impl From<NatNetError> for DeviceError {
     fn from(e: NatNetError) -> Self {
         match e {
-            NatNetError::Timeout(s) => DeviceError::Timeout(s),
-            NatNetError::Io(s) => DeviceError::Io(s),
-            NatNetError::Config(s) => DeviceError::Refused(s),
-            other => DeviceError::Protocol(other.to_string()),
+            NatNetError::Timeout(s) => DeviceError::timeout(s),
+            NatNetError::Io { message, kind } => {
+                DeviceError::new(DeviceErrorKind::Io, message).with_io_kind(kind)
+            }
+            NatNetError::Config(s) => DeviceError::refused(s),
+            other => DeviceError::protocol(other.to_string()),
         }
     }
 }

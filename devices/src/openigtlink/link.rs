@@ -62,7 +62,7 @@ impl ClientSide {
         }
         self.client
             .as_ref()
-            .ok_or_else(|| DeviceError::Disconnected(format!("OpenIGTLink server {}", self.addr)))
+            .ok_or_else(|| DeviceError::disconnected(format!("OpenIGTLink server {}", self.addr)))
     }
 
     /// Everything received, including what a lost connection had left.
@@ -93,7 +93,7 @@ impl ServerSide {
         if self.server.peer_count() > 0 {
             self.had_peer = true;
         } else if self.had_peer && received.is_empty() {
-            return Err(DeviceError::Disconnected(format!(
+            return Err(DeviceError::disconnected(format!(
                 "Slicer lost: no OpenIGTLink peer connected to {}",
                 self.server.local_addr()
             )));
@@ -367,6 +367,7 @@ impl SlicerLink for IgtlSlicerLink {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use navtwin_core::DeviceErrorKind;
     use std::net::Ipv4Addr;
 
     fn until(what: &str, mut f: impl FnMut() -> bool) {
@@ -388,7 +389,7 @@ mod tests {
         assert_eq!(link.poll(), Ok(vec![]));
         drop(slicer);
         until("the lost Slicer is noticed", || link.peer_count() == 0);
-        assert!(matches!(link.poll(), Err(DeviceError::Disconnected(_))));
+        assert!(matches!(link.poll(), Err(ref e) if e.kind() == DeviceErrorKind::Disconnected));
         assert!(link.poll().is_err(), "lost until a peer is back");
         let _back = IgtlClient::connect(addr, Duration::from_secs(2)).unwrap();
         until("Slicer reconnects", || link.peer_count() == 1);

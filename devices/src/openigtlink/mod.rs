@@ -26,7 +26,7 @@ pub use message::{
     timestamp_to_secs,
 };
 
-use navtwin_core::DeviceError;
+use navtwin_core::{DeviceError, DeviceErrorKind};
 use thiserror::Error;
 
 /// Slicer's default OpenIGTLink port.
@@ -78,22 +78,32 @@ pub enum IgtlError {
     #[error("disconnected: {0}")]
     Disconnected(String),
     /// A socket error.
-    #[error("i/o: {0}")]
-    Io(String),
+    #[error("i/o: {message}")]
+    Io {
+        /// The error's text.
+        message: String,
+        /// Its kind.
+        kind: std::io::ErrorKind,
+    },
 }
 
 impl From<std::io::Error> for IgtlError {
     fn from(e: std::io::Error) -> Self {
-        IgtlError::Io(e.to_string())
+        IgtlError::Io {
+            message: e.to_string(),
+            kind: e.kind(),
+        }
     }
 }
 
 impl From<IgtlError> for DeviceError {
     fn from(e: IgtlError) -> Self {
         match e {
-            IgtlError::Disconnected(s) => DeviceError::Disconnected(s),
-            IgtlError::Io(s) => DeviceError::Io(s),
-            other => DeviceError::Protocol(other.to_string()),
+            IgtlError::Disconnected(s) => DeviceError::disconnected(s),
+            IgtlError::Io { message, kind } => {
+                DeviceError::new(DeviceErrorKind::Io, message).with_io_kind(kind)
+            }
+            other => DeviceError::protocol(other.to_string()),
         }
     }
 }
