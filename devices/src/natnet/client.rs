@@ -10,9 +10,10 @@
 //! ([`NatNetClient::foreign_datagrams`]) and its source logged once (a warning). A signal
 //! interrupting a wait (`EINTR`) is not a socket failure: the wait goes on.
 
-use super::codec::{FrameOfData, ModelDefs, Packet, Sender, Version, decode_packet, encode_packet};
+use super::codec::{FrameOfData, ModelDefs, Packet, Sender, decode_packet, encode_packet};
+use super::error::NatNetError;
 use super::mapping::{body_names, to_tracker_frame};
-use super::{COMMAND_PORT, DATA_PORT, MULTICAST_GROUP, NatNetError};
+use super::protocol::{COMMAND_PORT, DATA_PORT, MULTICAST_GROUP, Version};
 use crate::record::{Channel, Tap};
 use navtwin_core::{DeviceError, Tracker, TrackerFrame};
 use socket2::{Domain, Protocol, Socket, Type};

@@ -1,7 +1,8 @@
 //! NatNet 2.x packets as Motive lays them out (NatNet SDK 2.7 `PacketClient.cpp`):
 //! ping / ping response, model definitions and frame of data, version-aware.
 
-use super::NatNetError;
+use super::error::NatNetError;
+use super::protocol::Version;
 use super::wire::{MAX_NAME_LENGTH, Reader, Writer};
 use serde::{Deserialize, Serialize};
 
@@ -29,21 +30,7 @@ pub mod message_id {
     pub const UNRECOGNIZED_REQUEST: u16 = 100;
 }
 
-/// A NatNet version, major.minor.build.revision.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
-pub struct Version(pub [u8; 4]);
-
 impl Version {
-    /// NatNet 2.7.0.0, what Motive 1.7 speaks.
-    pub const V2_7: Version = Version([2, 7, 0, 0]);
-    /// The oldest frame layout this codec decodes.
-    pub const OLDEST_SUPPORTED: Version = Version([2, 0, 0, 0]);
-
-    /// True when this version is `major.minor` or newer.
-    pub fn at_least(self, major: u8, minor: u8) -> bool {
-        (self.0[0], self.0[1]) >= (major, minor)
-    }
-
     /// Refuses the versions whose frame layout this codec does not know (before 2.0, or
     /// 2.8 and later, which add force plates and other fields).
     pub fn check_supported(self) -> Result<(), NatNetError> {
@@ -52,13 +39,6 @@ impl Version {
         } else {
             Err(NatNetError::UnsupportedVersion(self))
         }
-    }
-}
-
-impl std::fmt::Display for Version {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        let [a, b, c, d] = self.0;
-        write!(f, "{a}.{b}.{c}.{d}")
     }
 }
 

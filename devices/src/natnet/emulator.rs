@@ -3,11 +3,12 @@
 //! command port, as Motive does.
 
 use super::codec::{
-    DataDescription, ModelDefs, Packet, RigidBodyDescription, Sender, Version, decode_packet,
-    encode_packet, encode_packet_into,
+    DataDescription, ModelDefs, Packet, RigidBodyDescription, Sender, decode_packet, encode_packet,
+    encode_packet_into,
 };
+use super::error::NatNetError;
 use super::mapping::from_tracker_frame;
-use super::{COMMAND_PORT, DATA_PORT, MULTICAST_GROUP, NatNetError};
+use super::protocol::{COMMAND_PORT, DATA_PORT, MULTICAST_GROUP, Version};
 use navtwin_core::{DeviceErrorKind, Tracker};
 use socket2::{Domain, Protocol, Socket, Type};
 use std::net::{Ipv4Addr, SocketAddr, SocketAddrV4, UdpSocket};

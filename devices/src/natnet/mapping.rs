@@ -1,7 +1,7 @@
 //! Between NatNet frames (metres, f32) and core's [`TrackerFrame`] (millimetres, f64).
 
-use super::NatNetError;
 use super::codec::{FrameOfData, LabelledMarker, MarkerSet, ModelDefs, RigidBody};
+use super::error::NatNetError;
 use nalgebra::Point3;
 use navtwin_core::{Pose, RigidBodyState, TrackerFrame};
 use std::collections::HashMap;

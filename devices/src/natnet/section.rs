@@ -1,7 +1,8 @@
 //! `[tracker]` with `kind = "natnet"`: the configuration keys of the NatNet client, written
 //! once here beside the client they open (a live configuration and a scenario file alike).
 
-use super::{COMMAND_PORT, DATA_PORT, NatNetConfig, NatNetTracker};
+use super::client::{NatNetConfig, NatNetTracker};
+use super::protocol::{COMMAND_PORT, DATA_PORT};
 use crate::record::Tap;
 use serde::{Deserialize, Serialize};
 use std::net::Ipv4Addr;

@@ -1,7 +1,7 @@
 //! Little-endian byte reader and writer for NatNet packets; the reader bounds every count
 //! by the bytes that remain, so a hostile length never drives an allocation.
 
-use super::NatNetError;
+use super::error::NatNetError;
 
 /// Longest name NatNet allows (`MAX_NAMELENGTH` of the NatNet SDK), terminator included.
 pub const MAX_NAME_LENGTH: usize = 256;

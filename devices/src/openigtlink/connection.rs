@@ -20,8 +20,8 @@
 //! ([`ServerLimits::max_queued_bytes`]): a peer over it (a flood, a consumer that stopped
 //! draining) is dropped, so no peer can make the process grow without limit.
 
-use super::IgtlError;
 use super::content::{Content, Request, RequestKind, Status, requested_type, status_code};
+use super::error::IgtlError;
 use super::message::{HEADER_SIZE, MAX_BODY_SIZE, Message, decode_message, encode_message};
 use crate::record::{Channel, Tap};
 use socket2::{SockRef, TcpKeepalive};

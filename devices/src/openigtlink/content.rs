@@ -3,7 +3,7 @@
 //! requests.
 //! Big-endian.
 
-use super::IgtlError;
+use super::error::IgtlError;
 use nalgebra::{Matrix3, Vector3};
 use navtwin_core::Pose;
 use std::borrow::Cow;

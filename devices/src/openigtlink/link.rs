@@ -3,13 +3,13 @@
 //! (Slicer's `IGTLStatus` node, which no panel shows) and as a STRING `CODE: message`
 //! (a text node, shown in the OpenIGTLinkIF I/O list and the Data module).
 
-use super::IgtlError;
 use super::connection::{IgtlClient, IgtlServer, Peer, ServerLimits};
 use super::content::{
     Content, Orientation, PointElement, Status, StringContent, TrackingElement, Transform,
     tracking_type,
 };
 use super::device_names::status_text_name;
+use super::error::IgtlError;
 use super::message::{Message, decode_message};
 use crate::record::Tap;
 use nalgebra::Point3;

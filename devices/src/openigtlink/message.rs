@@ -1,8 +1,8 @@
 //! The OpenIGTLink message: 58-byte header, v2 extended header and metadata, CRC-64
 //! (ECMA-182) over the body (OpenIGTLink protocol v2/v3 specification).
 
-use super::IgtlError;
 use super::content::{Content, fixed_str, put_fixed};
+use super::error::IgtlError;
 use std::time::{SystemTime, UNIX_EPOCH};
 
 /// Size of the header.
