@@ -22,7 +22,7 @@ use navtwin_devices::record::{
 };
 use std::fs::File;
 use std::io::BufWriter;
-use std::net::{SocketAddr, SocketAddrV4};
+use std::net::{SocketAddr, SocketAddrV4, UdpSocket};
 use std::path::Path;
 use std::time::{Duration, Instant};
 
@@ -43,14 +43,23 @@ pub trait SimDevices {
     /// The simulated robot alone, on wall-clock time (beside a tracker over its wire).
     fn robot(&self) -> Result<Box<dyn Robot + Send>>;
     /// Serves the simulated devices of `devices` on loopback wires (a recorded session
-    /// holds what the wires delivered): the servers, which stop when dropped, and the
-    /// sections that reach them (a wire device's unchanged).
-    fn on_loopback(
-        &self,
-        devices: &DeviceSections,
-    ) -> Result<(Box<dyn std::any::Any + Send>, DeviceSections)>;
+    /// holds what the wires delivered).
+    fn on_loopback(&self, devices: &DeviceSections) -> Result<Loopback>;
     /// Whether the in-process tracker is paced at its frame rate in wall-clock time.
     fn paced(&self) -> bool;
+}
+
+/// The loopback wires of a recorded session's simulated devices
+/// ([`SimDevices::on_loopback`]).
+pub struct Loopback {
+    /// The servers; they stop when dropped.
+    pub servers: Box<dyn std::any::Any + Send>,
+    /// The sections that reach them (a wire device's unchanged).
+    pub devices: DeviceSections,
+    /// The NatNet tracker's data socket, bound before the emulator sends to it (the
+    /// section's `data_port` is its port): the tracker receives on it, so the port is
+    /// never released for another process to take between the two.
+    pub tracker_data: Option<UdpSocket>,
 }
 
 /// A running session.
@@ -396,18 +405,18 @@ impl Session {
             .transpose()?;
         let tap = recorder.as_ref().map(SharedRecorder::tap);
         // A recording holds what the wires delivered: simulated devices go on loopback.
-        let (loopback, devices) = match (&tap, sim) {
+        let (loopback, devices, tracker_data) = match (&tap, sim) {
             (Some(_), Some(lab)) => {
-                let (l, d) = lab.on_loopback(&cfg.devices)?;
-                (Some(l), d)
+                let l = lab.on_loopback(&cfg.devices)?;
+                (Some(l.servers), l.devices, l.tracker_data)
             }
-            _ => (None, cfg.devices.clone()),
+            _ => (None, cfg.devices.clone(), None),
         };
         let (tracker, robot): (Box<dyn Tracker + Send>, Box<dyn Robot + Send>) =
             match (&devices.tracker, &devices.robot, sim) {
                 (TrackerConfig::Sim, RobotConfig::Sim, Some(lab)) => lab.tracker_and_robot()?,
                 (_, _, lab) => (
-                    open_tracker(&devices, lab, tap.as_ref())?,
+                    open_tracker(&devices, tracker_data, lab, tap.as_ref())?,
                     open_robot(&devices, lab, tap.as_ref())?,
                 ),
             };
@@ -566,12 +575,17 @@ pub fn recording_header(
     Ok(Header::new(env!("CARGO_PKG_VERSION"), files))
 }
 
-/// The tracker of `devices`: the wire one it names, or the simulated one.
+/// The tracker of `devices`: the wire one it names (a NatNet one receiving on `data` when
+/// given), or the simulated one.
 fn open_tracker(
     devices: &DeviceSections,
+    data: Option<UdpSocket>,
     lab: Option<&dyn SimDevices>,
     tap: Option<&Tap>,
 ) -> Result<Box<dyn Tracker + Send>> {
+    if let (TrackerConfig::Natnet(n), Some(data)) = (&devices.tracker, data) {
+        return Ok(Box::new(n.open_on(data, tap)));
+    }
     if let Some(t) = devices.tracker.open(tap) {
         return Ok(t);
     }

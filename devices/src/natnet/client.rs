@@ -176,8 +176,18 @@ impl NatNetClient {
     /// response on: command-socket datagrams from Motive as [`Channel::NatNetCommand`],
     /// data-socket datagrams as [`Channel::NatNetData`].
     pub fn connect_tapped(cfg: &NatNetConfig, tap: Option<Tap>) -> Result<Self, NatNetError> {
+        Self::connect_on(cfg, data_socket(cfg)?, tap)
+    }
+
+    /// [`Self::connect_tapped`] receiving frames on `data`, a socket bound already (its
+    /// port, not `cfg.data_port`, is where Motive must send): a test's socket on port 0,
+    /// whose port no other process can take between its binding and the first frame.
+    pub fn connect_on(
+        cfg: &NatNetConfig,
+        data: UdpSocket,
+        tap: Option<Tap>,
+    ) -> Result<Self, NatNetError> {
         let command = UdpSocket::bind(SocketAddrV4::new(cfg.local_address, 0))?;
-        let data = data_socket(cfg)?;
         let mut client = Self {
             command,
             data,
@@ -368,6 +378,9 @@ pub struct NatNetTracker {
     tap: TapSlot,
     /// Foreign datagrams of the connections given up.
     foreign_before: u64,
+    /// The data socket every connection receives on, when one was handed over bound
+    /// ([`NatNetTracker::on_socket`]); `None`: each connection binds `config.data_port`.
+    data: Option<UdpSocket>,
 }
 
 /// The tracker's tap, kept across reconnections.
@@ -401,6 +414,17 @@ impl NatNetTracker {
             next_attempt: Instant::now(),
             tap: TapSlot::default(),
             foreign_before: 0,
+            data: None,
+        }
+    }
+
+    /// A tracker receiving frames on `data`, a socket bound already (see
+    /// [`NatNetClient::connect_on`]); it keeps the socket across reconnections, so the port
+    /// stays its own. It connects on the first `next_frame`.
+    pub fn on_socket(config: NatNetConfig, data: UdpSocket) -> Self {
+        Self {
+            data: Some(data),
+            ..Self::new(config)
         }
     }
 
@@ -415,9 +439,27 @@ impl NatNetTracker {
 
     /// A tracker connected now (ping answered, model definitions received).
     pub fn connect(config: NatNetConfig) -> Result<Self, NatNetError> {
-        let mut t = Self::new(config);
-        t.attach(NatNetClient::connect(&t.config)?);
-        Ok(t)
+        Self::new(config).connected()
+    }
+
+    /// [`Self::on_socket`], connected now.
+    pub fn connect_on(config: NatNetConfig, data: UdpSocket) -> Result<Self, NatNetError> {
+        Self::on_socket(config, data).connected()
+    }
+
+    fn connected(mut self) -> Result<Self, NatNetError> {
+        let client = self.open()?;
+        self.attach(client);
+        Ok(self)
+    }
+
+    /// A connection: on the handed-over data socket, or binding `config.data_port`.
+    fn open(&self) -> Result<NatNetClient, NatNetError> {
+        let tap = self.tap.0.clone();
+        match &self.data {
+            Some(data) => NatNetClient::connect_on(&self.config, data.try_clone()?, tap),
+            None => NatNetClient::connect_tapped(&self.config, tap),
+        }
     }
 
     fn attach(&mut self, client: NatNetClient) {
@@ -461,7 +503,7 @@ impl NatNetTracker {
     }
 
     fn try_connect(&mut self) {
-        match NatNetClient::connect_tapped(&self.config, self.tap.0.clone()) {
+        match self.open() {
             Ok(c) => {
                 tracing::info!("NatNet: connected to {}", c.server().app_name);
                 self.attach(c);
@@ -557,10 +599,8 @@ mod tests {
 
     #[test]
     fn the_newest_queued_frame_is_returned_not_the_oldest() {
-        let data_port = UdpSocket::bind("127.0.0.1:0")
-            .and_then(|s| s.local_addr())
-            .unwrap()
-            .port();
+        let data = navtwin_testkit::ports::udp_socket().unwrap();
+        let data_port = data.local_addr().unwrap().port();
         let motive = MotiveEmulator::start(
             Box::new(Counter(0)),
             vec![],
@@ -571,12 +611,15 @@ mod tests {
             },
         )
         .unwrap();
-        let mut tracker = NatNetTracker::connect(NatNetConfig {
-            command_port: motive.command_address().port(),
-            data_port,
-            multicast_group: None,
-            ..NatNetConfig::default()
-        })
+        let mut tracker = NatNetTracker::connect_on(
+            NatNetConfig {
+                command_port: motive.command_address().port(),
+                data_port,
+                multicast_group: None,
+                ..NatNetConfig::default()
+            },
+            data,
+        )
         .unwrap();
         let first = tracker.next_frame().unwrap().frame_number;
         // The service busy for 200 ms: some 20 frames queue up on the socket.

@@ -126,6 +126,20 @@ impl MotiveEmulator {
         bodies: Vec<RigidBodyDescription>,
         config: EmulatorConfig,
     ) -> Result<Self, NatNetError> {
+        let command =
+            UdpSocket::bind(SocketAddrV4::new(config.local_address, config.command_port))?;
+        Self::start_on(tracker, bodies, config, command)
+    }
+
+    /// [`Self::start`] answering commands on `command`, a socket bound already (its
+    /// address, not `config.command_port`, is where clients ping): a test's socket whose
+    /// port a client was told before the emulator started.
+    pub fn start_on(
+        tracker: Box<dyn Tracker + Send>,
+        bodies: Vec<RigidBodyDescription>,
+        config: EmulatorConfig,
+        command: UdpSocket,
+    ) -> Result<Self, NatNetError> {
         let rate = tracker.frame_rate_hz();
         if !(rate.is_finite() && rate > 0.0) {
             return Err(NatNetError::Config(format!("tracker frame rate {rate} Hz")));
@@ -133,8 +147,6 @@ impl MotiveEmulator {
         let model = ModelDefs {
             datasets: bodies.into_iter().map(DataDescription::RigidBody).collect(),
         };
-        let command =
-            UdpSocket::bind(SocketAddrV4::new(config.local_address, config.command_port))?;
         command.set_read_timeout(Some(POLL))?;
         let command_address = command.local_addr()?;
         let data = data_socket(&config)?;

@@ -5,7 +5,7 @@ use super::client::{NatNetConfig, NatNetTracker};
 use super::protocol::{COMMAND_PORT, DATA_PORT};
 use crate::record::Tap;
 use serde::{Deserialize, Serialize};
-use std::net::Ipv4Addr;
+use std::net::{Ipv4Addr, UdpSocket};
 use std::time::Duration;
 
 /// `[tracker]` with `kind = "natnet"`.
@@ -66,7 +66,17 @@ impl NatNetSection {
     /// The tracker this section names (it connects at its first request); `tap` records
     /// what the wire delivers.
     pub fn open(&self, tap: Option<&Tap>) -> NatNetTracker {
-        let mut t = NatNetTracker::new(self.client_config());
+        Self::tapped(NatNetTracker::new(self.client_config()), tap)
+    }
+
+    /// [`Self::open`] receiving on `data`, bound already to this section's `data_port`
+    /// (a loopback wire's socket, bound before its emulator sends to it; see
+    /// [`NatNetTracker::on_socket`]).
+    pub fn open_on(&self, data: UdpSocket, tap: Option<&Tap>) -> NatNetTracker {
+        Self::tapped(NatNetTracker::on_socket(self.client_config(), data), tap)
+    }
+
+    fn tapped(mut t: NatNetTracker, tap: Option<&Tap>) -> NatNetTracker {
         if let Some(tap) = tap {
             t.set_tap(tap.clone());
         }

@@ -26,14 +26,19 @@ pub struct LoopbackSim {
 
 impl LoopbackSim {
     /// Starts an emulator for each simulated device and returns the device set that reaches
-    /// them (a wire device's configuration is returned unchanged).
-    pub fn start(devices: &DeviceSections, lab: &SimLab) -> Result<(Self, DeviceSections)> {
-        let (motive, tracker) = match &devices.tracker {
+    /// them (a wire device's configuration is returned unchanged) and, for a simulated
+    /// tracker, the data socket its NatNet client must receive on: bound here, before the
+    /// emulator sends to its port, and handed over bound (a port read and released could
+    /// be taken by another process before the client bound it).
+    pub fn start(
+        devices: &DeviceSections,
+        lab: &SimLab,
+    ) -> Result<(Self, DeviceSections, Option<UdpSocket>)> {
+        let (motive, tracker, data) = match &devices.tracker {
             TrackerConfig::Sim => {
-                let data_port = UdpSocket::bind((Ipv4Addr::LOCALHOST, 0))
-                    .and_then(|s| s.local_addr())
-                    .map_err(LiveError::EmulatorSocket)?
-                    .port();
+                let data =
+                    UdpSocket::bind((Ipv4Addr::LOCALHOST, 0)).map_err(LiveError::EmulatorSocket)?;
+                let data_port = data.local_addr().map_err(LiveError::EmulatorSocket)?.port();
                 let sim = lab.tracker()?;
                 let frame_rate_hz = sim.frame_rate_hz();
                 let motive = MotiveEmulator::start(
@@ -55,9 +60,9 @@ impl LoopbackSim {
                     frame_rate_hz,
                     timeout_ms: 500,
                 });
-                (Some(motive), wire)
+                (Some(motive), wire, Some(data))
             }
-            wire => (None, wire.clone()),
+            wire => (None, wire.clone(), None),
         };
         let (kvp, robot) = match &devices.robot {
             RobotConfig::Sim => {
@@ -90,6 +95,7 @@ impl LoopbackSim {
                 robot,
                 slicer: devices.slicer.clone(),
             },
+            data,
         ))
     }
 }

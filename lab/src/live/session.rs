@@ -10,7 +10,7 @@ use crate::world::{SharedSimRobot, SimLab, StartupReport, WallClockRobot};
 use navtwin_core::{CalibrationSet, Robot, Tracker};
 use navtwin_devices::device_set::DeviceSections;
 use navtwin_nav::LiveConfig;
-use navtwin_nav::session::{Session, SimDevices};
+use navtwin_nav::session::{Loopback, Session, SimDevices};
 use std::path::Path;
 use std::sync::{Mutex, PoisonError};
 
@@ -73,12 +73,13 @@ impl SimDevices for LabDevices<'_> {
         Ok(Box::new(WallClockRobot::new(self.lab.robot()?)))
     }
 
-    fn on_loopback(
-        &self,
-        devices: &DeviceSections,
-    ) -> navtwin_nav::error::Result<(Box<dyn std::any::Any + Send>, DeviceSections)> {
-        let (servers, wire) = LoopbackSim::start(devices, self.lab)?;
-        Ok((Box::new(servers), wire))
+    fn on_loopback(&self, devices: &DeviceSections) -> navtwin_nav::error::Result<Loopback> {
+        let (servers, devices, tracker_data) = LoopbackSim::start(devices, self.lab)?;
+        Ok(Loopback {
+            servers: Box::new(servers),
+            devices,
+            tracker_data,
+        })
     }
 
     fn paced(&self) -> bool {
