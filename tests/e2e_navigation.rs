@@ -26,6 +26,7 @@ use navtwin_lab::world::SimLab;
 use navtwin_nav::config::LiveConfig;
 use navtwin_scenarios::studies::apparatus_length::ApparatusLength;
 use navtwin_scenarios::{Context, Scenario, Size};
+use navtwin_testkit::ports::{port_of, udp_socket};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -181,13 +182,13 @@ fn navigate_in_process(c: &Calibrated, targets: &[Pose]) -> Vec<Point3<f64>> {
 /// Over the wire: Motive emulator → NatNet → service → KukaVarProxy → emulator; the
 /// service serves OpenIGTLink, a scripted Slicer peer connects and sends the targets.
 fn navigate_over_the_wire(c: &Calibrated, targets: &[Pose]) -> (Vec<Point3<f64>>, usize) {
-    let data_port = free_udp_port();
-    let motive = motive(&c.lab, data_port);
+    let data = udp_socket().unwrap();
+    let motive = motive(&c.lab, port_of(&data).unwrap());
     let probe = Probe::wall(&c.lab);
     let proxy = kvp_emulator(&probe);
     let tracker = natnet(
         motive.command_address().port(),
-        data_port,
+        data,
         Duration::from_millis(500),
     );
     let robot = kuka(proxy.local_addr().port());

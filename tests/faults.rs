@@ -30,6 +30,7 @@ use navtwin_scenarios::Scenario;
 use navtwin_scenarios::{Context, Size};
 use navtwin_sim::controller::{ControllerConfig, SimRobot, TrajectoryHandle};
 use navtwin_sim::world::{World, WorldConfig};
+use navtwin_testkit::ports::{port_of, udp_socket};
 use rand::{RngExt, SeedableRng};
 use std::io::{Read, Write};
 use std::net::{Ipv4Addr, Shutdown, TcpListener, TcpStream, UdpSocket};
@@ -386,12 +387,12 @@ struct Wire {
 impl Wire {
     fn new(drop_fraction: f64, natnet_timeout: Duration) -> Self {
         let (lab, cal, cfg) = calibrated();
-        let data_port = free_udp_port();
-        let relay = UdpRelay::start(data_port, drop_fraction, 9);
+        let data = udp_socket().unwrap();
+        let relay = UdpRelay::start(port_of(&data).unwrap(), drop_fraction, 9);
         let motive = motive(lab, relay.port);
         let probe = Probe::wall(lab);
         let proxy = kvp_emulator(&probe);
-        let tracker = natnet(motive.command_address().port(), data_port, natnet_timeout);
+        let tracker = natnet(motive.command_address().port(), data, natnet_timeout);
         let robot = kuka(proxy.local_addr().port());
         let service = service(cfg, Box::new(tracker), Box::new(robot), None, *cal);
         Self {
@@ -673,14 +674,14 @@ fn proxy_cut() -> &'static ProxyCut {
     static CUT: OnceLock<ProxyCut> = OnceLock::new();
     CUT.get_or_init(|| {
         let (lab, cal, cfg) = calibrated();
-        let data_port = free_udp_port();
-        let motive = motive(lab, data_port);
+        let data = udp_socket().unwrap();
+        let motive = motive(lab, port_of(&data).unwrap());
         let probe = Probe::wall_with(reduced_override_robot(lab));
         let proxy = kvp_emulator(&probe);
         let relay = TcpRelay::start(proxy.local_addr().port());
         let tracker = natnet(
             motive.command_address().port(),
-            data_port,
+            data,
             Duration::from_millis(500),
         );
         let (server, mut peer) = SlicerPeer::start();

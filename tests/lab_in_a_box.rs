@@ -15,10 +15,11 @@
 mod lab_support;
 
 use lab_support::{
-    LiveSession, Running, arrival, emulated_lab, free_port, lines_of, navtwin, over_corner, python,
+    LiveSession, Running, arrival, emulated_lab, lines_of, navtwin, over_corner, python,
     send_target, succeeds, tool_tip, wait_for, workspace,
 };
 use nalgebra::{Point3, Vector3};
+use navtwin_testkit::ports::{port_of, udp_socket};
 use std::io::Write;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -272,7 +273,9 @@ fn the_readme_lab_in_a_box_navigates_to_the_corners_over_the_wire() {
 #[test]
 fn the_emulated_lab_records_its_world_for_rerun() {
     let rrd = std::env::temp_dir().join(format!("navtwin-lab-{}.rrd", std::process::id()));
-    let data = format!("127.0.0.1:{}", free_port(true));
+    // Nobody reads the stream: it goes to a socket bound here for the test's length.
+    let sink = udp_socket().unwrap();
+    let data = format!("127.0.0.1:{}", port_of(&sink).unwrap());
     let out = navtwin(&[
         "emulate",
         "lab",

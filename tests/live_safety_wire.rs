@@ -10,7 +10,8 @@ use navtwin_devices::natnet::{EmulatorConfig, MotiveEmulator};
 use navtwin_lab::device_set::TrackerConfig;
 use navtwin_nav::LiveConfig;
 use navtwin_nav::config::stall_timeout_ms;
-use std::net::{Ipv4Addr, SocketAddrV4, UdpSocket};
+use navtwin_testkit::ports::{port_of, udp_socket};
+use std::net::{Ipv4Addr, SocketAddrV4};
 use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -53,10 +54,9 @@ impl Tracker for Stallable {
 
 #[test]
 fn the_shipped_lab_configuration_notices_a_stalled_stream_within_a_few_frames() {
-    let data_port = UdpSocket::bind("127.0.0.1:0")
-        .and_then(|s| s.local_addr())
-        .unwrap()
-        .port();
+    // The tracker's data socket, bound now and handed over bound (no port released).
+    let data = udp_socket().unwrap();
+    let data_port = port_of(&data).unwrap();
     let stalled = Arc::new(AtomicBool::new(false));
     let motive = MotiveEmulator::start(
         Box::new(Stallable {
@@ -86,7 +86,7 @@ fn the_shipped_lab_configuration_notices_a_stalled_stream_within_a_few_frames() 
         panic!("live-lab.toml has no NatNet tracker");
     };
     assert_eq!(n.timeout_ms, stall_timeout_ms(n.frame_rate_hz));
-    let mut tracker = cfg.devices.tracker.open(None).unwrap();
+    let mut tracker = n.open_on(data, None);
     let start = Instant::now();
     let mut frames = 0;
     let mut gaps = 0;

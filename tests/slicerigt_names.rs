@@ -16,8 +16,8 @@
 mod lab_support;
 
 use lab_support::{
-    LabPorts, Running, arrival, emulated_lab, free_port, lines_of, navtwin, over_corner, python,
-    send_target, succeeds, tool_tip, wait_for, workspace,
+    LabPorts, Running, arrival, emulated_lab, lines_of, navtwin, over_corner, python, send_target,
+    served_port, succeeds, tool_tip, wait_for, workspace,
 };
 use nalgebra::{Point3, Vector3};
 use navtwin_core::Pose;
@@ -219,7 +219,6 @@ fn the_slicerigt_preset_names_what_goes_out_and_what_is_taken_in() {
 fn the_slicerigt_preset_on_the_simulated_lab_over_the_wire() {
     let Some(python) = python() else { return };
     let d = tempfile::tempdir().unwrap();
-    let port = free_port(false);
     let text = std::fs::read_to_string(workspace().join("config/live-sim.toml"))
         .unwrap()
         .replace(
@@ -230,7 +229,8 @@ fn the_slicerigt_preset_on_the_simulated_lab_over_the_wire() {
             "\"../scenarios/params.toml\"",
             &format!("{:?}", workspace().join("scenarios/params.toml")),
         )
-        .replace("port = 18944", &format!("port = {port}"))
+        // The service binds any free port and says which (none is released before).
+        .replace("port = 18944", "port = 0")
         .replace(
             "status_name = \"Navigation\"",
             "status_name = \"Navigation\"\nnames = \"slicerigt\"",
@@ -247,8 +247,8 @@ fn the_slicerigt_preset_on_the_simulated_lab_over_the_wire() {
         .unwrap();
     let live_err = lines_of(live.stderr.take().unwrap());
     let _live = Running(live);
-    wait_for(&live_err, "OpenIGTLink server on", Duration::from_secs(120));
-    let mut peer = Peer::start(&python, port);
+    let served = wait_for(&live_err, "OpenIGTLink server on", Duration::from_secs(120));
+    let mut peer = Peer::start(&python, served_port(&served));
     peer.names_out();
     peer.pending(&over_corner(0));
     peer.refusals_and_foreign_names();

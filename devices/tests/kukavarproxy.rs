@@ -29,7 +29,9 @@ use std::time::{Duration, Instant};
 /// Test-only kinematic stand-in for a robot (not a KUKA model): joints 1–3 are the flange
 /// position in metres, joints 4–6 its KUKA A, B, C in radians, all moving synchronously at
 /// `SPEED` rad/s times the speed scale (set through the emulator) on the wall clock, with
-/// no ramp. Targets beyond `REACH_MM` from the base are refused.
+/// no ramp. Targets beyond `REACH_MM` from the base are refused. Not testkit's
+/// `FakeRobot`: these tests time motions and the speed scale the emulator sets, and read a
+/// pose that follows the joints, which a fake that reports a fixed pose cannot give.
 struct StandIn {
     from: Joints,
     to: Joints,

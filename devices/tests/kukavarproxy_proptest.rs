@@ -1,7 +1,7 @@
 //! Property tests of the KukaVarProxy decoders, value parsers and the emulator's framing,
 //! over arbitrary bytes (bounded case counts).
 
-use navtwin_core::{DeviceError, MotionCommand, Pose, Robot, RobotState};
+use navtwin_core::DeviceError;
 use navtwin_devices::kukavarproxy::codec::{
     MAX_FRAME_LEN, decode_reply, decode_request, encode_reply, encode_request, split_frame,
 };
@@ -9,6 +9,7 @@ use navtwin_devices::kukavarproxy::{
     ClientConfig, E6Axis, E6Pos, EmulatorConfig, KrlFrame, KrlValue, KukaVarProxyClient,
     KukaVarProxyEmulator, Reply, Request, RequestKind,
 };
+use navtwin_testkit::FakeRobot;
 use proptest::prelude::*;
 use proptest::strategy::ValueTree;
 use std::io::Write;
@@ -98,29 +99,6 @@ proptest! {
     }
 }
 
-/// Test-only robot that never moves.
-struct Parked;
-
-impl Robot for Parked {
-    fn command(&mut self, _: &MotionCommand) -> Result<(), DeviceError> {
-        Err(DeviceError::refused("parked"))
-    }
-    fn state(&mut self) -> Result<RobotState, DeviceError> {
-        Ok(RobotState {
-            joints: [0.0; 6],
-            r_t_f: Pose::identity(),
-            moving: false,
-            time_s: 0.0,
-        })
-    }
-    fn wait_idle(&mut self, _: f64) -> Result<RobotState, DeviceError> {
-        self.state()
-    }
-    fn stop(&mut self) -> Result<(), DeviceError> {
-        Ok(())
-    }
-}
-
 #[test]
 fn emulator_survives_garbage_and_keeps_serving() {
     let emu = KukaVarProxyEmulator::bind(
@@ -131,7 +109,8 @@ fn emulator_survives_garbage_and_keeps_serving() {
             max_clients: 128,
             ..EmulatorConfig::default()
         },
-        Box::new(Parked),
+        // A robot that never moves: this test is about framing, not motion.
+        Box::new(FakeRobot::new().refusing(DeviceError::refused("parked"))),
     )
     .unwrap()
     .spawn()

@@ -9,12 +9,14 @@
 mod natnet_support;
 
 use nalgebra::{Point3, Rotation3, Vector3};
-use natnet_support::{finish, free_udp_port, python, spawn_python};
+use natnet_support::{finish, python, spawn_python_on};
 use navtwin_core::{DeviceError, DeviceErrorKind, Pose, RigidBodyState, Tracker, TrackerFrame};
 use navtwin_devices::natnet::{
     EmulatorConfig, MotiveEmulator, NatNetConfig, NatNetTracker, RigidBodyDescription,
 };
-use std::net::{Ipv4Addr, SocketAddrV4};
+use navtwin_testkit::ports::{port_of, udp_socket};
+use socket2::{Domain, Protocol, Socket, Type};
+use std::net::{Ipv4Addr, SocketAddrV4, UdpSocket};
 use std::time::{Duration, Instant};
 
 const RATE_HZ: f64 = 100.0;
@@ -82,19 +84,13 @@ fn emulator(destination: SocketAddrV4) -> MotiveEmulator {
     MotiveEmulator::start(Box::new(Scripted { n: 0 }), bodies(), config).expect("emulator starts")
 }
 
-/// Receives one datagram on 127.0.0.1 (or the group, joined on 127.0.0.1), pings the
-/// command port, and prints what optirx makes of both as JSON.
+/// Receives one datagram on the data socket it is handed as its stdin (bound on 127.0.0.1,
+/// or on the group joined on 127.0.0.1), pings the command port, and prints what optirx
+/// makes of both as JSON.
 const OPTIRX_PEER: &str = r#"
 import json, socket, struct, sys, optirx
-mode, port, cmd_port = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
-s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-if mode == "multicast":
-    s.bind(("239.255.42.99", port))
-    mreq = struct.pack("=4s4s", socket.inet_aton("239.255.42.99"), socket.inet_aton("127.0.0.1"))
-    s.setsockopt(socket.IPPROTO_IP, socket.IP_ADD_MEMBERSHIP, mreq)
-else:
-    s.bind(("127.0.0.1", port))
+cmd_port = int(sys.argv[1])
+s = socket.socket(fileno=0)
 s.settimeout(5)
 print("ready", flush=True, file=sys.stderr)
 data = s.recv(65536)
@@ -118,14 +114,16 @@ print(json.dumps({
 
 fn optirx_reads_emulator(mode: &str) {
     let Some(py) = python() else { return };
-    let port = free_udp_port();
-    let dest = if mode == "multicast" {
-        SocketAddrV4::new(GROUP, port)
-    } else {
-        SocketAddrV4::new(Ipv4Addr::LOCALHOST, port)
-    };
-    // The emulator binds its command port first (any free one, no bind-and-release race);
-    // it streams at 100 Hz, so the peer, once bound, reads whichever frame comes next.
+    // The peer's data socket, bound here and handed over bound (its stdin): no port is
+    // free between choosing it and receiving on it.
+    let group = (mode == "multicast").then_some(GROUP);
+    let data = data_socket(group);
+    let dest = SocketAddrV4::new(
+        group.unwrap_or(Ipv4Addr::LOCALHOST),
+        port_of(&data).unwrap(),
+    );
+    // The emulator binds its command port (any free one); it streams at 100 Hz, so the
+    // peer reads whichever frame comes next.
     let config = EmulatorConfig {
         local_address: Ipv4Addr::LOCALHOST,
         command_port: 0,
@@ -134,11 +132,7 @@ fn optirx_reads_emulator(mode: &str) {
     };
     let emu = MotiveEmulator::start(Box::new(Scripted { n: 0 }), bodies(), config).unwrap();
     let emu_port = emu.command_address().port();
-    let child = spawn_python(
-        &py,
-        OPTIRX_PEER,
-        &[mode.to_string(), port.to_string(), emu_port.to_string()],
-    );
+    let child = spawn_python_on(&py, OPTIRX_PEER, &[emu_port.to_string()], data);
     let (ok, out, err) = finish(child, Duration::from_secs(10));
     emu.stop();
     assert!(ok, "optirx peer failed: {err}");
@@ -186,6 +180,22 @@ fn optirx_decodes_multicast_frames_on_loopback() {
     optirx_reads_emulator("multicast");
 }
 
+/// The client's data socket, bound now on a port the system picked, as the client binds
+/// one: on 127.0.0.1, or on `group` joined on 127.0.0.1. The tracker is handed it bound,
+/// so its port is never free for another process between the binding and the frames.
+fn data_socket(group: Option<Ipv4Addr>) -> UdpSocket {
+    let Some(group) = group else {
+        return udp_socket().unwrap();
+    };
+    let socket = Socket::new(Domain::IPV4, Type::DGRAM, Some(Protocol::UDP)).unwrap();
+    socket.set_reuse_address(true).unwrap();
+    socket.bind(&SocketAddrV4::new(group, 0).into()).unwrap();
+    socket
+        .join_multicast_v4(&group, &Ipv4Addr::LOCALHOST)
+        .unwrap();
+    socket.into()
+}
+
 fn client_config(command_port: u16, data_port: u16, group: Option<Ipv4Addr>) -> NatNetConfig {
     NatNetConfig {
         server_address: Ipv4Addr::LOCALHOST,
@@ -204,10 +214,11 @@ fn client_config(command_port: u16, data_port: u16, group: Option<Ipv4Addr>) -> 
 
 #[test]
 fn client_yields_the_frames_the_emulator_was_fed() {
-    let data_port = free_udp_port();
+    let data = data_socket(Some(GROUP));
+    let data_port = port_of(&data).unwrap();
     let emu = emulator(SocketAddrV4::new(GROUP, data_port));
     let cfg = client_config(emu.command_address().port(), data_port, Some(GROUP));
-    let mut tracker = NatNetTracker::connect(cfg).expect("client connects");
+    let mut tracker = NatNetTracker::connect_on(cfg, data).expect("client connects");
     let server = tracker.server().unwrap();
     assert_eq!(server.app_name, "NatNetLib");
     let mut previous = 0;
@@ -237,9 +248,12 @@ fn client_yields_the_frames_the_emulator_was_fed() {
 
 #[test]
 fn client_reports_timeout_goes_stale_and_reconnects() {
-    let data_port = free_udp_port();
-    let command_port = free_udp_port();
-    let mut tracker = NatNetTracker::new(client_config(command_port, data_port, None));
+    let data = data_socket(None);
+    let data_port = port_of(&data).unwrap();
+    // Motive's command port, bound now: silent until the emulator answers on it.
+    let command = udp_socket().unwrap();
+    let command_port = port_of(&command).unwrap();
+    let mut tracker = NatNetTracker::on_socket(client_config(command_port, data_port, None), data);
     // Nobody there: a timeout, not a hang, and the tracker is stale and disconnected.
     assert!(matches!(tracker.next_frame(), Err(ref e) if e.kind() == DeviceErrorKind::Timeout));
     assert!(tracker.is_stale() && !tracker.is_connected());
@@ -250,7 +264,8 @@ fn client_reports_timeout_goes_stale_and_reconnects() {
         destination: SocketAddrV4::new(Ipv4Addr::LOCALHOST, data_port),
         marker_size_m: 0.024,
     };
-    let emu = MotiveEmulator::start(Box::new(Scripted { n: 0 }), bodies(), config).unwrap();
+    let emu =
+        MotiveEmulator::start_on(Box::new(Scripted { n: 0 }), bodies(), config, command).unwrap();
     let got = (0..20).find_map(|_| tracker.next_frame().ok());
     assert!(got.is_some(), "reconnected within 20 attempts");
     assert!(tracker.is_connected() && !tracker.is_stale());
@@ -297,10 +312,11 @@ impl Tracker for Finite {
 
 #[test]
 fn run_ends_when_the_tracker_does() {
+    let sink = udp_socket().unwrap();
     let config = EmulatorConfig {
         local_address: Ipv4Addr::LOCALHOST,
         command_port: 0,
-        destination: SocketAddrV4::new(Ipv4Addr::LOCALHOST, free_udp_port()),
+        destination: SocketAddrV4::new(Ipv4Addr::LOCALHOST, port_of(&sink).unwrap()),
         marker_size_m: 0.024,
     };
     let stop = std::sync::atomic::AtomicBool::new(false);
@@ -315,10 +331,13 @@ fn a_tap_sees_every_datagram_before_the_frame_it_becomes() {
     use navtwin_devices::natnet::{Packet, Version, decode_packet};
     use navtwin_devices::record::{Channel, Tap};
     use std::sync::{Arc, Mutex};
-    let data_port = free_udp_port();
+    let data = data_socket(None);
+    let data_port = port_of(&data).unwrap();
     let emu = emulator(SocketAddrV4::new(Ipv4Addr::LOCALHOST, data_port));
-    let mut tracker =
-        NatNetTracker::new(client_config(emu.command_address().port(), data_port, None));
+    let mut tracker = NatNetTracker::on_socket(
+        client_config(emu.command_address().port(), data_port, None),
+        data,
+    );
     let seen = Arc::new(Mutex::new(Vec::new()));
     let tap: Tap = {
         let seen = seen.clone();
@@ -403,11 +422,12 @@ fn assert_from_motive(got: &TrackerFrame) {
 /// Motive on 127.0.0.1 and a forger on 127.0.0.2 stream to the same data port (or group):
 /// the tracker yields Motive's frames only and counts every forged datagram.
 fn a_second_senders_stream_is_dropped_and_counted(group: Option<Ipv4Addr>) {
-    let data_port = free_udp_port();
+    let data = data_socket(group);
+    let data_port = port_of(&data).unwrap();
     let destination = SocketAddrV4::new(group.unwrap_or(Ipv4Addr::LOCALHOST), data_port);
     let motive = emulator(destination);
     let cfg = client_config(motive.command_address().port(), data_port, group);
-    let mut tracker = NatNetTracker::connect(cfg).expect("client connects");
+    let mut tracker = NatNetTracker::connect_on(cfg, data).expect("client connects");
     let forger = MotiveEmulator::start(
         Box::new(Forged(Scripted { n: 0 })),
         bodies(),
@@ -469,12 +489,21 @@ fn a_signal_during_the_wait_is_not_a_socket_failure() {
     let caught = Arc::new(AtomicBool::new(false));
     signal_hook::flag::register(signal_hook::consts::SIGUSR1, caught.clone()).unwrap();
     // Motive answers commands; its frames go elsewhere, so the client waits.
-    let motive = emulator(SocketAddrV4::new(Ipv4Addr::LOCALHOST, free_udp_port()));
-    let data_port = free_udp_port();
-    let mut client = NatNetClient::connect(&NatNetConfig {
-        timeout: Duration::from_secs(20),
-        ..client_config(motive.command_address().port(), data_port, None)
-    })
+    let elsewhere = udp_socket().unwrap();
+    let motive = emulator(SocketAddrV4::new(
+        Ipv4Addr::LOCALHOST,
+        port_of(&elsewhere).unwrap(),
+    ));
+    let data = data_socket(None);
+    let data_port = port_of(&data).unwrap();
+    let mut client = NatNetClient::connect_on(
+        &NatNetConfig {
+            timeout: Duration::from_secs(20),
+            ..client_config(motive.command_address().port(), data_port, None)
+        },
+        data,
+        None,
+    )
     .expect("client connects");
     let waiting = std::thread::spawn(move || client.receive_frame());
     for _ in 0..5 {

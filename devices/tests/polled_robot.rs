@@ -5,43 +5,20 @@
 // Test code: its helpers outside #[test] unwrap too (clippy.toml covers #[test] only).
 #![allow(clippy::unwrap_used)]
 
-use navtwin_core::{DeviceError, MotionCommand, Pose, Robot, RobotState};
+use navtwin_core::{MotionCommand, Pose, Robot};
 use navtwin_devices::kukavarproxy::{
     ClientConfig, EmulatorConfig, KrlValue, KukaRobot, KukaRobotConfig, KukaVarProxyEmulator,
     PolledRobot, ProgramStatus,
 };
-use std::sync::{Arc, Mutex};
+use navtwin_testkit::{FakeRobot, Motion};
 use std::time::{Duration, Instant};
-
-/// Moves from a command until stopped.
-#[derive(Clone, Default)]
-struct Mover(Arc<Mutex<bool>>);
-
-impl Robot for Mover {
-    fn command(&mut self, _: &MotionCommand) -> Result<(), DeviceError> {
-        *self.0.lock().unwrap() = true;
-        Ok(())
-    }
-    fn state(&mut self) -> Result<RobotState, DeviceError> {
-        Ok(RobotState {
-            joints: [0.0, -1.5, 1.5, 0.0, 1.0, 0.0],
-            r_t_f: Pose::identity(),
-            moving: *self.0.lock().unwrap(),
-            time_s: 0.0,
-        })
-    }
-    fn wait_idle(&mut self, _: f64) -> Result<RobotState, DeviceError> {
-        self.state()
-    }
-    fn stop(&mut self) -> Result<(), DeviceError> {
-        *self.0.lock().unwrap() = false;
-        Ok(())
-    }
-}
 
 #[test]
 fn a_loop_that_stops_stepping_stops_the_robot_though_the_reads_run_on_a_thread() {
-    let mover = Mover::default();
+    // Moves from a command until stopped, at joints the emulator can report.
+    let mover = FakeRobot::new()
+        .at([0.0, -1.5, 1.5, 0.0, 1.0, 0.0], Pose::identity())
+        .moving(Motion::UntilStopped);
     let emu = KukaVarProxyEmulator::bind(
         EmulatorConfig {
             port: 0,
@@ -74,13 +51,13 @@ fn a_loop_that_stops_stepping_stops_the_robot_though_the_reads_run_on_a_thread()
         .unwrap();
     // Stepping: the motion runs well past the heartbeat's 200 ms.
     step_for(&mut robot, Duration::from_millis(600));
-    assert!(*mover.0.lock().unwrap(), "stopped while the loop stepped");
+    assert!(mover.is_moving(), "stopped while the loop stepped");
     assert!(robot.state().unwrap().moving);
     assert_eq!(emu.heartbeat_stops(), 0);
     // The loop hangs (no state() for 1 s): the thread reads nothing, nothing beats, the
     // program brakes after NT_HB_TIMEOUT_MS (200 ms) and reports status 4.
     std::thread::sleep(Duration::from_secs(1));
-    assert!(!*mover.0.lock().unwrap(), "still moving with the loop hung");
+    assert!(!mover.is_moving(), "still moving with the loop hung");
     assert_eq!(emu.heartbeat_stops(), 1);
     let mut watch = navtwin_devices::kukavarproxy::KukaVarProxyClient::new(client);
     let status = i32::parse_krl(&watch.read("COM_STATUS").unwrap()).unwrap();

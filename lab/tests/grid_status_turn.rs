@@ -74,7 +74,9 @@ fn plan(kr6: &Kr6, ik: &Kr6Ik, grid: &GridSettings, home: Joints) -> Vec<Planned
         .collect()
 }
 
-/// The simulated KR6 whose motions end at once (the emulator's poll sees them done).
+/// The simulated KR6 whose motions end at once (the emulator's poll sees them done). Not
+/// testkit's `FakeRobot`: the branch the KR6's own IK takes for each command is what
+/// these tests compare, so the robot must be the simulated one.
 struct Instant(SimRobot);
 
 impl Robot for Instant {

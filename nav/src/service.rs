@@ -1737,6 +1737,7 @@ mod tests {
     use navtwin_core::motion_follow::MotionPolicy;
     use navtwin_core::{RigidBodyState, TrackerFrame};
     use navtwin_devices::openigtlink::names;
+    use navtwin_testkit::{FakeRobot, FakeSlicer, Journal, Motion};
     use std::collections::VecDeque;
 
     /// Frames (number, timestamp s, reference seen) in order; then the stream ends.
@@ -1769,30 +1770,6 @@ mod tests {
         }
     }
 
-    /// A robot standing still that counts the commands it gets.
-    struct Still(usize);
-
-    impl Robot for Still {
-        fn command(&mut self, _: &MotionCommand) -> Result<(), DeviceError> {
-            self.0 += 1;
-            Ok(())
-        }
-        fn state(&mut self) -> Result<RobotState, DeviceError> {
-            Ok(RobotState {
-                joints: [0.0; 6],
-                r_t_f: Pose::identity(),
-                moving: false,
-                time_s: 0.0,
-            })
-        }
-        fn wait_idle(&mut self, _: f64) -> Result<RobotState, DeviceError> {
-            self.state()
-        }
-        fn stop(&mut self) -> Result<(), DeviceError> {
-            Ok(())
-        }
-    }
-
     /// Kinematics that reach every pose, with the flange 300 mm beside the model all along
     /// a PTP (so the path's clearance holds).
     struct Reaches;
@@ -1822,68 +1799,6 @@ mod tests {
         down_at(50.0, 50.0, 60.0)
     }
 
-    /// What a scripted Slicer was told, and what its polls return in turn (then nothing).
-    #[derive(Default)]
-    struct SlicerScript {
-        polls: VecDeque<Result<Vec<Received>, DeviceError>>,
-        statuses: Vec<(u16, String)>,
-    }
-
-    /// A Slicer link playing a [`SlicerScript`] the test keeps a handle on.
-    #[derive(Clone, Default)]
-    struct ScriptedSlicer(std::sync::Arc<std::sync::Mutex<SlicerScript>>);
-
-    impl ScriptedSlicer {
-        fn then(&self, poll: Result<Vec<SlicerMessage>, DeviceError>) {
-            self.then_from(None, poll);
-        }
-        /// The next poll's messages, as come on connection `peer`.
-        fn then_from(&self, peer: Option<PeerId>, poll: Result<Vec<SlicerMessage>, DeviceError>) {
-            let tagged = poll.map(|ms| {
-                ms.into_iter()
-                    .map(|message| Received { peer, message })
-                    .collect()
-            });
-            self.0.lock().unwrap().polls.push_back(tagged);
-        }
-        fn said(&self, text: &str) -> bool {
-            self.0
-                .lock()
-                .unwrap()
-                .statuses
-                .iter()
-                .any(|(_, m)| m.contains(text))
-        }
-    }
-
-    impl SlicerLink for ScriptedSlicer {
-        fn send_transform(&mut self, _: &str, _: &Pose) -> Result<(), DeviceError> {
-            Ok(())
-        }
-        fn send_points(&mut self, _: &str, _: &[nalgebra::Point3<f64>]) -> Result<(), DeviceError> {
-            Ok(())
-        }
-        fn send_status(&mut self, _: &str, code: u16, message: &str) -> Result<(), DeviceError> {
-            self.0
-                .lock()
-                .unwrap()
-                .statuses
-                .push((code, message.to_owned()));
-            Ok(())
-        }
-        fn poll(&mut self) -> Result<Vec<SlicerMessage>, DeviceError> {
-            Ok(self.poll_from()?.into_iter().map(|r| r.message).collect())
-        }
-        fn poll_from(&mut self) -> Result<Vec<Received>, DeviceError> {
-            self.0
-                .lock()
-                .unwrap()
-                .polls
-                .pop_front()
-                .unwrap_or(Ok(vec![]))
-        }
-    }
-
     fn transform(name: &str, pose: Pose) -> SlicerMessage {
         SlicerMessage::Transform {
             name: name.into(),
@@ -1897,12 +1812,12 @@ mod tests {
 
     fn service_with(
         frames: &[(u64, f64, bool)],
-        slicer: Option<ScriptedSlicer>,
+        slicer: Option<FakeSlicer>,
         safety: SafetyConfig,
     ) -> NavigationService {
         service_over(
             Box::new(Script(frames.iter().copied().collect())),
-            Box::new(Still(0)),
+            Box::new(FakeRobot::new()),
             slicer.map(|s| Box::new(s) as Box<dyn SlicerLink + Send>),
             safety,
         )
@@ -1986,7 +1901,7 @@ mod tests {
     fn an_unchanged_target_resent_by_slicer_is_not_a_new_motion_until_a_hold() {
         let a = down_at(20.0, 20.0, 60.0);
         let b = down_at(60.0, 20.0, 60.0);
-        let slicer = ScriptedSlicer::default();
+        let slicer = FakeSlicer::default();
         for target in [a, a, a, b, b] {
             slicer.then(Ok(vec![transform(names::TARGET, target)]));
         }
@@ -2053,10 +1968,10 @@ mod tests {
             .collect();
         errors.extend(std::iter::repeat_n(0.5, 50));
         errors.extend(std::iter::repeat_n(0.12, 50));
-        let slicer = ScriptedSlicer::default();
+        let slicer = FakeSlicer::default();
         let mut s = service_over(
             Box::new(Errors(errors, 0)),
-            Box::new(Still(0)),
+            Box::new(FakeRobot::new()),
             Some(Box::new(slicer.clone())),
             SafetyConfig::default(),
         );
@@ -2076,70 +1991,29 @@ mod tests {
         assert!(matches!(r.hold, Some(Hold::MarkerErrorChanged(_))));
     }
 
-    /// When the Slicer link got `Reference` and when the robot was asked its state.
-    #[derive(Clone, Default)]
-    struct Order(std::sync::Arc<std::sync::Mutex<Vec<&'static str>>>);
-
-    struct OrderedSlicer(Order);
-
-    impl SlicerLink for OrderedSlicer {
-        fn send_transform(&mut self, name: &str, _: &Pose) -> Result<(), DeviceError> {
-            if name == names::REFERENCE_TO_TRACKER {
-                self.0.0.lock().unwrap().push("reference sent");
-            }
-            Ok(())
-        }
-        fn send_points(&mut self, _: &str, _: &[nalgebra::Point3<f64>]) -> Result<(), DeviceError> {
-            Ok(())
-        }
-        fn send_status(&mut self, _: &str, _: u16, _: &str) -> Result<(), DeviceError> {
-            Ok(())
-        }
-        fn poll(&mut self) -> Result<Vec<SlicerMessage>, DeviceError> {
-            Ok(vec![])
-        }
-    }
-
-    struct OrderedRobot(Order);
-
-    impl Robot for OrderedRobot {
-        fn command(&mut self, _: &MotionCommand) -> Result<(), DeviceError> {
-            Ok(())
-        }
-        fn state(&mut self) -> Result<RobotState, DeviceError> {
-            self.0.0.lock().unwrap().push("robot read");
-            Still(0).state()
-        }
-        fn wait_idle(&mut self, _: f64) -> Result<RobotState, DeviceError> {
-            self.state()
-        }
-        fn stop(&mut self) -> Result<(), DeviceError> {
-            Ok(())
-        }
-    }
-
     #[test]
     fn the_tracked_transforms_leave_before_the_robot_is_read() {
-        let order = Order::default();
+        let order = Journal::default();
         let mut s = service_over(
             Box::new(Script(
                 [(1, 0.0, true), (2, 0.01, true)].into_iter().collect(),
             )),
-            Box::new(OrderedRobot(order.clone())),
-            Some(Box::new(OrderedSlicer(order.clone()))),
+            Box::new(FakeRobot::new().journal(&order)),
+            Some(Box::new(FakeSlicer::new().journal(&order))),
             SafetyConfig::default(),
         );
         let r = s.step();
         assert!(r.streamed_after.is_some());
         s.step();
+        let reference = format!("slicer transform {}", names::REFERENCE_TO_TRACKER);
+        let order: Vec<String> = order
+            .entries()
+            .into_iter()
+            .filter(|e| *e == reference || e == "robot state")
+            .collect();
         assert_eq!(
-            *order.0.lock().unwrap(),
-            [
-                "reference sent",
-                "robot read",
-                "reference sent",
-                "robot read"
-            ]
+            order,
+            [&reference, "robot state", &reference, "robot state"]
         );
     }
 
@@ -2176,21 +2050,17 @@ mod tests {
             ])
         };
         // Off (the default): Mi_T_M and I_T_U stay, Slicer is told, motion still goes.
-        let slicer = ScriptedSlicer::default();
+        let slicer = FakeSlicer::default();
         slicer.then(calib());
         let mut s = service_with(&frames, Some(slicer.clone()), SafetyConfig::default());
         s.step();
         assert_eq!(s.calibration().mi_t_m, Some(Pose::identity()));
         assert_eq!(s.calibration().i_t_u, None);
-        assert!(
-            slicer.said("RefCalib ignored"),
-            "{:?}",
-            slicer.0.lock().unwrap().statuses
-        );
+        assert!(slicer.said("RefCalib ignored"), "{:?}", slicer.statuses());
         s.set_target(down());
         assert!(s.step().command.is_some());
         // On: taken, and every target is refused until verified again.
-        let slicer = ScriptedSlicer::default();
+        let slicer = FakeSlicer::default();
         slicer.then(calib());
         let safety = SafetyConfig {
             accept_calibration_from_slicer: true,
@@ -2207,41 +2077,14 @@ mod tests {
         assert!(why.contains("replaced by a RefCalib"), "{why}");
     }
 
-    /// A robot that moves from a command until stopped; counts both.
-    #[derive(Clone, Default)]
-    struct Arm(std::sync::Arc<std::sync::Mutex<(usize, usize, bool)>>);
-
-    impl Arm {
-        /// (commands, stops, moving).
-        fn get(&self) -> (usize, usize, bool) {
-            *self.0.lock().unwrap()
-        }
+    /// A robot that moves from a command until stopped.
+    fn arm() -> FakeRobot {
+        FakeRobot::new().moving(Motion::UntilStopped)
     }
 
-    impl Robot for Arm {
-        fn command(&mut self, _: &MotionCommand) -> Result<(), DeviceError> {
-            let mut g = self.0.lock().unwrap();
-            g.0 += 1;
-            g.2 = true;
-            Ok(())
-        }
-        fn state(&mut self) -> Result<RobotState, DeviceError> {
-            Ok(RobotState {
-                joints: [0.0; 6],
-                r_t_f: Pose::identity(),
-                moving: self.0.lock().unwrap().2,
-                time_s: 0.0,
-            })
-        }
-        fn wait_idle(&mut self, _: f64) -> Result<RobotState, DeviceError> {
-            self.state()
-        }
-        fn stop(&mut self) -> Result<(), DeviceError> {
-            let mut g = self.0.lock().unwrap();
-            g.1 += 1;
-            g.2 = false;
-            Ok(())
-        }
+    /// (commands, stops, moving) of an [`arm`].
+    fn arm_counts(arm: &FakeRobot) -> (usize, usize, bool) {
+        (arm.commands().len(), arm.stops(), arm.is_moving())
     }
 
     #[test]
@@ -2249,11 +2092,11 @@ mod tests {
         let frames: Vec<(u64, f64, bool)> = (0..6).map(|i| (i, i as f64 * 0.01, true)).collect();
         let lost = || Err(DeviceError::disconnected("Slicer lost"));
         for hold_on_slicer_loss in [true, false] {
-            let slicer = ScriptedSlicer::default();
+            let slicer = FakeSlicer::default();
             slicer.then(Ok(vec![transform(names::TARGET, down())]));
             slicer.then(lost());
             slicer.then(lost());
-            let arm = Arm::default();
+            let arm = arm();
             let mut s = service_with(
                 &frames,
                 Some(slicer.clone()),
@@ -2264,7 +2107,7 @@ mod tests {
             );
             s.robot = Box::new(arm.clone());
             assert!(s.step().command.is_some());
-            assert_eq!(arm.get(), (1, 0, true));
+            assert_eq!(arm_counts(&arm), (1, 0, true));
             // Slicer gone mid-motion: the motion is stopped.
             let r = s.step();
             // A target set while Slicer is gone is dropped.
@@ -2276,7 +2119,7 @@ mod tests {
                 assert!(matches!(r.hold, Some(Hold::SlicerLinkLost(_))), "{r:?}");
                 assert!(r.stopped, "{r:?}");
                 assert!(r2.refused.is_some() && r2.command.is_none(), "{r2:?}");
-                assert_eq!(arm.get(), (1, 1, false));
+                assert_eq!(arm_counts(&arm), (1, 1, false));
                 assert!(back.hold.is_none(), "{back:?}");
                 assert!(
                     back.statuses
@@ -2287,7 +2130,7 @@ mod tests {
                 assert!(again.command.is_none(), "the dropped target never goes");
             } else {
                 assert!(r.hold.is_none() && !r.stopped, "{r:?}");
-                assert_eq!(arm.get().1, 0, "no stop");
+                assert_eq!(arm_counts(&arm).1, 0, "no stop");
             }
         }
     }
@@ -2303,27 +2146,6 @@ mod tests {
         assert!(!fresh(Some(10.01), 10.0) && !fresh(Some(f64::NAN), 10.0));
     }
 
-    /// A tracker whose every frame sees the reference, taking `delay` to deliver the
-    /// second frame on (the service's frame arrives late by the wall clock only if
-    /// something else in the step is slow: here the robot).
-    struct SlowState(std::time::Duration);
-
-    impl Robot for SlowState {
-        fn command(&mut self, _: &MotionCommand) -> Result<(), DeviceError> {
-            Ok(())
-        }
-        fn state(&mut self) -> Result<RobotState, DeviceError> {
-            std::thread::sleep(self.0);
-            Still(0).state()
-        }
-        fn wait_idle(&mut self, _: f64) -> Result<RobotState, DeviceError> {
-            self.state()
-        }
-        fn stop(&mut self) -> Result<(), DeviceError> {
-            Ok(())
-        }
-    }
-
     #[test]
     fn a_pose_older_than_the_wall_clock_limit_when_used_holds() {
         let frames = [(1, 0.00, true), (2, 0.01, true)];
@@ -2334,7 +2156,8 @@ mod tests {
         // A robot read of 40 ms: the frame is 40 ms old by the time a command would go,
         // while the tracker clock calls it 0 ms old.
         let mut s = service_with(&frames, None, safety);
-        s.robot = Box::new(SlowState(std::time::Duration::from_millis(40)));
+        // A robot whose state read takes 40 ms: the frame is late by the wall clock.
+        s.robot = Box::new(FakeRobot::new().slowed(std::time::Duration::from_millis(40)));
         s.step();
         s.set_target(down());
         let r = s.step();
@@ -2345,7 +2168,7 @@ mod tests {
         );
         // The same with a prompt robot: commanded.
         let mut s = service_with(&frames, None, safety);
-        s.robot = Box::new(SlowState(std::time::Duration::ZERO));
+        s.robot = Box::new(FakeRobot::new());
         s.step();
         s.set_target(down());
         assert!(s.step().command.is_some());
@@ -2432,49 +2255,14 @@ mod tests {
         }
     }
 
-    /// What a [`Parked`] robot was asked.
-    #[derive(Default)]
-    struct Asked {
-        commands: Vec<MotionCommand>,
-        stops: usize,
-    }
-
-    /// A robot whose flange jumps to each command's pose (moving while a command is fresh:
-    /// the first `busy` state reads after it), recording the commands and stops.
-    struct Parked {
-        r_t_f: Pose,
-        busy: usize,
-        reads_left: usize,
-        asked: std::sync::Arc<std::sync::Mutex<Asked>>,
-    }
-
-    impl Robot for Parked {
-        fn command(&mut self, c: &MotionCommand) -> Result<(), DeviceError> {
-            self.asked.lock().unwrap().commands.push(*c);
-            self.reads_left = self.busy;
-            if let MotionCommand::Ptp(t) | MotionCommand::Lin(t) = c {
-                self.r_t_f = t.r_t_f;
-            }
-            Ok(())
-        }
-        fn state(&mut self) -> Result<RobotState, DeviceError> {
-            let moving = self.reads_left > 0;
-            self.reads_left = self.reads_left.saturating_sub(1);
-            Ok(RobotState {
-                joints: [0.0; 6],
-                r_t_f: self.r_t_f,
-                moving,
-                time_s: 0.0,
-            })
-        }
-        fn wait_idle(&mut self, _: f64) -> Result<RobotState, DeviceError> {
-            self.state()
-        }
-        fn stop(&mut self) -> Result<(), DeviceError> {
-            self.asked.lock().unwrap().stops += 1;
-            self.reads_left = 0;
-            Ok(())
-        }
+    /// A robot whose flange (at joints 0) starts at `r_t_f` and jumps to each command's
+    /// pose, moving for the first `busy` state reads after it; it records the commands
+    /// and stops.
+    fn parked(r_t_f: Pose, busy: usize) -> FakeRobot {
+        FakeRobot::new()
+            .at([0.0; 6], r_t_f)
+            .following()
+            .moving(Motion::Reads(busy))
     }
 
     /// A service with the default follow/hold policy over a reference moving as `pose`
@@ -2484,14 +2272,12 @@ mod tests {
         frames: u64,
         tool_k: Vector3<f64>,
         busy: usize,
-    ) -> (NavigationService, std::sync::Arc<std::sync::Mutex<Asked>>) {
-        let asked = std::sync::Arc::new(std::sync::Mutex::new(Asked::default()));
-        let robot = Parked {
-            r_t_f: Pose::from_translation(tool_k - Vector3::new(0.0, 0.0, 100.0)),
+    ) -> (NavigationService, FakeRobot) {
+        let asked = parked(
+            Pose::from_translation(tool_k - Vector3::new(0.0, 0.0, 100.0)),
             busy,
-            reads_left: 0,
-            asked: asked.clone(),
-        };
+        );
+        let robot = asked.clone();
         let s = service_moving(
             Box::new(Moving { n: 0, frames, pose }),
             Box::new(robot),
@@ -2532,7 +2318,7 @@ mod tests {
             .expect("a command");
         // The tenth frame fills the default window of ten.
         assert_eq!(first, 9);
-        assert_eq!(asked.lock().unwrap().commands.len(), 1);
+        assert_eq!(asked.commands().len(), 1);
     }
 
     #[test]
@@ -2548,14 +2334,14 @@ mod tests {
         s.set_target(target);
         let reports: Vec<StepReport> = (1..120).map(|_| s.step()).collect();
         assert!(reports.iter().all(|r| r.hold.is_none()), "{reports:?}");
-        let asked = asked.lock().unwrap();
+        let (commands, stops) = (asked.commands(), asked.stops());
         // The two legs of the approach (stand-off, then in), then the re-targets: 5 mm in
         // steps just over the 0.2 mm dead band, one command per ~0.2 mm, not one per frame
         // (50 frames of motion).
-        let n = asked.commands.len();
+        let n = commands.len();
         let retargets = n - 2;
         assert!((9..=25).contains(&retargets), "{n} commands");
-        let end = tool_of(asked.commands.last().unwrap());
+        let end = tool_of(commands.last().unwrap());
         let moved = Vector3::new(55.0, 50.0, 40.0);
         assert!((end - moved).norm() <= 0.2 + 1e-9, "{end:?}");
         let told = reports
@@ -2565,7 +2351,7 @@ mod tests {
             .count();
         assert_eq!(told, retargets, "one STATUS per re-target");
         // A re-target of a running motion stops it first.
-        assert!(asked.stops >= 1, "{} stops", asked.stops);
+        assert!(stops >= 1, "{stops} stops");
     }
 
     #[test]
@@ -2613,7 +2399,7 @@ mod tests {
             .filter(|r| r.command.is_some())
             .count();
         assert!(reports[first..].iter().all(|r| r.command.is_none()));
-        assert_eq!(asked.lock().unwrap().commands.len(), before);
+        assert_eq!(asked.commands().len(), before);
         // Released with STATUS OK once calm.
         assert!(
             reports[last + 1]
@@ -2631,18 +2417,14 @@ mod tests {
     fn gated(
         confirm: Confirm,
         controller: ControllerSpeed,
-        slicer: Option<ScriptedSlicer>,
-    ) -> (NavigationService, std::sync::Arc<std::sync::Mutex<Asked>>) {
-        let asked = std::sync::Arc::new(std::sync::Mutex::new(Asked::default()));
-        let robot = Controlled {
-            parked: Parked {
-                r_t_f: down_at(50.0, 50.0, 70.0) * Pose::from_translation(-Vector3::z() * 100.0),
-                busy: 0,
-                reads_left: 0,
-                asked: asked.clone(),
-            },
-            controller,
-        };
+        slicer: Option<FakeSlicer>,
+    ) -> (NavigationService, FakeRobot) {
+        let asked = parked(
+            down_at(50.0, 50.0, 70.0) * Pose::from_translation(-Vector3::z() * 100.0),
+            0,
+        )
+        .with_controller(controller);
+        let robot = asked.clone();
         let frames: Vec<(u64, f64, bool)> = (0..200).map(|i| (i, i as f64 * 0.01, true)).collect();
         let mut s = service_over(
             Box::new(Script(frames.into_iter().collect())),
@@ -2652,30 +2434,6 @@ mod tests {
         );
         s.settings.navigation.confirm = confirm;
         (s, asked)
-    }
-
-    /// A [`Parked`] robot whose controller reports a mode and an override.
-    struct Controlled {
-        parked: Parked,
-        controller: ControllerSpeed,
-    }
-
-    impl Robot for Controlled {
-        fn command(&mut self, c: &MotionCommand) -> Result<(), DeviceError> {
-            self.parked.command(c)
-        }
-        fn state(&mut self) -> Result<RobotState, DeviceError> {
-            self.parked.state()
-        }
-        fn wait_idle(&mut self, t: f64) -> Result<RobotState, DeviceError> {
-            self.parked.wait_idle(t)
-        }
-        fn stop(&mut self) -> Result<(), DeviceError> {
-            self.parked.stop()
-        }
-        fn controller_speed(&mut self) -> Result<ControllerSpeed, DeviceError> {
-            Ok(self.controller)
-        }
     }
 
     const T1_30: ControllerSpeed = ControllerSpeed {
@@ -2692,9 +2450,8 @@ mod tests {
         for _ in 0..4 {
             s.step();
         }
-        let asked = asked.lock().unwrap();
         let tips: Vec<(bool, Vector3<f64>)> = asked
-            .commands
+            .commands()
             .iter()
             .map(|c| (matches!(c, MotionCommand::Lin(_)), tool_of(c)))
             .collect();
@@ -2750,7 +2507,7 @@ mod tests {
             for _ in 0..3 {
                 s.step();
             }
-            assert!(asked.lock().unwrap().commands.is_empty(), "{limit}: moved");
+            assert!(asked.commands().is_empty(), "{limit}: moved");
         }
     }
 
@@ -2758,10 +2515,7 @@ mod tests {
     /// markups writer, LPS as Slicer writes): four fiducials spanning x, y ∈ [20, 80] mm,
     /// z ∈ [40, 50] mm in M — above the mock-up's towers (29 mm at most), so a target in it
     /// is one the mock-up would take.
-    fn on_phantom(
-        dir: &std::path::Path,
-        margin_mm: Option<f64>,
-    ) -> (NavigationService, std::sync::Arc<std::sync::Mutex<Asked>>) {
+    fn on_phantom(dir: &std::path::Path, margin_mm: Option<f64>) -> (NavigationService, FakeRobot) {
         let file = dir.join("phantom.mrk.json");
         let points = [
             Point3::new(20.0, 20.0, 40.0),
@@ -2785,18 +2539,14 @@ mod tests {
     }
 
     /// The first step's refusal of `target`, after three more steps with nothing sent.
-    fn refusal_of(
-        mut s: NavigationService,
-        asked: &std::sync::Mutex<Asked>,
-        target: Pose,
-    ) -> String {
+    fn refusal_of(mut s: NavigationService, asked: &FakeRobot, target: Pose) -> String {
         s.step();
         s.set_target(target);
         let r = s.step();
         for _ in 0..3 {
             s.step();
         }
-        assert!(asked.lock().unwrap().commands.is_empty(), "moved: {r:?}");
+        assert!(asked.commands().is_empty(), "moved: {r:?}");
         r.statuses
             .iter()
             .find(|(c, _)| *c == STATUS_NOT_READY)
@@ -2827,10 +2577,7 @@ mod tests {
         for _ in 0..4 {
             s.step();
         }
-        assert!(
-            !asked.lock().unwrap().commands.is_empty(),
-            "the mock-up refused it"
-        );
+        assert!(!asked.commands().is_empty(), "the mock-up refused it");
         // Above the grown box (its top at z = 52 mm) the phantom takes a target …
         let (mut s, asked) = on_phantom(d.path(), Some(2.0));
         s.step();
@@ -2838,7 +2585,7 @@ mod tests {
         for _ in 0..4 {
             s.step();
         }
-        assert_eq!(asked.lock().unwrap().commands.len(), 2, "stand-off and in");
+        assert_eq!(asked.commands().len(), 2, "stand-off and in");
         // … and a phantom of points only, no margin stated, takes none, saying why.
         let (s, asked) = on_phantom(d.path(), None);
         let why = refusal_of(s, &asked, down_at(50.0, 50.0, 65.0));
@@ -2875,14 +2622,14 @@ mod tests {
                 assert!(r.command.is_some(), "{r:?}");
             } else {
                 assert!(r.refused.unwrap_or_default().contains(limit));
-                assert!(asked.lock().unwrap().commands.is_empty());
+                assert!(asked.commands().is_empty());
             }
         }
     }
 
     #[test]
     fn a_target_without_a_go_does_not_move_and_a_new_one_after_the_go_stops_and_waits() {
-        let slicer = ScriptedSlicer::default();
+        let slicer = FakeSlicer::default();
         let (mut s, asked) = gated(Confirm::Slicer, T1_30, Some(slicer.clone()));
         s.step();
         slicer.then(Ok(vec![transform(names::TARGET, down())]));
@@ -2890,7 +2637,7 @@ mod tests {
             assert!(s.step().command.is_none());
         }
         assert!(slicer.said("pending: send the STRING Go"));
-        assert!(asked.lock().unwrap().commands.is_empty());
+        assert!(asked.commands().is_empty());
         let go = SlicerMessage::Text {
             name: "Go".into(),
             text: "1".into(),
@@ -2898,9 +2645,9 @@ mod tests {
         slicer.then(Ok(vec![go.clone()]));
         assert!(s.step().command.is_some(), "the go moves it");
         // Busy now: a new target stops the motion and waits for its own go.
-        let arm = Arm::default();
+        let arm = arm();
         s.robot = Box::new(arm.clone());
-        arm.0.lock().unwrap().2 = true;
+        arm.set_moving(true);
         s.step();
         slicer.then(Ok(vec![transform(
             names::TARGET,
@@ -2908,7 +2655,7 @@ mod tests {
         )]));
         let r = s.step();
         assert!(r.stopped && r.command.is_none(), "{r:?}");
-        assert_eq!(arm.get(), (0, 1, false));
+        assert_eq!(arm_counts(&arm), (0, 1, false));
         for _ in 0..5 {
             assert!(s.step().command.is_none());
         }
@@ -2921,7 +2668,7 @@ mod tests {
 
     #[test]
     fn only_a_go_on_the_targets_connection_moves_it() {
-        let slicer = ScriptedSlicer::default();
+        let slicer = FakeSlicer::default();
         let (mut s, asked) = gated(Confirm::Slicer, T1_30, Some(slicer.clone()));
         s.step();
         let (first, second) = (Some(PeerId(1)), Some(PeerId(2)));
@@ -2938,7 +2685,7 @@ mod tests {
             assert!(s.step().command.is_none(), "a go from another connection");
         }
         assert!(slicer.said("go ignored: it came on another connection"));
-        assert!(asked.lock().unwrap().commands.is_empty());
+        assert!(asked.commands().is_empty());
         slicer.then_from(first, go());
         assert!(
             s.step().command.is_some(),
@@ -2953,14 +2700,14 @@ mod tests {
         start: Pose,
         marker_f: Point3<f64>,
         off: fn(u64) -> Vector3<f64>,
-        asked: std::sync::Arc<std::sync::Mutex<Asked>>,
+        asked: FakeRobot,
     }
 
     impl Tracker for ToolSeen {
         fn next_frame(&mut self) -> Result<TrackerFrame, DeviceError> {
             let n = self.n;
             self.n += 1;
-            let flange = match self.asked.lock().unwrap().commands.last() {
+            let flange = match self.asked.commands().last() {
                 Some(MotionCommand::Ptp(t) | MotionCommand::Lin(t)) => t.r_t_f,
                 _ => self.start,
             };
@@ -2976,10 +2723,10 @@ mod tests {
     /// A service with the closed loop on (the sphere 60 mm along flange z) over [`ToolSeen`].
     fn closed_loop_service(
         off: fn(u64) -> Vector3<f64>,
-        slicer: Option<ScriptedSlicer>,
-    ) -> (NavigationService, std::sync::Arc<std::sync::Mutex<Asked>>) {
-        let asked = std::sync::Arc::new(std::sync::Mutex::new(Asked::default()));
+        slicer: Option<FakeSlicer>,
+    ) -> (NavigationService, FakeRobot) {
         let start = down_at(50.0, 50.0, 70.0) * Pose::from_translation(-Vector3::z() * 100.0);
+        let asked = parked(start, 0);
         let safety = SafetyConfig {
             closed_loop: Some(crate::config::ClosedLoopConfig {
                 marker_f_mm: [0.0, 0.0, 60.0],
@@ -2996,12 +2743,7 @@ mod tests {
                 off,
                 asked: asked.clone(),
             }),
-            Box::new(Parked {
-                r_t_f: start,
-                busy: 0,
-                reads_left: 0,
-                asked: asked.clone(),
-            }),
+            Box::new(asked.clone()),
             slicer.map(|s| Box::new(s) as Box<dyn SlicerLink + Send>),
             safety,
         );
@@ -3027,11 +2769,7 @@ mod tests {
         for _ in 0..30 {
             s.step();
         }
-        assert_eq!(
-            asked.lock().unwrap().commands.len(),
-            2,
-            "stand-off, then in"
-        );
+        assert_eq!(asked.commands().len(), 2, "stand-off, then in");
 
         // The tool's marker 2 mm off the prediction (a bumped camera, a wrong R_T_K): the
         // band; no motion, and the hold stays when the marker comes back.
@@ -3049,7 +2787,7 @@ mod tests {
         for _ in 0..20 {
             assert!(s.step().command.is_none());
         }
-        assert!(asked.lock().unwrap().commands.is_empty());
+        assert!(asked.commands().is_empty());
 
         // A 0.4 mm jump while the robot stands still, inside the band: the change rule.
         fn jump(n: u64) -> Vector3<f64> {
@@ -3069,14 +2807,14 @@ mod tests {
         fn far(_: u64) -> Vector3<f64> {
             Vector3::new(30.0, 0.0, 0.0)
         }
-        let slicer = ScriptedSlicer::default();
+        let slicer = FakeSlicer::default();
         let (mut s, asked) = closed_loop_service(far, Some(slicer.clone()));
         s.step();
         s.set_target(down());
         for _ in 0..50 {
             assert!(s.step().command.is_none());
         }
-        assert!(asked.lock().unwrap().commands.is_empty());
+        assert!(asked.commands().is_empty());
         assert!(slicer.said("the tool's marker is not seen within 10 mm"));
     }
 
@@ -3087,13 +2825,8 @@ mod tests {
         fn creep(n: u64) -> Pose {
             Pose::from_translation(Vector3::new(0.1 * (n.clamp(20, 120) - 20) as f64, 0.0, 0.0))
         }
-        let asked = std::sync::Arc::new(std::sync::Mutex::new(Asked::default()));
-        let robot = Parked {
-            r_t_f: Pose::from_translation(Vector3::new(150.0, 50.0, 0.0)),
-            busy: 0,
-            reads_left: 0,
-            asked: asked.clone(),
-        };
+        let asked = parked(Pose::from_translation(Vector3::new(150.0, 50.0, 0.0)), 0);
+        let robot = asked.clone();
         let mut s = service_moving(
             Box::new(Moving {
                 n: 0,
@@ -3120,8 +2853,7 @@ mod tests {
         );
         // No command after the hold, and none ever put the tip beyond the bound.
         assert!(reports[first..].iter().all(|r| r.command.is_none()));
-        let asked = asked.lock().unwrap();
-        for c in &asked.commands {
+        for c in &asked.commands() {
             let tip = tool_of(c);
             let confirmed = Vector3::new(50.0, 50.0, 40.0);
             let standoff = Vector3::new(50.0, 50.0, 50.0);
@@ -3156,7 +2888,8 @@ mod tests {
 
     /// A Slicer that sends, each step, a hostile Target (any pose, NaN, huge, inside the
     /// model, behind the robot), a go, both or nothing, at random; it keeps the targets it
-    /// sent a go for.
+    /// sent a go for. Not testkit's `FakeSlicer`: the property below needs, beside each
+    /// random poll, which target its go confirmed, drawn from its own seeded generator.
     struct HostileSlicer {
         rng: navtwin_core::seeded::SeededRng,
         last: Option<Pose>,
@@ -3230,16 +2963,12 @@ mod tests {
     fn no_command_leaves_the_envelope_or_goes_without_a_go_under_a_million_hostile_steps() {
         use rand::SeedableRng;
         let confirmed = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
-        let asked = std::sync::Arc::new(std::sync::Mutex::new(Asked::default()));
-        let robot = Controlled {
-            parked: Parked {
-                r_t_f: down_at(50.0, 50.0, 70.0) * Pose::from_translation(-Vector3::z() * 100.0),
-                busy: 2,
-                reads_left: 0,
-                asked: asked.clone(),
-            },
-            controller: T1_30,
-        };
+        let asked = parked(
+            down_at(50.0, 50.0, 70.0) * Pose::from_translation(-Vector3::z() * 100.0),
+            2,
+        )
+        .with_controller(T1_30);
+        let robot = asked.clone();
         let mut s = service_moving(
             Box::new(Hostile {
                 rng: navtwin_core::seeded::SeededRng::seed_from_u64(27),

@@ -31,8 +31,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-mod common;
-use common::free_udp_port;
+use navtwin_testkit::ports::released_udp_port;
 
 fn workspace() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -95,7 +94,9 @@ fn emulated_lab_over_loopback_reaches_the_target_and_replays_identically() {
     let lab = SimLab::new(&LabSections::of(&sim_cfg).unwrap().sim.unwrap()).unwrap();
     let calibration = lab.calibrate().unwrap().calibration;
 
-    let data_port = free_udp_port();
+    // Written into the `[tracker]` section, which the session's NatNet client binds: a
+    // configuration carries a port, not a socket.
+    let data_port = released_udp_port().unwrap();
     let tee = Tee::start(SocketAddrV4::new(Ipv4Addr::LOCALHOST, data_port));
     let motive = start_motive(
         &lab,

@@ -7,12 +7,9 @@
 // Test code: its helpers outside #[test] unwrap too (clippy.toml covers #[test] only).
 #![allow(clippy::unwrap_used)]
 
-use nalgebra::{Point3, Rotation3, Vector3};
+use nalgebra::{Rotation3, Vector3};
 use navtwin_core::CalibrationSet;
-use navtwin_core::{
-    DeviceError, MotionCommand, Pose, Robot, RobotState, SlicerLink, SlicerMessage, Tracker,
-    TrackerFrame,
-};
+use navtwin_core::{DeviceError, MotionCommand, Pose, Robot, SlicerMessage, Tracker, TrackerFrame};
 use navtwin_core::{Verification, VerificationThresholds};
 use navtwin_lab::device_set::{RobotConfig, TrackerConfig};
 use navtwin_lab::live::sections::LabSections;
@@ -22,8 +19,9 @@ use navtwin_nav::config::LiveConfig;
 use navtwin_nav::kinematics::Kr6Reach;
 use navtwin_nav::service::{Hold, NavigationService, STATUS_TIME_OUT, StepReport};
 use navtwin_nav::session::{load_verification, save_verification, settings};
+use navtwin_testkit::{FakeRobot, FakeSlicer};
 use std::path::{Path, PathBuf};
-use std::sync::{Arc, Mutex, OnceLock};
+use std::sync::OnceLock;
 
 fn workspace() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -98,88 +96,16 @@ impl Tracker for FaultyTracker {
     }
 }
 
-/// A robot that stays idle at home and counts what it is asked; its link fails while
-/// `down` is set.
-struct IdleRobot {
-    state: RobotState,
-    commands: Arc<Mutex<Vec<MotionCommand>>>,
-    down: Arc<std::sync::atomic::AtomicBool>,
-}
-
-impl IdleRobot {
-    fn new() -> (Self, Arc<Mutex<Vec<MotionCommand>>>) {
-        let cell = RobotCell::lab().unwrap();
-        let commands = Arc::new(Mutex::new(Vec::new()));
-        let state = RobotState {
-            joints: cell.home,
-            r_t_f: cell.fk(&cell.home),
-            moving: false,
-            time_s: 0.0,
-        };
-        (
-            Self {
-                state,
-                commands: commands.clone(),
-                down: Arc::default(),
-            },
-            commands,
-        )
-    }
-}
-
-impl Robot for IdleRobot {
-    fn command(&mut self, cmd: &MotionCommand) -> Result<(), DeviceError> {
-        self.commands.lock().unwrap().push(*cmd);
-        Ok(())
-    }
-    fn state(&mut self) -> Result<RobotState, DeviceError> {
-        if self.down.load(std::sync::atomic::Ordering::Relaxed) {
-            return Err(DeviceError::disconnected("proxy closed the connection"));
-        }
-        Ok(self.state)
-    }
-    fn wait_idle(&mut self, _: f64) -> Result<RobotState, DeviceError> {
-        Ok(self.state)
-    }
-    fn stop(&mut self) -> Result<(), DeviceError> {
-        Ok(())
-    }
-}
-
 /// A Slicer that sends a target at every poll — moved 1 µm along x each time, so that each
 /// is a new request (an unchanged target re-sent is not) — and keeps the statuses it gets.
-struct StreamingSlicer {
-    target: Pose,
-    polls: u32,
-    statuses: Arc<Mutex<Vec<(u16, String)>>>,
-}
-
-impl SlicerLink for StreamingSlicer {
-    fn send_transform(&mut self, _: &str, _: &Pose) -> Result<(), DeviceError> {
-        Ok(())
-    }
-    fn send_points(&mut self, _: &str, _: &[Point3<f64>]) -> Result<(), DeviceError> {
-        Ok(())
-    }
-    fn send_status(&mut self, _: &str, code: u16, message: &str) -> Result<(), DeviceError> {
-        self.statuses
-            .lock()
-            .unwrap()
-            .push((code, message.to_owned()));
-        Ok(())
-    }
-    fn poll(&mut self) -> Result<Vec<SlicerMessage>, DeviceError> {
-        self.polls += 1;
-        let step = Pose::from_translation(nalgebra::Vector3::new(
-            1e-3 * f64::from(self.polls),
-            0.0,
-            0.0,
-        ));
-        Ok(vec![SlicerMessage::Transform {
+fn streaming(target: Pose) -> FakeSlicer {
+    FakeSlicer::new().streaming(move |poll| {
+        let step = Pose::from_translation(Vector3::new(1e-3 * poll as f64, 0.0, 0.0));
+        vec![SlicerMessage::Transform {
             name: "Target".into(),
-            pose: self.target * step,
-        }])
-    }
+            pose: target * step,
+        }]
+    })
 }
 
 fn over_fiducial(i: usize, above_mm: f64) -> Pose {
@@ -190,50 +116,40 @@ fn over_fiducial(i: usize, above_mm: f64) -> Pose {
     )
 }
 
-type Statuses = Arc<Mutex<Vec<(u16, String)>>>;
-
 fn service(
     fault: (usize, usize, Fault),
     target: Pose,
     calibration: CalibrationSet,
-) -> (NavigationService, Statuses) {
-    let (s, statuses, _) = service_with_link(fault, target, calibration);
-    (s, statuses)
+) -> (NavigationService, FakeSlicer) {
+    let (s, slicer, _) = service_with_link(fault, target, calibration);
+    (s, slicer)
 }
 
 fn service_with_link(
     fault: (usize, usize, Fault),
     target: Pose,
     calibration: CalibrationSet,
-) -> (
-    NavigationService,
-    Statuses,
-    Arc<std::sync::atomic::AtomicBool>,
-) {
+) -> (NavigationService, FakeSlicer, FakeRobot) {
     let (lab, _) = lab();
     let tracker = FaultyTracker {
         inner: Box::new(lab.tracker().unwrap()),
         step: 0,
         fault,
     };
-    let (robot, _) = IdleRobot::new();
-    let down = robot.down.clone();
-    let statuses = Arc::new(Mutex::new(Vec::new()));
-    let slicer = StreamingSlicer {
-        target,
-        polls: 0,
-        statuses: statuses.clone(),
-    };
+    // Idle at home.
+    let cell = RobotCell::lab().unwrap();
+    let robot = FakeRobot::new().at(cell.home, cell.fk(&cell.home));
+    let slicer = streaming(target);
     let s = NavigationService::new(
         Box::new(tracker),
-        Box::new(robot),
-        Some(Box::new(slicer)),
+        Box::new(robot.clone()),
+        Some(Box::new(slicer.clone())),
         Box::new(Kr6Reach::load().unwrap()),
         calibration,
         thesis_node_settings(),
     )
     .unwrap();
-    (s, statuses, down)
+    (s, slicer, robot)
 }
 
 fn run(s: &mut NavigationService, steps: usize) -> Vec<StepReport> {
@@ -266,7 +182,7 @@ fn stale_tracking_stops_commands_within_two_frames_and_tells_slicer() {
             "a command during the fault"
         );
         assert!(reports[stopped_at].hold.is_some());
-        let st = statuses.lock().unwrap();
+        let st = statuses.statuses();
         assert!(
             st.iter()
                 .any(|(code, m)| *code == STATUS_TIME_OUT && m.contains("hold")),
@@ -281,20 +197,19 @@ fn stale_tracking_stops_commands_within_two_frames_and_tells_slicer() {
 #[test]
 fn a_lost_robot_link_stops_commands_and_tells_slicer() {
     let (_, cal) = lab();
-    let (mut s, statuses, down) =
+    let (mut s, statuses, robot) =
         service_with_link((0, 0, Fault::Occluded), over_fiducial(0, 10.0), *cal);
     assert!(run(&mut s, 5).iter().all(|r| r.command.is_some()));
-    down.store(true, std::sync::atomic::Ordering::Relaxed);
+    robot.cut(DeviceError::disconnected("proxy closed the connection"));
     let lost = run(&mut s, 5);
     assert!(lost.iter().all(|r| r.command.is_none() && r.hold.is_some()));
     let announced = statuses
-        .lock()
-        .unwrap()
+        .statuses()
         .iter()
         .filter(|(code, m)| *code == 15 && m.contains("on hold: robot link lost"))
         .count();
     assert_eq!(announced, 1, "the hold is announced once");
-    down.store(false, std::sync::atomic::Ordering::Relaxed);
+    robot.restore();
     assert!(run(&mut s, 3).iter().all(|r| r.command.is_some()));
 }
 
@@ -307,12 +222,7 @@ fn a_hold_stops_a_running_motion() {
         step: 0,
         fault: (15, 1000, Fault::Occluded),
     };
-    let statuses = Arc::new(Mutex::new(Vec::new()));
-    let slicer = StreamingSlicer {
-        target: over_fiducial(35, 10.0),
-        polls: 0,
-        statuses,
-    };
+    let slicer = streaming(over_fiducial(35, 10.0));
     let mut s = NavigationService::new(
         Box::new(tracker),
         Box::new(robot.clone()),
@@ -362,8 +272,7 @@ fn a_target_outside_the_envelope_and_an_incomplete_chain_are_refused() {
     );
     assert!(
         statuses
-            .lock()
-            .unwrap()
+            .statuses()
             .iter()
             .any(|(_, m)| m.contains("envelope.box_min_mm / box_max_mm"))
     );
@@ -379,8 +288,7 @@ fn a_target_outside_the_envelope_and_an_incomplete_chain_are_refused() {
     assert!(why.contains("Mi_T_M"), "{why}");
     assert!(
         statuses
-            .lock()
-            .unwrap()
+            .statuses()
             .iter()
             .any(|(_, m)| m.contains("Mi_T_M"))
     );
@@ -415,77 +323,18 @@ fn shipped_configurations_parse_and_bad_ones_are_refused() {
     }
 }
 
-/// A robot whose link fails (every call) while `down` is set, counting the stops asked.
-struct FlakyRobot {
-    inner: Box<dyn Robot + Send>,
-    down: Arc<std::sync::atomic::AtomicBool>,
-    stops_asked: Arc<Mutex<usize>>,
-}
-
-impl FlakyRobot {
-    fn link(&self) -> Result<(), DeviceError> {
-        if self.down.load(std::sync::atomic::Ordering::Relaxed) {
-            return Err(DeviceError::disconnected("proxy link cut"));
-        }
-        Ok(())
-    }
-}
-
-impl Robot for FlakyRobot {
-    fn command(&mut self, cmd: &MotionCommand) -> Result<(), DeviceError> {
-        self.link()?;
-        self.inner.command(cmd)
-    }
-    fn state(&mut self) -> Result<RobotState, DeviceError> {
-        self.link()?;
-        self.inner.state()
-    }
-    fn wait_idle(&mut self, t: f64) -> Result<RobotState, DeviceError> {
-        self.link()?;
-        self.inner.wait_idle(t)
-    }
-    fn stop(&mut self) -> Result<(), DeviceError> {
-        *self.stops_asked.lock().unwrap() += 1;
-        self.link()?;
-        self.inner.stop()
-    }
-}
-
-/// A Slicer that sends nothing and keeps the statuses it gets.
-struct QuietSlicer(Statuses);
-
-impl SlicerLink for QuietSlicer {
-    fn send_transform(&mut self, _: &str, _: &Pose) -> Result<(), DeviceError> {
-        Ok(())
-    }
-    fn send_points(&mut self, _: &str, _: &[Point3<f64>]) -> Result<(), DeviceError> {
-        Ok(())
-    }
-    fn send_status(&mut self, _: &str, code: u16, message: &str) -> Result<(), DeviceError> {
-        self.0.lock().unwrap().push((code, message.to_owned()));
-        Ok(())
-    }
-    fn poll(&mut self) -> Result<Vec<SlicerMessage>, DeviceError> {
-        Ok(Vec::new())
-    }
-}
-
 #[test]
 fn a_stop_lost_with_the_robot_link_is_retried_every_step_and_the_target_not_resumed() {
     let (lab, cal) = lab();
     let (tracker, robot) = lab.devices().unwrap();
-    let down = Arc::new(std::sync::atomic::AtomicBool::new(false));
-    let stops_asked = Arc::new(Mutex::new(0));
-    let flaky = FlakyRobot {
-        inner: Box::new(robot.clone()),
-        down: down.clone(),
-        stops_asked: stops_asked.clone(),
-    };
-    let statuses: Statuses = Arc::default();
+    // The simulated robot behind a link that can be cut, counting the stops asked.
+    let flaky = FakeRobot::new().wrapping(Box::new(robot.clone()));
+    // A Slicer that sends nothing and keeps the statuses it gets.
+    let statuses = FakeSlicer::new();
     let mut s = NavigationService::new(
         Box::new(tracker),
-        Box::new(flaky),
-        Some(Box::new(QuietSlicer(statuses.clone()))),
+        Box::new(flaky.clone()),
+        Some(Box::new(statuses.clone())),
         Box::new(Kr6Reach::load().unwrap()),
         *cal,
         thesis_node_settings(),
@@ -497,25 +346,21 @@ fn a_stop_lost_with_the_robot_link_is_retried_every_step_and_the_target_not_resu
     assert!(first[0].command.is_some(), "the target goes out at once");
     assert!(robot.clone().state().unwrap().moving, "a far move runs");
     // The link drops mid-move for 10 steps: on hold, one stop attempt a step, none passes.
-    down.store(true, std::sync::atomic::Ordering::Relaxed);
+    flaky.cut(DeviceError::disconnected("proxy link cut"));
     let lost = run(&mut s, 10);
     assert!(
         lost.iter()
             .all(|r| matches!(r.hold, Some(Hold::RobotLinkLost(_))) && !r.stopped)
     );
-    assert_eq!(
-        *stops_asked.lock().unwrap(),
-        10,
-        "one stop attempt per step"
-    );
+    assert_eq!(flaky.stops(), 10, "one stop attempt per step");
     assert!(s.stop_pending());
     assert!(robot.clone().state().unwrap().moving, "nothing stopped it");
     // The link is back: the first step delivers the stop, then leaves the hold.
-    down.store(false, std::sync::atomic::Ordering::Relaxed);
+    flaky.restore();
     let back = run(&mut s, 20);
     assert!(back[0].stopped && back[0].hold.is_none(), "{:?}", back[0]);
     assert!(back[1..].iter().all(|r| !r.stopped && r.command.is_none()));
-    assert_eq!(*stops_asked.lock().unwrap(), 11);
+    assert_eq!(flaky.stops(), 11);
     assert!(!s.stop_pending());
     // No duplicated motion: one command in all, the robot idle short of the target.
     assert_eq!(s.commands().len(), 1);
@@ -525,7 +370,7 @@ fn a_stop_lost_with_the_robot_link_is_retried_every_step_and_the_target_not_resu
     };
     assert!(!state.moving);
     assert!((state.r_t_f.translation() - t.r_t_f.translation()).norm() > 1.0);
-    let st = statuses.lock().unwrap();
+    let st = statuses.statuses();
     let count = |text: &str| st.iter().filter(|(_, m)| m.contains(text)).count();
     assert_eq!(count("on hold: robot link lost"), 1, "{st:?}");
     assert_eq!(count("stop not acknowledged, retrying"), 1, "{st:?}");
@@ -575,8 +420,7 @@ fn an_unverified_or_failed_verification_refuses_every_target() {
         }
         assert!(
             statuses
-                .lock()
-                .unwrap()
+                .statuses()
                 .iter()
                 .any(|(code, m)| *code == 13 && m.contains(expect))
         );

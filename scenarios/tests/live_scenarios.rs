@@ -35,7 +35,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 mod common;
-use common::free_udp_port;
+use navtwin_testkit::ports::released_udp_port;
 
 fn scenarios_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).to_path_buf()
@@ -85,7 +85,9 @@ impl EmulatedLab {
         let body = define_pointer(Optics::Sim(&lab), &Pointer::default(), seed).unwrap();
         let mut tracker = lab.tracker(world.clone(), seed ^ 0x5eed).unwrap();
         tracker.define_rigid_body(body.clone()).unwrap();
-        let data_port = free_udp_port();
+        // Written into the `[tracker]` section the live trial's NatNet client binds (a
+        // configuration carries a port, not a socket).
+        let data_port = released_udp_port().unwrap();
         let motive = MotiveEmulator::start(
             Box::new(tracker),
             vec![RigidBodyDescription {

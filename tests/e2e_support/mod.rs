@@ -82,7 +82,10 @@ struct ProbeInner {
 }
 
 /// The simulated KR6 with a record of what it was told: every motion command and stop, and
-/// where its flange physically is (commanded pose plus the repeatability error).
+/// where its flange physically is (commanded pose plus the repeatability error). Not
+/// testkit's `FakeRobot` wrapping a `SimRobot`: the tests read the simulated robot's own
+/// truth through it (physical flange, contact events), advance it on the tracker's clock
+/// and time each stop.
 #[derive(Clone)]
 pub struct Probe(Arc<Mutex<ProbeInner>>);
 
@@ -243,15 +246,6 @@ pub fn service_with(
     .unwrap()
 }
 
-/// A free UDP port on loopback (bound, read, released: the usual small race).
-pub fn free_udp_port() -> u16 {
-    UdpSocket::bind((Ipv4Addr::LOCALHOST, 0))
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
 /// A Motive emulator streaming the lab's tracker unicast to `destination` on loopback.
 pub fn motive(lab: &SimLab, destination: u16) -> MotiveEmulator {
     MotiveEmulator::start(
@@ -267,17 +261,23 @@ pub fn motive(lab: &SimLab, destination: u16) -> MotiveEmulator {
     .unwrap()
 }
 
-/// A NatNet client of a Motive emulator on loopback (unicast on `data_port`).
-pub fn natnet(command_port: u16, data_port: u16, timeout: Duration) -> NatNetTracker {
-    NatNetTracker::new(NatNetConfig {
-        server_address: Ipv4Addr::LOCALHOST,
-        command_port,
-        data_port,
-        local_address: Ipv4Addr::LOCALHOST,
-        multicast_group: None,
-        timeout,
-        ..NatNetConfig::default()
-    })
+/// A NatNet client of a Motive emulator on loopback, receiving unicast on `data` (bound by
+/// the test, `navtwin_testkit::ports::udp_socket`, and handed over bound: its port is never
+/// free for another process before the frames come).
+pub fn natnet(command_port: u16, data: UdpSocket, timeout: Duration) -> NatNetTracker {
+    let data_port = data.local_addr().unwrap().port();
+    NatNetTracker::on_socket(
+        NatNetConfig {
+            server_address: Ipv4Addr::LOCALHOST,
+            command_port,
+            data_port,
+            local_address: Ipv4Addr::LOCALHOST,
+            multicast_group: None,
+            timeout,
+            ..NatNetConfig::default()
+        },
+        data,
+    )
 }
 
 /// A KukaVarProxy emulator over a probe, on an ephemeral loopback port.

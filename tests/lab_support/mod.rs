@@ -6,6 +6,7 @@
 use nalgebra::{Point3, Rotation3, Vector3};
 use navtwin_core::Pose;
 use navtwin_lab::live::emulate::TruthLine;
+use navtwin_testkit::ports::{released_tcp_port, released_udp_port};
 use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Child, ChildStdin, Command};
@@ -219,19 +220,13 @@ impl LiveSession {
     }
 }
 
-/// A free port on 127.0.0.1 (TCP, or UDP).
-pub fn free_port(udp: bool) -> u16 {
-    if udp {
-        std::net::UdpSocket::bind("127.0.0.1:0")
-            .and_then(|s| s.local_addr())
-            .map(|a| a.port())
-            .unwrap()
-    } else {
-        std::net::TcpListener::bind("127.0.0.1:0")
-            .and_then(|s| s.local_addr())
-            .map(|a| a.port())
-            .unwrap()
-    }
+/// The port of the address a `… server on ADDR` line ends with (a server bound on port 0
+/// says where it listens).
+pub fn served_port(line: &str) -> u16 {
+    line.rsplit(':')
+        .next()
+        .and_then(|p| p.trim().parse().ok())
+        .unwrap_or_else(|| panic!("no port at the end of `{line}`"))
 }
 
 /// The ports of an emulated lab of its own.
@@ -250,14 +245,19 @@ pub struct LabPorts {
 }
 
 impl LabPorts {
-    /// Free ports, picked now.
+    /// Ports free now, released for the two processes' configurations and arguments
+    /// (each binds its own: there is no socket to hand another process here).
     pub fn free() -> Self {
+        let (udp, tcp) = (
+            || released_udp_port().unwrap(),
+            || released_tcp_port().unwrap(),
+        );
         Self {
-            command: free_port(true),
-            data: free_port(true),
-            kvp: free_port(false),
-            operator: free_port(false),
-            slicer: free_port(false),
+            command: udp(),
+            data: udp(),
+            kvp: tcp(),
+            operator: tcp(),
+            slicer: tcp(),
         }
     }
 

@@ -811,37 +811,23 @@ fn serve(mut stream: TcpStream, shared: &Shared) {
 mod tests {
     use super::*;
     use crate::kukavarproxy::client::{ClientConfig, KukaVarProxyClient};
-    use navtwin_core::{DeviceError, Pose};
+    use navtwin_core::Pose;
+    use navtwin_testkit::{FakeRobot, Motion};
 
-    /// Moves from a command until stopped; counts the stops.
-    #[derive(Clone, Default)]
-    struct Mover(Arc<Mutex<(bool, usize)>>);
-
-    impl Robot for Mover {
-        fn command(&mut self, _: &MotionCommand) -> Result<(), DeviceError> {
-            self.0.lock().unwrap().0 = true;
-            Ok(())
-        }
-        fn state(&mut self) -> Result<RobotState, DeviceError> {
-            Ok(RobotState {
-                joints: [0.0, -1.5, 1.5, 0.0, 1.0, 0.0],
-                r_t_f: Pose::identity(),
-                moving: self.0.lock().unwrap().0,
-                time_s: 0.0,
-            })
-        }
-        fn wait_idle(&mut self, _: f64) -> Result<RobotState, DeviceError> {
-            self.state()
-        }
-        fn stop(&mut self) -> Result<(), DeviceError> {
-            let mut g = self.0.lock().unwrap();
-            g.0 = false;
-            g.1 += 1;
-            Ok(())
-        }
+    /// A robot moving from a command until stopped (at joints the emulator's `$AXIS_ACT`
+    /// and `$POS_ACT` can report), counting the stops.
+    fn mover() -> FakeRobot {
+        FakeRobot::new()
+            .at([0.0, -1.5, 1.5, 0.0, 1.0, 0.0], Pose::identity())
+            .moving(Motion::UntilStopped)
     }
 
-    fn start(robot: &Mover) -> (EmulatorHandle, KukaVarProxyClient) {
+    /// (moving, stops) of `robot`.
+    fn moved(robot: &FakeRobot) -> (bool, usize) {
+        (robot.is_moving(), robot.stops())
+    }
+
+    fn start(robot: &FakeRobot) -> (EmulatorHandle, KukaVarProxyClient) {
         let emu = KukaVarProxyEmulator::bind(
             EmulatorConfig {
                 port: 0,
@@ -879,7 +865,7 @@ mod tests {
 
     #[test]
     fn a_motion_stops_when_its_heartbeat_stops_and_waits_for_it_to_start() {
-        let robot = Mover::default();
+        let robot = mover();
         let (emu, mut c) = start(&robot);
         let mut n = 0;
         beat_for(&mut c, &mut n, Duration::ZERO);
@@ -888,7 +874,7 @@ mod tests {
         // Beating: the motion goes on well past the timeout.
         beat_for(&mut c, &mut n, Duration::from_millis(400));
         assert_eq!(c.read("COM_ACTION").unwrap(), "2");
-        assert_eq!(*robot.0.lock().unwrap(), (true, 0));
+        assert_eq!(moved(&robot), (true, 0));
         // Silent from the last beat on: braked after the timeout and acknowledged `brake_ms`
         // later, within a few polls.
         beat_for(&mut c, &mut n, Duration::ZERO);
@@ -900,13 +886,13 @@ mod tests {
         let after = silent.elapsed();
         assert!(after >= Duration::from_millis(200), "{after:?}");
         assert_eq!(status(&mut c), ProgramStatus::HeartbeatLost.code());
-        assert_eq!(*robot.0.lock().unwrap(), (false, 1));
+        assert_eq!(moved(&robot), (false, 1));
         assert_eq!(emu.heartbeat_stops(), 1);
         // No new motion on a stale heartbeat: accepted write, refused command, reported.
         c.write("COM_ACTION", "2").unwrap();
         assert_eq!(c.read("COM_ACTION").unwrap(), "0");
         assert_eq!(status(&mut c), ProgramStatus::HeartbeatSilent.code());
-        assert_eq!(*robot.0.lock().unwrap(), (false, 1));
+        assert_eq!(moved(&robot), (false, 1));
         beat_for(&mut c, &mut n, Duration::ZERO);
         c.write("COM_ACTION", "2").unwrap();
         assert_eq!(status(&mut c), ProgramStatus::Running.code());
@@ -915,7 +901,7 @@ mod tests {
 
     #[test]
     fn a_client_that_never_beats_cannot_move_the_robot() {
-        let robot = Mover::default();
+        let robot = mover();
         let (emu, mut c) = start(&robot);
         assert_eq!(status(&mut c), ProgramStatus::Idle.code());
         c.write("COM_ACTION", "2").unwrap();
@@ -925,13 +911,13 @@ mod tests {
         c.write("COM_HEARTBEAT", "0").unwrap();
         c.write("COM_ACTION", "2").unwrap();
         assert_eq!(status(&mut c), ProgramStatus::HeartbeatSilent.code());
-        assert_eq!(*robot.0.lock().unwrap(), (false, 0));
+        assert_eq!(moved(&robot), (false, 0));
         emu.stop();
     }
 
     /// The (speed scale, TCP limit) the emulator applies to a PTP in `mode` at `$OV_PRO`.
     fn pacing_of(mode: OperatingMode, ov_pro: i32) -> (f64, Option<f64>) {
-        let robot = Mover::default();
+        let robot = mover();
         let applied = Arc::new(Mutex::new((1.0, None)));
         let (scale, limit) = (Arc::clone(&applied), Arc::clone(&applied));
         let emu = KukaVarProxyEmulator::bind(

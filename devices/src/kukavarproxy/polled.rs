@@ -195,48 +195,15 @@ impl Drop for PolledRobot {
 mod tests {
     use super::*;
     use navtwin_core::DeviceErrorKind;
-    use navtwin_core::Pose;
-    use std::sync::atomic::AtomicU64;
+    use navtwin_testkit::{FakeRobot, Motion};
 
-    /// A robot whose every state read takes `delay` and counts.
-    struct Slow {
-        delay: Duration,
-        reads: Arc<AtomicU64>,
-        moving: Arc<AtomicBool>,
-    }
-
-    impl Robot for Slow {
-        fn command(&mut self, _: &MotionCommand) -> Result<(), DeviceError> {
-            self.moving.store(true, Ordering::SeqCst);
-            Ok(())
-        }
-        fn state(&mut self) -> Result<RobotState, DeviceError> {
-            std::thread::sleep(self.delay);
-            self.reads.fetch_add(1, Ordering::SeqCst);
-            Ok(RobotState {
-                joints: [0.0; 6],
-                r_t_f: Pose::identity(),
-                moving: self.moving.load(Ordering::SeqCst),
-                time_s: 0.0,
-            })
-        }
-        fn wait_idle(&mut self, _: f64) -> Result<RobotState, DeviceError> {
-            self.state()
-        }
-        fn stop(&mut self) -> Result<(), DeviceError> {
-            self.moving.store(false, Ordering::SeqCst);
-            Ok(())
-        }
-    }
-
-    fn slow(delay_ms: u64) -> (PolledRobot, Arc<AtomicU64>) {
-        let reads = Arc::new(AtomicU64::new(0));
-        let robot = Slow {
-            delay: Duration::from_millis(delay_ms),
-            reads: Arc::clone(&reads),
-            moving: Arc::new(AtomicBool::new(false)),
-        };
-        (PolledRobot::spawn(Box::new(robot)).unwrap(), reads)
+    /// A polled robot over one whose every state read takes `delay_ms`, moving from a
+    /// command until stopped; the fake counts the reads.
+    fn slow(delay_ms: u64) -> (PolledRobot, FakeRobot) {
+        let robot = FakeRobot::new()
+            .moving(Motion::UntilStopped)
+            .slowed(Duration::from_millis(delay_ms));
+        (PolledRobot::spawn(Box::new(robot.clone())).unwrap(), robot)
     }
 
     #[test]
@@ -257,14 +224,14 @@ mod tests {
         let (mut robot, reads) = slow(1);
         robot.state().unwrap();
         std::thread::sleep(Duration::from_millis(50));
-        let after_one = reads.load(Ordering::SeqCst);
+        let after_one = reads.reads();
         // One request, one read (the first call's), however long the loop then hangs.
         assert_eq!(after_one, 1);
         std::thread::sleep(Duration::from_millis(200));
-        assert_eq!(reads.load(Ordering::SeqCst), 1);
+        assert_eq!(reads.reads(), 1);
         robot.state().unwrap();
         std::thread::sleep(Duration::from_millis(50));
-        assert_eq!(reads.load(Ordering::SeqCst), 2);
+        assert_eq!(reads.reads(), 2);
     }
 
     #[test]
@@ -289,7 +256,7 @@ mod tests {
         robot.state().unwrap();
         std::thread::sleep(PolledRobot::STALE + Duration::from_millis(100));
         robot.state().unwrap();
-        assert_eq!(reads.load(Ordering::SeqCst), 2);
+        assert_eq!(reads.reads(), 2);
     }
 
     #[test]

@@ -49,11 +49,32 @@ pub fn python() -> Option<PathBuf> {
 
 /// Starts an inline Python script with arguments; stdout and stderr are piped.
 pub fn spawn_python(python: &PathBuf, script: &str, args: &[String]) -> Child {
+    spawn_python_with(python, script, args, Stdio::null())
+}
+
+/// [`spawn_python`] with `socket` as the script's stdin (`socket.socket(fileno=0)` takes
+/// it): a socket bound here, so the peer's port is never free for another process.
+#[cfg(unix)]
+pub fn spawn_python_on(
+    python: &PathBuf,
+    script: &str,
+    args: &[String],
+    socket: UdpSocket,
+) -> Child {
+    spawn_python_with(
+        python,
+        script,
+        args,
+        std::os::fd::OwnedFd::from(socket).into(),
+    )
+}
+
+fn spawn_python_with(python: &PathBuf, script: &str, args: &[String], stdin: Stdio) -> Child {
     Command::new(python)
         .arg("-c")
         .arg(script)
         .args(args)
-        .stdin(Stdio::null())
+        .stdin(stdin)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -83,12 +104,4 @@ pub fn finish(mut child: Child, limit: Duration) -> (bool, String, String) {
         let _ = e.read_to_string(&mut err);
     }
     (status.is_some_and(|s| s.success()), out, err)
-}
-
-/// A UDP port free on 127.0.0.1 right now.
-pub fn free_udp_port() -> u16 {
-    UdpSocket::bind("127.0.0.1:0")
-        .and_then(|s| s.local_addr())
-        .expect("ephemeral port")
-        .port()
 }

@@ -2,7 +2,6 @@
 #![allow(dead_code)]
 
 use navtwin_scenarios::{RunOptions, RunReport, Size, run_scenario};
-use std::net::{Ipv4Addr, UdpSocket};
 use std::path::Path;
 
 /// Runs the shipped scenario `file` (under `scenarios/`) at CI size, its outputs in `out`.
@@ -16,13 +15,4 @@ pub fn run_ci(file: &str, out: &Path) -> RunReport {
         },
     )
     .unwrap_or_else(|e| panic!("{file}: {e}"))
-}
-
-/// A UDP port on 127.0.0.1 that was free a moment ago (bound, then released).
-pub fn free_udp_port() -> u16 {
-    UdpSocket::bind((Ipv4Addr::LOCALHOST, 0))
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
 }
