@@ -12,6 +12,7 @@
 
 use nalgebra::Point3;
 use navtwin_devices::markups::Markups;
+use navtwin_testkit::ports::{released_tcp_port, released_udp_port};
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
@@ -112,23 +113,6 @@ fn rms(a: &[Point3<f64>], b: &[Point3<f64>]) -> f64 {
         .sqrt()
 }
 
-/// A free port on 127.0.0.1 (TCP, or UDP).
-fn free_port(udp: bool) -> u16 {
-    if udp {
-        std::net::UdpSocket::bind("127.0.0.1:0")
-            .unwrap()
-            .local_addr()
-            .unwrap()
-            .port()
-    } else {
-        std::net::TcpListener::bind("127.0.0.1:0")
-            .unwrap()
-            .local_addr()
-            .unwrap()
-            .port()
-    }
-}
-
 /// A child process killed when dropped.
 struct Running(Child);
 
@@ -143,9 +127,13 @@ impl Drop for Running {
 fn calibrate_mockup_registers_slicer_phantoms_on_the_lab_in_a_box() {
     let d = tempfile::tempdir().unwrap();
     // config/lab-in-a-box.toml with its files in d and ports of its own, the emulated lab
-    // serving on them.
-    let (command, data) = (free_port(true), free_port(true));
-    let (kvp, operator, slicer) = (free_port(false), free_port(false), free_port(false));
+    // serving on them (released for the two processes' configuration and arguments).
+    let (udp, tcp) = (
+        || released_udp_port().unwrap(),
+        || released_tcp_port().unwrap(),
+    );
+    let (command, data) = (udp(), udp());
+    let (kvp, operator, slicer) = (tcp(), tcp(), tcp());
     let text = std::fs::read_to_string(workspace().join("config/lab-in-a-box.toml"))
         .unwrap()
         .replace(
