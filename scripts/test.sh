@@ -13,10 +13,9 @@ cargo fmt --all --check
 # The workspace lints (root Cargo.toml, docs/architecture.md): no unwrap, expect or print in
 # library code.
 cargo clippy --release --workspace --all-targets --locked -- -D warnings
-# No import circle between the modules of the crates that have none today (issue 30;
-# scripts/module_cycles.py lists the others': devices, whose natnet and openigtlink modules
-# still import their parents' error types).
-python3 scripts/module_cycles.py core model sim viz lab nav scenarios python .
+# No import circle between the modules of any crate (issue 30; docs/architecture.md says
+# how each crate's circles were broken).
+python3 scripts/module_cycles.py core model sim devices viz lab nav scenarios python .
 cargo test --release --workspace --all-targets --locked
 # The Python package (python/, docs/python.md): its wheel built by maturin in release on the
 # build above (same target dir, --locked), installed into .venv, then its pytest suite.
