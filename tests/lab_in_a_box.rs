@@ -223,10 +223,7 @@ fn the_readme_lab_in_a_box_navigates_to_the_corners_over_the_wire() {
         std::thread::sleep(Duration::from_millis(5));
     }
     session.live.0.kill().unwrap();
-    let killed_unix_s = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .unwrap()
-        .as_secs_f64();
+    let killed_unix_s = navtwin_devices::clock::unix_now().as_secs_f64();
     session.live.0.wait().unwrap();
     // Where it stands once it has stood still for 0.5 s.
     let stopped = arrival(&truth, from, Duration::from_secs(30));

@@ -6,6 +6,7 @@
 
 pub mod atomic_file;
 pub mod calibration_files;
+pub mod clock;
 pub mod device_set;
 pub mod kukavarproxy;
 pub mod markups;

@@ -32,7 +32,7 @@ use sha2::{Digest, Sha256};
 use std::io::{BufReader, BufWriter, ErrorKind, Read, Write};
 use std::path::Path;
 use std::sync::{Arc, Mutex, MutexGuard};
-use std::time::{Instant, SystemTime, UNIX_EPOCH};
+use std::time::Instant;
 use thiserror::Error;
 
 /// File magic.
@@ -130,10 +130,8 @@ pub struct Header {
 impl Header {
     /// A header stamped with the wall clock now.
     pub fn new(navtwin_version: &str, files: Vec<FileDigest>) -> Self {
-        let started_unix_ns = SystemTime::now()
-            .duration_since(UNIX_EPOCH)
-            .map(|d| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX))
-            .unwrap_or(0);
+        let started_unix_ns =
+            u64::try_from(crate::clock::unix_now().as_nanos()).unwrap_or(u64::MAX);
         Self {
             navtwin_version: navtwin_version.to_owned(),
             started_unix_ns,
@@ -632,7 +630,7 @@ impl<W: Write + Send + 'static> SharedRecorder<W> {
     }
 
     fn lock(&self) -> MutexGuard<'_, (Recorder<W>, Option<RecordError>)> {
-        self.inner.lock().unwrap_or_else(|p| p.into_inner())
+        navtwin_core::sync::lock(&self.inner)
     }
 
     /// Records bytes received at `at`.
@@ -668,7 +666,7 @@ impl<W: Write + Send + 'static> SharedRecorder<W> {
     /// The recorder back, once every other handle and tap is dropped (else `None`).
     pub fn into_recorder(self) -> Option<Recorder<W>> {
         let mutex = Arc::into_inner(self.inner)?;
-        Some(mutex.into_inner().unwrap_or_else(|p| p.into_inner()).0)
+        Some(navtwin_core::sync::into_inner(mutex).0)
     }
 }
 

@@ -92,7 +92,7 @@ impl Feed {
     }
 
     fn lock(&self) -> MutexGuard<'_, FeedState> {
-        self.0.lock().unwrap_or_else(|p| p.into_inner())
+        navtwin_core::sync::lock(&self.0)
     }
 
     /// Records not yet consumed.

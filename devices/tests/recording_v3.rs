@@ -63,10 +63,7 @@ fn the_header_round_trips_with_the_files_digests() {
     assert_eq!(reader.header(), &header);
     let h = reader.header();
     assert_eq!(h.navtwin_version, "0.1.0");
-    let now_ns = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .unwrap()
-        .as_nanos() as u64;
+    let now_ns = navtwin_devices::clock::unix_now().as_nanos() as u64;
     assert!(h.started_unix_ns <= now_ns && now_ns - h.started_unix_ns < 60_000_000_000);
     // The missing calibration file is not in the header; the others are, by content.
     let roles: Vec<&str> = h.files.iter().map(|f| f.role.as_str()).collect();

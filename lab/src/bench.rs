@@ -21,6 +21,7 @@ use crate::scenes::{Motion, ToolScene};
 use nalgebra::{Point3, Rotation3};
 use navtwin_core::envelope::ControllerSpeed;
 use navtwin_core::sampling::{PointSample, single_marker};
+use navtwin_core::sync::lock;
 use navtwin_core::{
     CartesianTarget, DeviceError, DeviceErrorKind, MotionCommand, Pose, Robot, RobotState, Tracker,
     TrackerFrame,
@@ -29,7 +30,7 @@ use navtwin_sim::controller::SimRobot;
 use navtwin_sim::geometric_errors::ThermalDriftParams;
 use navtwin_sim::rigid_body::RigidBodyDef;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
-use std::sync::{Arc, Mutex, MutexGuard, OnceLock};
+use std::sync::{Arc, Mutex, OnceLock};
 use std::time::{Duration, Instant};
 
 /// Longest a robot motion may take before the procedure gives up (s).
@@ -152,10 +153,6 @@ pub fn operator_of(mode: &OperatorConfig) -> Box<dyn Operator> {
     }
 }
 
-fn lock<T: ?Sized>(m: &Mutex<T>) -> MutexGuard<'_, T> {
-    m.lock().unwrap_or_else(|p| p.into_inner())
-}
-
 /// The live devices of a run: the tracker, the robot (if any) and the operator, and the
 /// flag that halts the run (a signal handler's, [`LiveDevices::with_halt`]).
 pub struct LiveDevices {
@@ -197,10 +194,7 @@ impl LiveDevices {
     /// frames reach the procedures with the lab's names. Called once, on the devices as
     /// opened.
     pub fn with_body_names(mut self, names: BodyNames) -> Self {
-        let inner = self
-            .tracker
-            .into_inner()
-            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        let inner = navtwin_core::sync::into_inner(self.tracker);
         self.tracker = Mutex::new(Box::new(Renamed {
             inner,
             names: names.clone(),

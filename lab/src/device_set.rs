@@ -130,13 +130,8 @@ impl DeviceSet {
         if let OperatorConfig::Dwell(d) = &self.operator {
             d.validate()?;
         }
-        if let OperatorConfig::Timed { dwell_s } = self.operator
-            && !(dwell_s.is_finite() && dwell_s >= 0.0)
-        {
-            return Err(LabError::invalid(
-                "operator.dwell_s",
-                "must be finite and ≥ 0",
-            ));
+        if let OperatorConfig::Timed { dwell_s } = self.operator {
+            navtwin_core::finite::non_negative("operator.dwell_s", dwell_s)?;
         }
         Ok(())
     }

@@ -49,6 +49,9 @@ pub enum LabError {
     /// The navigation core refused a computation.
     #[error("core: {0}")]
     Core(#[from] CoreError),
+    /// A setting that is not a finite number in its range (named as its file spells it).
+    #[error(transparent)]
+    OutOfRange(#[from] navtwin_core::finite::OutOfRange),
     /// The simulated tracker failed (its calibration, a lost marker).
     #[error("simulated tracker: {0}")]
     Tracking(#[from] TrackingError),

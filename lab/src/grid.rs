@@ -51,7 +51,7 @@ pub fn visiting_order<R: Rng>(
                 ),
             ));
         }
-        if !(size_mm[a].is_finite() && size_mm[a] >= 0.0) {
+        if !navtwin_core::finite::is_non_negative(size_mm[a]) {
             return Err(LabError::invalid(
                 "grid",
                 "cuboid size must be finite and ≥ 0",

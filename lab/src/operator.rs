@@ -112,7 +112,7 @@ impl Default for Dwell {
 impl Dwell {
     /// Refuses non-positive or non-finite values.
     pub fn validate(&self) -> Result<()> {
-        let ok = |v: f64| v.is_finite() && v > 0.0;
+        let ok = navtwin_core::finite::is_positive;
         if ok(self.still_mm) && ok(self.dwell_s) && ok(self.timeout_s) {
             Ok(())
         } else {

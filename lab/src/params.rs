@@ -7,6 +7,7 @@
 use crate::error::{LabError, Result};
 use crate::occlusion::OcclusionParams;
 use navtwin_core::Pose;
+use navtwin_core::finite;
 use navtwin_model::mockup::MockupVariant;
 use navtwin_model::tools::{MARKER_SPHERE_RADIUS_MM, MarkerLayout, Pointer};
 use navtwin_sim::geometric_errors::{GeometricErrorParams, ThermalDriftParams};
@@ -178,12 +179,7 @@ impl MarkerParams {
 
     /// Refuses a radius that is not > 0 and a layout of fewer than 3 finite points.
     pub fn validate(&self) -> Result<()> {
-        if !(self.sphere_radius_mm.is_finite() && self.sphere_radius_mm > 0.0) {
-            return Err(LabError::invalid(
-                "markers.sphere_radius_mm",
-                format!("{} is not > 0", self.sphere_radius_mm),
-            ));
-        }
+        finite::positive("markers.sphere_radius_mm", self.sphere_radius_mm)?;
         for (what, layout) in [
             ("markers.pointer_layout_mm", &self.pointer_layout_mm),
             ("markers.mockup_layout_mm", &self.mockup_layout_mm),
@@ -403,9 +399,7 @@ impl ErrorParams {
             ),
         ];
         for (what, v) in non_negative {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(LabError::invalid(what, format!("{v} is not ≥ 0")));
-            }
+            finite::non_negative(what, v)?;
         }
         let positive = [
             (
@@ -416,9 +410,7 @@ impl ErrorParams {
             ("pointer.tip_distance_mm", self.pointer.tip_distance_mm),
         ];
         for (what, v) in positive {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(LabError::invalid(what, format!("{v} is not > 0")));
-            }
+            finite::positive(what, v)?;
         }
         if self.sampling.frames_per_point == 0
             || self.sampling.frames_per_point_ci == 0

@@ -85,7 +85,7 @@ impl Stage {
 
     fn lock(&self) -> MutexGuard<'_, StageState> {
         // Poisoning ignored: the state is plain values, each field set whole.
-        self.0.lock().unwrap_or_else(|p| p.into_inner())
+        navtwin_core::sync::lock(&self.0)
     }
 
     /// Puts the robot on the stage.

@@ -24,8 +24,8 @@ use crate::seeds::stage_seed;
 use nalgebra::Point3;
 use navtwin_core::seeded::SeededRng;
 use navtwin_core::{Pose, THESIS_HALVES, Verification, VerificationThresholds, register};
+use navtwin_devices::clock::unix_now_s;
 use navtwin_model::tools::Pointer;
-use navtwin_nav::service::unix_now_s;
 use rand::SeedableRng;
 
 /// The procedures' settings: how many frames a point, which fiducials, which grid, with

@@ -308,7 +308,7 @@ pub struct SharedSimRobot(Arc<Mutex<SimRobot>>);
 impl SharedSimRobot {
     /// The robot (poisoning ignored: the robot has no invariant a panic could break).
     pub fn lock(&self) -> MutexGuard<'_, SimRobot> {
-        self.0.lock().unwrap_or_else(|p| p.into_inner())
+        navtwin_core::sync::lock(&self.0)
     }
 }
 

@@ -11,6 +11,7 @@ use crate::error::{LiveError, Result};
 use navtwin_core::VerificationThresholds;
 use navtwin_core::closed_loop::ClosedLoopSettings;
 use navtwin_core::envelope::{Cuboid, Envelope, EnvelopeSettings};
+use navtwin_core::finite;
 use navtwin_core::marker_error_watch::WatchSettings;
 use navtwin_core::motion_follow::MotionPolicy;
 use navtwin_devices::device_set::{DeviceSections, SlicerConfig, TrackerConfig};
@@ -472,7 +473,7 @@ impl LiveConfig {
             base: base.to_owned(),
             path: path.to_owned(),
         };
-        cfg.validate().map_err(err)?;
+        cfg.validate()?;
         Ok(cfg)
     }
 
@@ -516,65 +517,54 @@ impl LiveConfig {
     }
 
     /// Refuses combinations that cannot work.
-    fn validate(&self) -> std::result::Result<(), String> {
+    fn validate(&self) -> Result<()> {
+        let invalid = |message: String| LiveError::Config {
+            path: self.path.clone(),
+            message,
+        };
+        let positive = |name: &str, value: f64| {
+            finite::positive(name, value).map_err(|e| invalid(e.to_string()))
+        };
         if self.uses_sim() && !self.lab.contains_key("sim") {
-            return Err("a `sim` device needs a [sim] section".into());
+            return Err(invalid("a `sim` device needs a [sim] section".into()));
         }
         if self.calibration.startup == StartupCalibration::Sim && !self.devices.all_sim() {
-            return Err(
+            return Err(invalid(
                 "calibration.startup = \"sim\" needs the simulated tracker and robot".into(),
-            );
+            ));
         }
         let s = &self.safety;
-        if !(s.fresh_tracking_ms.is_finite() && s.fresh_tracking_ms > 0.0) {
-            return Err(format!(
-                "safety.fresh_tracking_ms = {} must be > 0",
-                s.fresh_tracking_ms
-            ));
-        }
-        if !(s.fresh_wall_ms.is_finite() && s.fresh_wall_ms > 0.0) {
-            return Err(format!(
-                "safety.fresh_wall_ms = {} must be > 0",
-                s.fresh_wall_ms
-            ));
-        }
+        positive("safety.fresh_tracking_ms", s.fresh_tracking_ms)?;
+        positive("safety.fresh_wall_ms", s.fresh_wall_ms)?;
         s.marker_error_watch
             .validate()
-            .map_err(|e| format!("safety.marker_error_watch: {e}"))?;
+            .map_err(|e| invalid(format!("safety.marker_error_watch: {e}")))?;
         self.navigation
             .patient_motion
             .validate()
-            .map_err(|e| format!("navigation.patient_motion: {e}"))?;
-        if !(s.environment_max_age_h.is_finite() && s.environment_max_age_h > 0.0) {
-            return Err(format!(
-                "safety.environment_max_age_h = {} must be > 0",
-                s.environment_max_age_h
-            ));
-        }
-        if !(s.verification_max_age_h.is_finite() && s.verification_max_age_h > 0.0) {
-            return Err(format!(
-                "safety.verification_max_age_h = {} must be > 0",
-                s.verification_max_age_h
-            ));
-        }
+            .map_err(|e| invalid(format!("navigation.patient_motion: {e}")))?;
+        positive("safety.environment_max_age_h", s.environment_max_age_h)?;
+        positive("safety.verification_max_age_h", s.verification_max_age_h)?;
         if !s.verification_limits().is_valid() {
-            return Err(
+            return Err(invalid(
                 "safety.verification_fre_max_mm and verification_tre_max_mm must be > 0".into(),
-            );
+            ));
         }
         if let SlicerConfig::Openigtlink { bind, .. } = self.devices.slicer {
             let a = &self.slicer_access;
             if !bind.is_loopback() && a.allowed_peers.is_empty() {
-                return Err(format!(
+                return Err(invalid(format!(
                     "slicer.bind = \"{bind}\" reaches other machines: name the Slicer PC in slicer.allowed_peers"
-                ));
+                )));
             }
             if a.max_peers == 0 || a.max_queued_bytes == 0 {
-                return Err("slicer.max_peers and slicer.max_queued_bytes must be > 0".into());
+                return Err(invalid(
+                    "slicer.max_peers and slicer.max_queued_bytes must be > 0".into(),
+                ));
             }
         }
         if !self.navigation.tool_length_mm.is_finite() {
-            return Err("navigation.tool_length_mm must be finite".into());
+            return Err(invalid("navigation.tool_length_mm must be finite".into()));
         }
         // The envelope's own checks, over no model (its limits do not depend on it).
         Envelope::new(
@@ -582,19 +572,16 @@ impl LiveConfig {
             Vec::<Cuboid>::new(),
             self.navigation.tool_length_mm,
         )
-        .map_err(|e| e.to_string())?;
+        .map_err(|e| invalid(e.to_string()))?;
         if self.navigation.device_names.status.is_some()
             || self.navigation.device_names.go.is_some()
         {
-            return Err(
-                "navigation.device_names: the STATUS and the go are navigation.status_name and go_name"
-                    .into(),
-            );
+            return Err(invalid("navigation.device_names: the STATUS and the go are navigation.status_name and go_name".into()));
         }
         self.navigation
             .device_names()
             .validate()
-            .map_err(|e| format!("navigation device names: {e}"))?;
+            .map_err(|e| invalid(format!("navigation device names: {e}")))?;
         Ok(())
     }
 

@@ -9,8 +9,9 @@
 
 use crate::error::{LiveError, Result};
 use crate::kinematics::Kr6Reach;
-use crate::service::{IssuedCommand, NavigationService, ServiceSettings, StepReport, SystemClock};
+use crate::service::{IssuedCommand, NavigationService, ServiceSettings, StepReport};
 use navtwin_core::Clock;
+use navtwin_devices::clock::SystemClock;
 use navtwin_devices::record::Channel;
 use navtwin_devices::replay::{Feed, ReplayClock, ReplayRobot, ReplaySlicer, ReplayTracker};
 

@@ -61,6 +61,7 @@ use navtwin_core::{
     PeerId, Pose, Received, Robot, RobotState, SlicerLink, SlicerMessage, Tracker, TrackerFrame,
 };
 use navtwin_devices::calibration_files::{ThesisCalibration, write_calibration};
+use navtwin_devices::clock::SystemClock;
 use navtwin_devices::openigtlink::{IncomingTransform, status_code};
 use navtwin_model::ik::IkError;
 use navtwin_model::mockup::NominalMockup;
@@ -69,31 +70,6 @@ use std::collections::VecDeque;
 use std::path::PathBuf;
 use std::time::Instant;
 use thiserror::Error;
-
-/// The wall clock of a live session.
-#[derive(Debug, Clone, Copy)]
-pub struct SystemClock {
-    start: Instant,
-}
-
-impl Default for SystemClock {
-    fn default() -> Self {
-        Self {
-            start: Instant::now(),
-        }
-    }
-}
-
-impl Clock for SystemClock {
-    fn monotonic_s(&mut self) -> f64 {
-        self.start.elapsed().as_secs_f64()
-    }
-    fn unix_s(&mut self) -> f64 {
-        std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map_or(0.0, |d| d.as_secs_f64())
-    }
-}
 
 /// Why a target is refused (sent to Slicer as STATUS 13, not ready).
 #[derive(Debug, Clone, PartialEq, Error)]
@@ -1686,13 +1662,6 @@ fn same_target(a: &Pose, b: &Pose) -> bool {
     angle < 1e-6 && dist < 1e-4
 }
 
-/// Seconds since the Unix epoch now (0 for a clock before 1970).
-pub fn unix_now_s() -> u64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_secs())
-}
-
 /// Whether a reference pose `age_ms` old (tracker clock) may command the robot: seen, not
 /// from the future (age ≥ 0), and at most `limit_ms` old (1 µs of slack above for the
 /// timestamps' floating-point steps).
@@ -2177,7 +2146,7 @@ mod tests {
     #[test]
     fn a_refused_or_expired_binding_refuses_every_target_with_its_reason() {
         let frames = [(1, 0.00, true), (2, 0.01, true)];
-        let now = unix_now_s();
+        let now = navtwin_devices::clock::unix_now_s();
         for (binding, refused) in [
             (
                 VerificationBinding::Refused("another reference file".into()),

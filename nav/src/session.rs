@@ -7,13 +7,12 @@ use crate::config::{LiveConfig, StartupCalibration};
 use crate::error::{LiveError, Result};
 use crate::kinematics::Kr6Reach;
 use crate::recording::{Recorded, RecordedClock};
-use crate::service::{
-    NavigationService, ServiceSettings, StepReport, SystemClock, VerificationBinding, unix_now_s,
-};
+use crate::service::{NavigationService, ServiceSettings, StepReport, VerificationBinding};
 use navtwin_core::{
     CalibrationSet, DeviceError, DeviceErrorKind, Pose, Robot, SlicerLink, Tracker, Verification,
 };
 use navtwin_devices::calibration_files::{read_calibration, write_calibration};
+use navtwin_devices::clock::{SystemClock, unix_now_s};
 use navtwin_devices::device_set::{DeviceSections, RobotConfig, SlicerConfig, TrackerConfig};
 use navtwin_devices::kukavarproxy::PolledRobot;
 use navtwin_devices::openigtlink::IgtlSlicerLink;

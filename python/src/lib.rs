@@ -603,7 +603,7 @@ impl Lab {
     /// The tracker (a panic while it was held leaves no broken invariant: the next frame
     /// starts from the tracker's state as it is).
     fn lock(&self) -> std::sync::MutexGuard<'_, SimTracker<ToolScene>> {
-        self.tracker.lock().unwrap_or_else(|p| p.into_inner())
+        navtwin_core::sync::lock(&self.tracker)
     }
 }
 

@@ -152,9 +152,7 @@ impl CentroidBias {
     /// The shared table of `params`, built on first use.
     pub fn shared(params: &PixelParams) -> Arc<Self> {
         static CACHE: Mutex<Vec<(PixelParams, Arc<CentroidBias>)>> = Mutex::new(Vec::new());
-        let mut cache = CACHE
-            .lock()
-            .unwrap_or_else(|poisoned| poisoned.into_inner());
+        let mut cache = navtwin_core::sync::lock(&CACHE);
         if let Some((_, t)) = cache.iter().find(|(p, _)| p == params) {
             return t.clone();
         }

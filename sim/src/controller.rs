@@ -178,7 +178,7 @@ impl TrajectoryHandle {
 
     /// Locks the trajectory (a poisoned lock is taken over: the data is plain values).
     pub fn lock(&self) -> MutexGuard<'_, Trajectory> {
-        self.0.lock().unwrap_or_else(|e| e.into_inner())
+        navtwin_core::sync::lock(&self.0)
     }
 
     /// The set-point at `t_s`.

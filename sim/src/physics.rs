@@ -27,6 +27,7 @@
 use crate::controller::{ContactEvent, SimRobot, TrajectoryHandle};
 use crate::world::{SceneState, World, primitive_shape, tool_parts};
 use nalgebra::{Point3, Quaternion, UnitQuaternion, Vector3};
+use navtwin_core::sync::lock;
 use navtwin_core::{DeviceError, Pose};
 use navtwin_model::kr6::Kr6;
 use parry3d::shape::Shape;
@@ -35,7 +36,7 @@ use rapier3d::prelude::{
     ColliderBuilder, ColliderHandle, Group, InteractionGroups, InteractionTestMode, PhysicsWorld,
     RigidBodyBuilder, RigidBodyHandle, RigidBodyType, SharedShape,
 };
-use std::sync::{Arc, Mutex, MutexGuard};
+use std::sync::{Arc, Mutex};
 
 /// How long the mock-up settles on its table before the clock starts (s).
 const SETTLE_S: f64 = 1.0;
@@ -200,10 +201,6 @@ pub struct Physics {
     applied: Vec<Nudge>,
     events: Vec<ContactEvent>,
     peak_force_n: f64,
-}
-
-fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
-    m.lock().unwrap_or_else(|e| e.into_inner())
 }
 
 /// A pose in mm to rapier's (metres, f32).

@@ -27,6 +27,7 @@ use crate::controller::{
 use crate::mockup::Mockup;
 use crate::scene::{Sphere, SphereScene};
 use nalgebra::{Point3, UnitQuaternion, Vector3};
+use navtwin_core::sync::lock;
 use navtwin_core::{DeviceError, Joints, Pose};
 use navtwin_model::ik::Kr6Ik;
 use navtwin_model::kr6::{Kr6, Primitive, RobotModelError};
@@ -34,7 +35,7 @@ use navtwin_model::tools::{FlangeTool, Pointer};
 use parry3d::bounding_volume::{Aabb, BoundingVolume};
 use parry3d::math::{Pose as PPose, Rot3, Vector as PVec};
 use parry3d::shape::{Ball, Capsule, Cuboid, Cylinder, Shape};
-use std::sync::{Arc, Mutex, MutexGuard};
+use std::sync::{Arc, Mutex};
 
 /// Stiffness taken for rigid parts (robot links, apparatus, fixture) (N/mm).
 pub const RIGID_STIFFNESS_N_PER_MM: f64 = 1000.0;
@@ -77,10 +78,6 @@ impl Default for WorldConfig {
             tool: FlangeTool::None,
         }
     }
-}
-
-fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
-    m.lock().unwrap_or_else(|e| e.into_inner())
 }
 
 fn to_parry(p: &Pose) -> PPose {

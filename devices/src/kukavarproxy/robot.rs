@@ -317,9 +317,9 @@ impl ProgramSettings {
     /// `nt_check` tests (the controller also caps `NT_VEL_CP` by `$VEL_MA.CP`).
     pub fn invalid(&self) -> Option<&'static str> {
         let percent = 1..=100;
-        if !(self.vel_cp_mm_s.is_finite() && self.vel_cp_mm_s > 0.0) {
+        if !navtwin_core::finite::is_positive(self.vel_cp_mm_s) {
             Some("NT_VEL_CP must be > 0")
-        } else if !(self.acc_cp_mm_s2.is_finite() && self.acc_cp_mm_s2 > 0.0) {
+        } else if !navtwin_core::finite::is_positive(self.acc_cp_mm_s2) {
             Some("NT_ACC_CP must be > 0")
         } else if !percent.contains(&self.vel_axis_percent)
             || !percent.contains(&self.acc_axis_percent)

@@ -24,13 +24,14 @@ use super::content::{Content, Request, RequestKind, Status, requested_type, stat
 use super::error::IgtlError;
 use super::message::{HEADER_SIZE, MAX_BODY_SIZE, Message, decode_message, encode_message};
 use crate::record::{Channel, Tap};
+use navtwin_core::sync::lock;
 use socket2::{SockRef, TcpKeepalive};
 use std::collections::{HashMap, HashSet};
 use std::io::{ErrorKind, Read, Write};
 use std::net::{IpAddr, Shutdown, SocketAddr, TcpListener, TcpStream};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, Sender, channel};
-use std::sync::{Arc, Mutex, MutexGuard};
+use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
@@ -143,10 +144,6 @@ struct Shared {
     refused: AtomicU64,
     /// Connections closed to make room for a newer one.
     replaced: AtomicU64,
-}
-
-fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
-    m.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
 }
 
 impl Shared {

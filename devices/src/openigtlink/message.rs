@@ -3,7 +3,6 @@
 
 use super::content::{Content, fixed_str, put_fixed};
 use super::error::IgtlError;
-use std::time::{SystemTime, UNIX_EPOCH};
 
 /// Size of the header.
 pub const HEADER_SIZE: usize = 58;
@@ -64,9 +63,7 @@ pub fn timestamp_to_secs(t: u64) -> f64 {
 
 /// The OpenIGTLink timestamp of now.
 pub fn timestamp_now() -> u64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map_or(0, |d| timestamp_from_secs(d.as_secs_f64()))
+    timestamp_from_secs(crate::clock::unix_now().as_secs_f64())
 }
 
 impl Message {

@@ -439,8 +439,9 @@ pub struct GridPlan {
     pub points: Vec<PlannedPoint>,
     /// Where the plan started from.
     pub start: Start,
-    /// The controller's verdict (none: not read).
-    pub speed: Option<Result<ControllerSpeed, String>>,
+    /// The controller's mode and override, or the envelope's limit they break (none: not
+    /// read).
+    pub speed: Option<Result<ControllerSpeed, Violation>>,
 }
 
 impl GridPlan {
@@ -452,7 +453,7 @@ impl GridPlan {
     /// Refuses the grid when a point or the controller is refused.
     pub fn refuse(&self) -> Result<(), CalibrateError> {
         let speed = match &self.speed {
-            Some(Err(why)) => Some(why.clone()),
+            Some(Err(v)) => Some(grid_violation(v)),
             _ => None,
         };
         let points = self.refused().map(|p| {
@@ -599,12 +600,7 @@ pub fn plan_robot_grid(
             refused,
         });
     }
-    let speed = speed.map(|c| {
-        envelope
-            .check_speed(&c)
-            .map(|()| c)
-            .map_err(|v| grid_violation(&v))
-    });
+    let speed = speed.map(|c| envelope.check_speed(&c).map(|()| c));
     Ok(GridPlan {
         grid,
         points,

@@ -211,7 +211,7 @@ impl Watch {
                 .tool_pose(ToolPose::Reached, &(*w_t_f * *f_t_tool));
         }
         let took = start.elapsed();
-        let mut c = self.cost.lock().unwrap_or_else(|p| p.into_inner());
+        let mut c = navtwin_core::sync::lock(&self.cost);
         c.frames += 1;
         c.total += took;
         c.max = c.max.max(took);
@@ -229,9 +229,7 @@ impl FilmingTracker {
         let in_m = |p: Point3<f64>| self.m_t_w.transform_point(&p).coords.into();
         let line = TruthLine {
             t_s,
-            unix_s: std::time::SystemTime::now()
-                .duration_since(std::time::UNIX_EPOCH)
-                .map_or(0.0, |d| d.as_secs_f64()),
+            unix_s: navtwin_devices::clock::unix_now().as_secs_f64(),
             tool_tip_m: in_m(tool),
             pointer_tip_m: truth.hand_tip_w.map(in_m),
             k_t_r: rows(&self.k_t_r),
@@ -385,7 +383,7 @@ impl LabEmulator {
     pub fn stop(self) -> (u64, WatchCost) {
         self.kvp.stop();
         let sent = self.motive.stop();
-        let cost = *self.watch_cost.lock().unwrap_or_else(|p| p.into_inner());
+        let cost = *navtwin_core::sync::lock(&self.watch_cost);
         (sent, cost)
     }
 }

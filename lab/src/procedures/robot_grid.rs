@@ -16,6 +16,7 @@ use crate::robot_cell::{APPARATUS_SPHERE_RADIUS_MM, RobotCell};
 use crate::seeds::{stage_rng, stage_seed};
 use nalgebra::{Point3, Rotation3};
 use navtwin_core::CartesianTarget;
+use navtwin_core::finite;
 use rand::RngExt;
 use serde::{Deserialize, Serialize};
 use std::time::Duration;
@@ -114,18 +115,11 @@ impl GridSettings {
                 "must be ≥ 1",
             ));
         }
-        if !(self.dwell_s.is_finite() && self.dwell_s >= 0.0) {
-            return Err(LabError::invalid(
-                "procedures.robot_grid.dwell_s",
-                "must be finite and ≥ 0",
-            ));
-        }
-        if !(self.apparatus_length_mm.is_finite() && self.apparatus_length_mm > 0.0) {
-            return Err(LabError::invalid(
-                "procedures.robot_grid.apparatus_length_mm",
-                "must be finite and > 0",
-            ));
-        }
+        finite::non_negative("procedures.robot_grid.dwell_s", self.dwell_s)?;
+        finite::positive(
+            "procedures.robot_grid.apparatus_length_mm",
+            self.apparatus_length_mm,
+        )?;
         let finite = |v: &[f64; 3]| v.iter().all(|x| x.is_finite());
         if !finite(&self.centre_r_mm) {
             return Err(LabError::invalid(

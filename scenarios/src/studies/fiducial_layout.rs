@@ -158,7 +158,7 @@ impl FiducialLayout {
 impl Study for FiducialLayout {
     /// Checks FLE, counts and draws.
     fn validate(&self) -> Result<()> {
-        if !(self.fle_rms_mm.is_finite() && self.fle_rms_mm > 0.0) {
+        if !navtwin_core::finite::is_positive(self.fle_rms_mm) {
             return Err(ScenarioError::invalid("fle_rms_mm", "must be > 0"));
         }
         if self.counts.is_empty() || self.counts.iter().any(|&n| !(3..=36).contains(&n)) {

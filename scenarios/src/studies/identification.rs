@@ -123,7 +123,9 @@ impl Identification {
 impl Study for Identification {
     /// Checks rows and pools.
     fn validate(&self) -> Result<()> {
-        let field_ok = |r: f64, l: f64| r.is_finite() && r > 0.0 && l.is_finite() && l > 0.0;
+        let field_ok = |r: f64, l: f64| {
+            navtwin_core::finite::is_positive(r) && navtwin_core::finite::is_positive(l)
+        };
         let rows_ok = |rows: &[ScanRow]| {
             !rows.is_empty()
                 && rows

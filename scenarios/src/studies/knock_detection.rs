@@ -297,8 +297,11 @@ impl KnockDetection {
 impl Study for KnockDetection {
     /// Checks the angles, times, the tool's placement and both detectors.
     fn validate(&self) -> Result<()> {
-        let finite = self.angles_deg.iter().all(|a| a.is_finite() && *a >= 0.0);
-        let positive = |v: f64| v.is_finite() && v > 0.0;
+        let finite = self
+            .angles_deg
+            .iter()
+            .all(|a| navtwin_core::finite::is_non_negative(*a));
+        let positive = navtwin_core::finite::is_positive;
         if self.sessions == 0
             || self.sessions_ci == 0
             || self.angles_deg.is_empty()
@@ -307,7 +310,7 @@ impl Study for KnockDetection {
             || !positive(self.after_s)
             || !positive(self.goal_within_s)
             || !positive(self.tool_above_mm)
-            || !(self.chain_error_rms_mm.is_finite() && self.chain_error_rms_mm >= 0.0)
+            || !navtwin_core::finite::is_non_negative(self.chain_error_rms_mm)
         {
             return Err(ScenarioError::invalid(
                 "study",

@@ -57,7 +57,7 @@ impl Study for Navigation {
                 "ranks must be in 1..=6",
             ));
         }
-        if !(self.tool_length_mm.is_finite() && self.tool_length_mm > 0.0) {
+        if !navtwin_core::finite::is_positive(self.tool_length_mm) {
             return Err(ScenarioError::invalid(
                 "navigation.tool_length_mm",
                 "must be > 0",

@@ -243,7 +243,7 @@ impl PriorEntry {
                 let jitter_mm = self
                     .jitter_mm
                     .ok_or_else(|| range_error(&self.key, "layout needs `jitter_mm`"))?;
-                if !(jitter_mm.is_finite() && jitter_mm > 0.0) {
+                if !navtwin_core::finite::is_positive(jitter_mm) {
                     return Err(range_error(
                         &self.key,
                         format!("jitter_mm {jitter_mm} is not > 0"),

@@ -61,11 +61,13 @@ impl Study for PatientMotion {
         if self.targets.is_empty() || self.targets.iter().flatten().any(|r| !(1..=6).contains(r)) {
             return Err(bad("targets", "ranks must be in 1..=6"));
         }
-        let pos = |v: f64| v.is_finite() && v > 0.0;
-        if !(pos(self.tool_length_mm) && self.standoff_mm.is_finite() && self.standoff_mm >= 0.0) {
+        let pos = navtwin_core::finite::is_positive;
+        if !(pos(self.tool_length_mm) && navtwin_core::finite::is_non_negative(self.standoff_mm)) {
             return Err(bad("tool_length_mm", "tool > 0 and standoff ≥ 0 mm"));
         }
-        let range = |r: [f64; 2]| r.iter().all(|v| v.is_finite() && *v >= 0.0) && r[0] <= r[1];
+        let range = |r: [f64; 2]| {
+            r.iter().all(|v| navtwin_core::finite::is_non_negative(*v)) && r[0] <= r[1]
+        };
         if !range(self.nudge_mm) || self.nudge_mm[1] > 50.0 {
             return Err(bad("nudge_mm", "[lo, hi] with 0 ≤ lo ≤ hi ≤ 50 mm"));
         }
