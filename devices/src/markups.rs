@@ -94,7 +94,7 @@ pub enum MarkupsError {
     #[error("no control points")]
     Empty,
     /// The points do not make a phantom ([`navtwin_model::phantom::Phantom::from_points`]).
-    #[error("{0}")]
+    #[error(transparent)]
     Phantom(#[from] PhantomError),
     /// The same error, naming the file.
     #[error("{path}: {error}")]

@@ -52,22 +52,22 @@ pub enum CliError {
         source: CoreError,
     },
     /// The computation refused the input.
-    #[error("{0}")]
+    #[error(transparent)]
     Core(#[from] CoreError),
     /// A live session, replay or emulator failed.
-    #[error("{0}")]
+    #[error(transparent)]
     Live(#[from] navtwin_nav::LiveError),
     /// A calibration failed or was refused by its gate (no file written).
-    #[error("{0}")]
+    #[error(transparent)]
     Calibrate(#[from] navtwin_lab::live::calibrate::CalibrateError),
     /// A scenario run or merge failed.
-    #[error("{0}")]
+    #[error(transparent)]
     Scenario(#[from] navtwin_scenarios::ScenarioError),
     /// A Slicer markups file could not be read or written.
-    #[error("{0}")]
+    #[error(transparent)]
     Markups(#[from] navtwin_devices::markups::MarkupsError),
     /// A PLUS sequence file or a recording could not be read or written.
-    #[error("{0}")]
+    #[error(transparent)]
     Sequence(#[from] navtwin_devices::plus_sequence::SequenceError),
     /// A check found a problem (the report is on stdout).
     #[error("check failed: {0}")]
