@@ -23,12 +23,8 @@ mod slicer;
 pub use robot::{FakeRobot, Motion};
 pub use slicer::{FakeSlicer, Sent};
 
-use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
-
-/// The guard of `m`, poisoned or not.
-fn lock<T: ?Sized>(m: &Mutex<T>) -> MutexGuard<'_, T> {
-    m.lock().unwrap_or_else(PoisonError::into_inner)
-}
+use navtwin_core::sync::lock;
+use std::sync::{Arc, Mutex};
 
 /// One ordered log of the calls the fakes attached to it received ("robot state",
 /// "slicer transform Reference", …: see [`FakeRobot::journal`], [`FakeSlicer::journal`]).

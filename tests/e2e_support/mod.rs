@@ -121,7 +121,7 @@ impl Probe {
     }
 
     fn lock(&self) -> MutexGuard<'_, ProbeInner> {
-        let mut g = self.0.lock().unwrap_or_else(|p| p.into_inner());
+        let mut g = navtwin_core::sync::lock(&self.0);
         if let Clock::Wall(start) = g.clock {
             let t = start.elapsed().as_secs_f64();
             g.robot.advance_to(t);

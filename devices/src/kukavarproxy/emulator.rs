@@ -539,9 +539,7 @@ struct Shared {
 impl Shared {
     fn lock(&self) -> MutexGuard<'_, Controller> {
         // A robot that panicked leaves its last state; keep serving it rather than panic too.
-        self.controller
-            .lock()
-            .unwrap_or_else(|poisoned| poisoned.into_inner())
+        navtwin_core::sync::lock(&self.controller)
     }
 
     fn stopping(&self) -> bool {

@@ -13,9 +13,10 @@
 //! other calls go to the robot at once, on the caller's thread.
 
 use navtwin_core::envelope::ControllerSpeed;
+use navtwin_core::sync::lock;
 use navtwin_core::{DeviceError, MotionCommand, Robot, RobotState};
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Condvar, Mutex, MutexGuard};
+use std::sync::{Arc, Condvar, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
@@ -40,11 +41,6 @@ struct Latest {
     /// The loop's state requests, and the request count the last read served.
     asked: u64,
     served: u64,
-}
-
-fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
-    // A thread that panicked leaves the last value: keep it rather than panic too.
-    m.lock().unwrap_or_else(|p| p.into_inner())
 }
 
 /// A [`Robot`] whose `state()` returns at once with the newest state read by its thread.

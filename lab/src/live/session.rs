@@ -7,12 +7,13 @@
 use super::loopback::LoopbackSim;
 use super::sections::LabSections;
 use crate::world::{SharedSimRobot, SimLab, StartupReport, WallClockRobot};
+use navtwin_core::sync::lock;
 use navtwin_core::{CalibrationSet, Robot, Tracker};
 use navtwin_devices::device_set::DeviceSections;
 use navtwin_nav::LiveConfig;
 use navtwin_nav::session::{Loopback, Session, SimDevices};
 use std::path::Path;
-use std::sync::{Mutex, PoisonError};
+use std::sync::Mutex;
 
 /// The simulated lab as a session's simulated devices; it keeps what the session took from
 /// it (the in-process robot, the start-up calibration's report).
@@ -34,18 +35,12 @@ impl<'a> LabDevices<'a> {
 
     /// The in-process robot handed to the session, when both devices are simulated.
     pub fn shared_robot(&self) -> Option<SharedSimRobot> {
-        self.robot
-            .lock()
-            .unwrap_or_else(PoisonError::into_inner)
-            .clone()
+        lock(&self.robot).clone()
     }
 
     /// What the start-up calibration measured, when the session ran it.
     pub fn startup(&self) -> Option<StartupReport> {
-        self.startup
-            .lock()
-            .unwrap_or_else(PoisonError::into_inner)
-            .clone()
+        lock(&self.startup).clone()
     }
 }
 
@@ -53,7 +48,7 @@ impl SimDevices for LabDevices<'_> {
     fn calibrate(&self) -> navtwin_nav::error::Result<CalibrationSet> {
         let report = self.lab.calibrate()?;
         let calibration = report.calibration;
-        *self.startup.lock().unwrap_or_else(PoisonError::into_inner) = Some(report);
+        *lock(&self.startup) = Some(report);
         Ok(calibration)
     }
 
@@ -61,7 +56,7 @@ impl SimDevices for LabDevices<'_> {
         &self,
     ) -> navtwin_nav::error::Result<(Box<dyn Tracker + Send>, Box<dyn Robot + Send>)> {
         let (t, r) = self.lab.devices()?;
-        *self.robot.lock().unwrap_or_else(PoisonError::into_inner) = Some(r.clone());
+        *lock(&self.robot) = Some(r.clone());
         Ok((Box::new(t), Box::new(r)))
     }
 
