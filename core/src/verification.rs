@@ -43,7 +43,7 @@ impl VerificationThresholds {
     pub fn is_valid(&self) -> bool {
         [self.fre_max_mm, self.tre_max_mm]
             .iter()
-            .all(|v| v.is_finite() && *v > 0.0)
+            .all(|v| crate::finite::is_positive(*v))
     }
 }
 
@@ -101,7 +101,7 @@ mod hex32 {
 }
 
 fn within(value: f64, max: f64) -> bool {
-    value.is_finite() && value >= 0.0 && value <= max
+    crate::finite::is_non_negative(value) && value <= max
 }
 
 impl Verification {

@@ -190,7 +190,10 @@ impl OcclusionParams {
                 self.pivot_axis_tilt_rad,
                 self.pivot_cone_spread_rad,
             ]);
-        if sizes.into_iter().any(|v| !(v.is_finite() && v >= 0.0)) {
+        if sizes
+            .into_iter()
+            .any(|v| !navtwin_core::finite::is_non_negative(v))
+        {
             return bad("sizes, spreads and tilts must be finite and ≥ 0");
         }
         if !(0.0..=1.0).contains(&self.women_fraction) {
@@ -267,7 +270,7 @@ impl OcclusionParams {
             .iter()
             .map(|s| s.center.z - s.radius_mm)
             .fold(f64::INFINITY, f64::min);
-        if !shaft_top.is_finite() || shaft_top <= 0.0 {
+        if !navtwin_core::finite::is_positive(shaft_top) {
             return Err(LabError::procedure(
                 label,
                 "a grip needs a marker above the tip",
@@ -337,7 +340,8 @@ impl Grip {
     /// True when every solid is finite with a radius ≥ 0.
     pub fn is_valid(&self) -> bool {
         self.solids_u.iter().all(|s| {
-            s.center.iter().all(|v| v.is_finite()) && s.radius_mm.is_finite() && s.radius_mm >= 0.0
+            s.center.iter().all(|v| v.is_finite())
+                && navtwin_core::finite::is_non_negative(s.radius_mm)
         })
     }
 }

@@ -609,7 +609,10 @@ pub fn end_effector_mesh(e: &EndEffectorModel) -> Result<TriMesh> {
         ("flange radius", e.flange_radius_mm),
         ("flange thickness", e.flange_thickness_mm),
     ];
-    if let Some((what, x)) = positive.iter().find(|(_, x)| !(x.is_finite() && *x > 0.0)) {
+    if let Some((what, x)) = positive
+        .iter()
+        .find(|(_, x)| !navtwin_core::finite::is_positive(*x))
+    {
         return Err(SlicerSceneError::Invalid(format!(
             "end-effector model: {what} {x} mm must be > 0"
         )));

@@ -162,7 +162,7 @@ impl Nudge {
         let dir = Vector3::new(direction_w.x, direction_w.y, 0.0).try_normalize(1e-12)?;
         let ok = [t_s, distance_mm, mass_kg, friction, gravity_m_s2]
             .iter()
-            .all(|v| v.is_finite() && *v >= 0.0);
+            .all(|v| navtwin_core::finite::is_non_negative(*v));
         if !ok {
             return None;
         }
@@ -563,7 +563,7 @@ impl Physics {
             }
         }
         let force = f64::from(impulse) / self.cfg.step_s;
-        if !(force > 0.0 && force.is_finite()) {
+        if !navtwin_core::finite::is_positive(force) {
             return None;
         }
         let part = self.world.colliders.get(*handle)?;

@@ -141,7 +141,7 @@ impl MotiveEmulator {
         command: UdpSocket,
     ) -> Result<Self, NatNetError> {
         let rate = tracker.frame_rate_hz();
-        if !(rate.is_finite() && rate > 0.0) {
+        if !navtwin_core::finite::is_positive(rate) {
             return Err(NatNetError::Config(format!("tracker frame rate {rate} Hz")));
         }
         let model = ModelDefs {

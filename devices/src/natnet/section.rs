@@ -85,7 +85,7 @@ impl NatNetSection {
 
     /// The keys no client can work with, by name (`tracker.<key>`), with why.
     pub fn invalid_key(&self) -> Option<(&'static str, String)> {
-        if !(self.frame_rate_hz.is_finite() && self.frame_rate_hz > 0.0) {
+        if !navtwin_core::finite::is_positive(self.frame_rate_hz) {
             return Some(("tracker.frame_rate_hz", "must be > 0".into()));
         }
         if self.timeout_ms == 0 {

@@ -48,7 +48,7 @@ pub struct Message {
 
 /// An OpenIGTLink timestamp for seconds since 1970.
 pub fn timestamp_from_secs(secs: f64) -> u64 {
-    if !(secs.is_finite() && secs >= 0.0) {
+    if !navtwin_core::finite::is_non_negative(secs) {
         return 0;
     }
     let whole = secs.trunc().min(f64::from(u32::MAX));

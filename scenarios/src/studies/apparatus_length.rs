@@ -168,9 +168,9 @@ impl Study for ApparatusLength {
         self.grid.validate()?;
         let [lo, hi] = self.sweep_mm;
         let ok = lo.is_finite() && hi.is_finite() && lo > 0.0 && hi > lo;
-        let steps_ok = [self.step_mm, self.step_mm_ci]
-            .iter()
-            .all(|s| s.is_finite() && *s > 0.0 && (hi - lo) / s > (self.poly_order + 1) as f64);
+        let steps_ok = [self.step_mm, self.step_mm_ci].iter().all(|s| {
+            navtwin_core::finite::is_positive(*s) && (hi - lo) / s > (self.poly_order + 1) as f64
+        });
         if !ok || !steps_ok || self.poly_order == 0 {
             return Err(ScenarioError::invalid(
                 "apparatus_length sweep",
@@ -180,7 +180,7 @@ impl Study for ApparatusLength {
         if self
             .angle_spreads_rad
             .iter()
-            .any(|a| !(a.is_finite() && *a >= 0.0))
+            .any(|a| !navtwin_core::finite::is_non_negative(*a))
         {
             return Err(ScenarioError::invalid(
                 "angle_spreads_rad",

@@ -192,7 +192,8 @@ impl LensCrossValidation {
 impl Study for LensCrossValidation {
     /// Checks grids and lens sets.
     fn validate(&self) -> Result<()> {
-        let positive = |v: &[f64]| !v.is_empty() && v.iter().all(|x| x.is_finite() && *x > 0.0);
+        let positive =
+            |v: &[f64]| !v.is_empty() && v.iter().all(|x| navtwin_core::finite::is_positive(*x));
         if !(positive(&self.correlation_px) && positive(&self.correlation_px_ci)) {
             return Err(ScenarioError::invalid(
                 "lens_cross_validation.correlation_px",

@@ -43,7 +43,7 @@ impl GridSpec {
     pub fn validate(&self) -> Result<()> {
         self.at_size(Size::Full).validate()?;
         self.at_size(Size::Ci).validate()?;
-        if !(self.angle_offset_rad.is_finite() && self.angle_offset_rad >= 0.0) {
+        if !navtwin_core::finite::is_non_negative(self.angle_offset_rad) {
             return Err(ScenarioError::invalid(
                 "angle_offset_rad",
                 "must be finite and ≥ 0",
