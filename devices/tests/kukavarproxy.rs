@@ -876,7 +876,24 @@ fn client_reconnects_after_the_proxy_restarts_and_gives_up_in_bounded_time() {
     emu.stop();
     let t0 = Instant::now();
     let down = c.read("PING");
-    assert!(matches!(down, Err(KvpError::Connect { .. })), "{down:?}");
+    // Nothing listens on the port now: the connection is refused, and a caller tells that
+    // from a timeout or a reset link by its kind, through to the device error.
+    assert!(
+        matches!(
+            down,
+            Err(KvpError::Connect {
+                kind: std::io::ErrorKind::ConnectionRefused,
+                ..
+            })
+        ),
+        "{down:?}"
+    );
+    let device = DeviceError::from(down.unwrap_err());
+    assert_eq!(device.kind(), DeviceErrorKind::Disconnected);
+    assert_eq!(
+        device.io_kind(),
+        Some(std::io::ErrorKind::ConnectionRefused)
+    );
     // 4 attempts with 50, 100, 200 ms pauses: about 0.35 s, never the reply timeout.
     assert!(t0.elapsed() < Duration::from_secs(2));
     let commands = Commands::default();
