@@ -16,9 +16,11 @@ const NONE: u16 = u16::MAX;
 /// The refinement stops after a step shorter than this (mm). Gauss–Newton from the
 /// linear point contracts linearly here: each step at most 1.4·10⁻³ of the one before
 /// (measured over 4197 refinements of the tracker bench's scene, first steps up to
-/// 0.11 mm, second up to 6·10⁻⁵ mm), so after a step below 10⁻⁴ mm the point is within
-/// ~10⁻⁷ mm of the converged one, against ~0.03 mm of centroid noise per frame.
-const REFINE_STEP_MM: f64 = 1e-4;
+/// 0.11 mm, second up to 6·10⁻⁵ mm; over 6132 refinements of sim's `tracker_frames`
+/// tests at most 1.3·10⁻³), so after a step below 10⁻² mm the point is within
+/// ~1.4·10⁻⁵ mm of the converged one (measured there: ≤ 2.8·10⁻⁶ mm), against ~0.03 mm of
+/// centroid noise per frame. Most first steps are below it (78 % there): one step.
+const REFINE_STEP_MM: f64 = 1e-2;
 
 /// Reconstruction settings (Motive's reconstruction pane).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

@@ -565,13 +565,28 @@ struct Normal {
     gs: Vec<Vector5<f64>>,
 }
 
-/// `m += sign · aᵀa` on the upper triangle only (the lower one is filled once afterwards).
-fn add_gram_upper<const R: usize>(m: &mut CamBlock, a: &SMatrix<f64, R, CAM_PARAMS>, sign: f64) {
+/// A camera–wand-sample block of the Schur complement's factor, `Yₐᵀ = Wₐ L⁻ᵀ`.
+type CrossFactor = SMatrix<f64, CAM_PARAMS, WAND_PARAMS>;
+
+/// `s += sign · a bᵀ` (`sign` ±1; `s` a camera block, `a` and `b` of K columns), column by
+/// column as K scaled additions of `a`'s 14-long columns: in place, and a loop the baseline
+/// target runs two lanes wide. Each entry adds the same K products in the same order as
+/// its transposed twin of `b aᵀ`, so a Gram block (`a` = `b`) comes out exactly symmetric.
+fn add_outer<const K: usize>(
+    s: &mut CamBlock,
+    a: &SMatrix<f64, CAM_PARAMS, K>,
+    b: &SMatrix<f64, CAM_PARAMS, K>,
+    sign: f64,
+) {
     for j in 0..CAM_PARAMS {
-        let aj = a.column(j);
-        for i in 0..=j {
-            m[(i, j)] += sign * a.column(i).dot(&aj);
+        let mut col: [f64; CAM_PARAMS] = s.column(j).into();
+        for k in 0..K {
+            let (c, ak) = (sign * b[(j, k)], a.column(k));
+            for (x, y) in col.iter_mut().zip(ak.iter()) {
+                *x += y * c;
+            }
         }
+        s.set_column(j, &col.into());
     }
 }
 
@@ -604,14 +619,11 @@ impl Problem<'_> {
             let (x0, d) = &s.wands[o.sample];
             let l = linearize(&models[o.camera], &self.wand, x0, d, &o.px);
             let jct = l.jc.transpose();
-            add_gram_upper(&mut n.u[o.camera], &l.jc, 1.0);
+            add_outer(&mut n.u[o.camera], &jct, &jct, 1.0);
             n.gc[o.camera] += jct * l.r;
             n.w.push(jct * l.js);
             n.v[o.sample] += l.js.transpose() * l.js;
             n.gs[o.sample] += l.js.transpose() * l.r;
-        }
-        for u in &mut n.u {
-            u.fill_lower_triangle_with_upper_triangle();
         }
         n
     }
@@ -632,10 +644,11 @@ impl Problem<'_> {
             }
             schur[c * n_cam + c] = u;
         }
-        // Per wand sample, with V = L Lᵀ and Yₐ = L⁻¹ Wₐᵀ: S_ab −= Yₐᵀ Y_b (each pair once,
-        // so S stays exactly symmetric) and rhsₐ += Yₐᵀ L⁻¹ g.
+        // Per wand sample, with V = L Lᵀ and Yₐ = L⁻¹ Wₐᵀ: S_ab −= Yₐᵀ Y_b on the blocks
+        // with a ≤ b only (the ones below are their transposes, filled once afterwards, so S
+        // stays exactly symmetric) and rhsₐ += Yₐᵀ L⁻¹ g.
         let mut v_chol = Vec::with_capacity(n.v.len());
-        let mut y = Vec::new();
+        let mut y: Vec<(usize, CrossFactor)> = Vec::new();
         for ((vi, gi), members) in n.v.iter().zip(&n.gs).zip(&self.by_sample) {
             let mut vi = *vi;
             for k in 0..WAND_PARAMS {
@@ -646,27 +659,26 @@ impl Problem<'_> {
             let lg = l.solve_lower_triangular(gi)?;
             y.clear();
             for &a in members {
-                let ya = l.solve_lower_triangular(&n.w[a].transpose())?;
-                rhs[obs[a].camera] += ya.transpose() * lg;
-                y.push(ya);
+                let ya = l.solve_lower_triangular(&n.w[a].transpose())?.transpose();
+                rhs[obs[a].camera] += ya * lg;
+                y.push((obs[a].camera, ya));
             }
-            for (ia, &a) in members.iter().enumerate() {
-                let ca = obs[a].camera;
-                for (ib, &b) in members.iter().enumerate().skip(ia) {
-                    let cb = obs[b].camera;
-                    if ib == ia {
-                        add_gram_upper(&mut schur[ca * n_cam + ca], &y[ia], -1.0);
-                    } else {
-                        let prod = y[ia].transpose() * y[ib];
-                        schur[ca * n_cam + cb] -= prod;
-                        schur[cb * n_cam + ca] -= prod.transpose();
+            for (ia, (ca, ya)) in y.iter().enumerate() {
+                for (cb, yb) in &y[ia..] {
+                    if ca <= cb {
+                        add_outer(&mut schur[ca * n_cam + cb], ya, yb, -1.0);
+                    }
+                    if ca >= cb && !std::ptr::eq(ya, yb) {
+                        add_outer(&mut schur[cb * n_cam + ca], yb, ya, -1.0);
                     }
                 }
             }
             v_chol.push(chol);
         }
-        for c in 0..n_cam {
-            schur[c * n_cam + c].fill_lower_triangle_with_upper_triangle();
+        for ca in 0..n_cam {
+            for cb in 0..ca {
+                schur[ca * n_cam + cb] = schur[cb * n_cam + ca].transpose();
+            }
         }
         let mut reduced = DMatrix::<f64>::zeros(p, p);
         let mut reduced_rhs = DVector::<f64>::zeros(p);
@@ -703,7 +715,7 @@ impl Problem<'_> {
         {
             let mut b = -gi;
             for &a in members {
-                b -= n.w[a].transpose() * dcam[obs[a].camera];
+                b -= n.w[a].tr_mul(&dcam[obs[a].camera]);
             }
             next.wands.push(step_wand(x0, d, &chol.solve(&b)));
         }
