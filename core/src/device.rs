@@ -219,6 +219,19 @@ pub trait Clock {
 pub trait SlicerLink {
     /// Sends a named transform.
     fn send_transform(&mut self, name: &str, pose: &Pose) -> Result<(), DeviceError>;
+    /// Sends named transforms, in order (a frame's tracked transforms). A link may write
+    /// them in one go; the default sends each with [`SlicerLink::send_transform`], all of
+    /// them even if one fails, and returns the first error.
+    fn send_transforms(&mut self, transforms: &[(&str, Pose)]) -> Result<(), DeviceError> {
+        let mut result = Ok(());
+        for (name, pose) in transforms {
+            let sent = self.send_transform(name, pose);
+            if result.is_ok() {
+                result = sent;
+            }
+        }
+        result
+    }
     /// Sends named points.
     fn send_points(&mut self, name: &str, points: &[Point3<f64>]) -> Result<(), DeviceError>;
     /// Sends a status (OpenIGTLink STATUS: code 1 = OK; other codes are errors) with a message.

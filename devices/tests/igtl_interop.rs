@@ -272,6 +272,26 @@ fn several_clients_get_the_stream() {
     assert_eq!(link.peer_count(), 0, "closed clients are dropped");
 }
 
+#[test]
+fn a_frames_transforms_go_out_together_in_order() {
+    let mut link = IgtlSlicerLink::serve(localhost()).unwrap();
+    let client = IgtlClient::connect(link.local_addr().unwrap(), Duration::from_secs(2)).unwrap();
+    until_peers(&link, 1);
+    let (a, b) = (stylus_pose(), target_pose());
+    link.send_transforms(&[(names::REFERENCE_TO_TRACKER, a), (names::REFERENCE, b)])
+        .unwrap();
+    for (name, pose) in [(names::REFERENCE_TO_TRACKER, a), (names::REFERENCE, b)] {
+        let m = client
+            .recv_timeout(Duration::from_secs(5))
+            .expect("both arrive");
+        assert_eq!(m.device_name, name);
+        let Content::Transform(t) = m.content else {
+            panic!("{m:?}")
+        };
+        assert!((t.to_pose().unwrap().translation() - pose.translation()).norm() < 1e-4);
+    }
+}
+
 fn request(kind: RequestKind, data_type: &str, device: &str) -> Vec<u8> {
     encode_message(&Message::new(
         device,

@@ -86,6 +86,12 @@ impl SlicerLink for Recorded<dyn SlicerLink + Send> {
     fn send_transform(&mut self, name: &str, pose: &Pose) -> std::result::Result<(), DeviceError> {
         self.inner.send_transform(name, pose)
     }
+    fn send_transforms(
+        &mut self,
+        transforms: &[(&str, Pose)],
+    ) -> std::result::Result<(), DeviceError> {
+        self.inner.send_transforms(transforms)
+    }
     fn send_points(
         &mut self,
         name: &str,

@@ -1653,10 +1653,9 @@ impl NavigationService {
                 out.push((&names.stylus, r_t_k * p * i_t_u));
             }
         }
-        for (name, pose) in out {
-            // A server with no Slicer connected drops the message; that is not a hold.
-            let _ = slicer.send_transform(name, &pose);
-        }
+        // One write for the frame's transforms. A server with no Slicer connected drops
+        // them; that is not a hold.
+        let _ = slicer.send_transforms(&out);
     }
 
     /// Streams the robot's tool pose (`Current`) to Slicer, once the robot answered.

@@ -103,7 +103,7 @@ pub fn run(a: Args) -> VerbResult {
     Ok(())
 }
 
-/// p50 / p99 / max of step latencies, in µs, and how many; none when there are none.
+/// p50 / p99 / p99.9 / max of step latencies, in µs, and how many; none when there are none.
 fn latency_line(took: &mut [std::time::Duration]) -> Option<String> {
     if took.is_empty() {
         return None;
@@ -111,9 +111,10 @@ fn latency_line(took: &mut [std::time::Duration]) -> Option<String> {
     took.sort();
     let at = |q: f64| took[((took.len() - 1) as f64 * q).round() as usize].as_secs_f64() * 1e6;
     Some(format!(
-        "p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs over {}",
+        "p50 {:.0} µs, p99 {:.0} µs, p99.9 {:.0} µs, max {:.0} µs over {}",
         at(0.5),
         at(0.99),
+        at(0.999),
         at(1.0),
         took.len()
     ))

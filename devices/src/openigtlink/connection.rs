@@ -284,18 +284,37 @@ impl Shared {
 
     /// Sends to every peer that has not stopped this type; returns how many took it.
     fn broadcast(&self, m: &Message) -> Result<usize, IgtlError> {
-        let bytes = encode_message(m)?;
-        let type_name = m.content.type_name().into_owned();
-        lock(&self.latest).insert((type_name.clone(), m.device_name.clone()), bytes.clone());
+        self.broadcast_all(std::slice::from_ref(m))
+    }
+
+    /// Sends the messages, in order, to every peer that has not stopped their types: each
+    /// peer gets the ones it wants in one write (one syscall, so a peer wakes once for a
+    /// frame's transforms). Returns how many peers took at least one.
+    fn broadcast_all(&self, ms: &[Message]) -> Result<usize, IgtlError> {
+        let mut encoded = Vec::with_capacity(ms.len());
+        for m in ms {
+            let bytes = encode_message(m)?;
+            let type_name = m.content.type_name().into_owned();
+            lock(&self.latest).insert((type_name.clone(), m.device_name.clone()), bytes.clone());
+            encoded.push((type_name, bytes));
+        }
         let mut conns = lock(&self.conns);
-        let peers: Vec<Peer> = conns
+        let peers: Vec<(Peer, Vec<u8>)> = conns
             .iter()
-            .filter(|(_, c)| c.wants(&type_name))
-            .map(|(p, _)| *p)
+            .map(|(p, c)| {
+                let mut out = Vec::new();
+                for (type_name, bytes) in &encoded {
+                    if c.wants(type_name) {
+                        out.extend_from_slice(bytes);
+                    }
+                }
+                (*p, out)
+            })
+            .filter(|(_, out)| !out.is_empty())
             .collect();
         Ok(peers
             .into_iter()
-            .filter(|&p| self.write(&mut conns, p, &bytes))
+            .filter(|(p, out)| self.write(&mut conns, *p, out))
             .count())
     }
 
@@ -602,6 +621,12 @@ impl IgtlServer {
         self.endpoint.shared.broadcast(m)
     }
 
+    /// As [`IgtlServer::send`] for several messages, in order: each peer gets the ones it
+    /// wants in one write. Returns how many peers took at least one.
+    pub fn send_all(&self, ms: &[Message]) -> Result<usize, IgtlError> {
+        self.endpoint.shared.broadcast_all(ms)
+    }
+
     /// Sends to one peer.
     pub fn send_to(&self, peer: Peer, m: &Message) -> Result<(), IgtlError> {
         self.endpoint.shared.send_to(peer, m)
@@ -653,7 +678,12 @@ impl IgtlClient {
 
     /// Sends a message (kept to answer the server's GET_ requests).
     pub fn send(&self, m: &Message) -> Result<(), IgtlError> {
-        match self.endpoint.shared.broadcast(m)? {
+        self.send_all(std::slice::from_ref(m))
+    }
+
+    /// Sends several messages, in order, in one write.
+    pub fn send_all(&self, ms: &[Message]) -> Result<(), IgtlError> {
+        match self.endpoint.shared.broadcast_all(ms)? {
             0 if !self.is_connected() => Err(IgtlError::Disconnected("server closed".into())),
             _ => Ok(()),
         }

@@ -192,15 +192,25 @@ impl IgtlSlicerLink {
         }
     }
 
-    fn send(&mut self, name: &str, content: Content) -> Result<(), DeviceError> {
+    fn message(&self, name: &str, content: Content) -> Message {
         let mut m = Message::new(name, content);
         if self.header_version == 2 {
             m.header_version = 2;
             m.metadata = Some(Vec::new());
         }
+        m
+    }
+
+    fn send(&mut self, name: &str, content: Content) -> Result<(), DeviceError> {
+        let m = self.message(name, content);
+        self.send_all(&[m])
+    }
+
+    /// Sends the messages, in order, in one write to each peer.
+    fn send_all(&mut self, ms: &[Message]) -> Result<(), DeviceError> {
         match &mut self.side {
-            Side::Server(s) => s.server.send(&m).map(|_| ()).map_err(Into::into),
-            Side::Client(c) => c.current()?.send(&m).map_err(Into::into),
+            Side::Server(s) => s.server.send_all(ms).map(|_| ()).map_err(Into::into),
+            Side::Client(c) => c.current()?.send_all(ms).map_err(Into::into),
         }
     }
 
@@ -303,6 +313,18 @@ pub fn slicer_message(m: Message) -> Option<SlicerMessage> {
 impl SlicerLink for IgtlSlicerLink {
     fn send_transform(&mut self, name: &str, pose: &Pose) -> Result<(), DeviceError> {
         self.send(name, Content::Transform(Transform::from_pose(pose)))
+    }
+
+    /// One write to each peer for all of them (a frame's tracked transforms); none for none.
+    fn send_transforms(&mut self, transforms: &[(&str, Pose)]) -> Result<(), DeviceError> {
+        if transforms.is_empty() {
+            return Ok(());
+        }
+        let ms: Vec<Message> = transforms
+            .iter()
+            .map(|(name, pose)| self.message(name, Content::Transform(Transform::from_pose(pose))))
+            .collect();
+        self.send_all(&ms)
     }
 
     fn send_points(&mut self, name: &str, points: &[Point3<f64>]) -> Result<(), DeviceError> {
