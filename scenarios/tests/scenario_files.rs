@@ -212,9 +212,10 @@ fn live_devices_are_refused_with_a_typed_error() {
         );
     let path = tmp.path().join("dwell.toml");
     std::fs::write(&path, text).unwrap();
+    // Refused as out of range, naming the key as the file spells it.
     assert!(matches!(
         run_scenario(&path, &RunOptions::default()),
-        Err(ScenarioError::Lab(LabError::Invalid { .. }))
+        Err(ScenarioError::Lab(LabError::OutOfRange(e))) if e.name == "operator.dwell_s"
     ));
     // An unknown device key is refused with its name.
     let text = std::fs::read_to_string(scenario("fixed_mockup.toml"))
