@@ -10,20 +10,8 @@ use std::sync::{Arc, Mutex};
 /// What a [`FakeSlicer`] was sent.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Sent {
-    /// A transform.
-    Transform {
-        /// Its device name.
-        name: String,
-        /// The pose (mm).
-        pose: Pose,
-    },
-    /// Points.
-    Points {
-        /// Their device name.
-        name: String,
-        /// The points (mm).
-        points: Vec<Point3<f64>>,
-    },
+    /// A transform or a point set, as the message Slicer receives.
+    Message(SlicerMessage),
     /// A status.
     Status {
         /// Its device name.
@@ -51,8 +39,13 @@ impl Inner {
     fn send(&mut self, sent: Sent) {
         if let Some(j) = &self.journal {
             j.note(match &sent {
-                Sent::Transform { name, .. } => format!("slicer transform {name}"),
-                Sent::Points { name, .. } => format!("slicer points {name}"),
+                Sent::Message(SlicerMessage::Transform { name, .. }) => {
+                    format!("slicer transform {name}")
+                }
+                Sent::Message(SlicerMessage::Points { name, .. }) => {
+                    format!("slicer points {name}")
+                }
+                Sent::Message(SlicerMessage::Text { name, .. }) => format!("slicer text {name}"),
                 Sent::Status { code, .. } => format!("slicer status {code}"),
             });
         }
@@ -133,18 +126,18 @@ impl FakeSlicer {
 
 impl SlicerLink for FakeSlicer {
     fn send_transform(&mut self, name: &str, pose: &Pose) -> Result<(), DeviceError> {
-        lock(&self.0).send(Sent::Transform {
+        lock(&self.0).send(Sent::Message(SlicerMessage::Transform {
             name: name.to_owned(),
             pose: *pose,
-        });
+        }));
         Ok(())
     }
 
     fn send_points(&mut self, name: &str, points: &[Point3<f64>]) -> Result<(), DeviceError> {
-        lock(&self.0).send(Sent::Points {
+        lock(&self.0).send(Sent::Message(SlicerMessage::Points {
             name: name.to_owned(),
             points: points.to_vec(),
-        });
+        }));
         Ok(())
     }
 
