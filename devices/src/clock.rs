@@ -17,6 +17,16 @@ pub fn unix_now_s() -> u64 {
     unix_now().as_secs()
 }
 
+/// `CLOCK_MONOTONIC` now, in nanoseconds: the clock `Instant` reads on Linux, here as a
+/// number another process can compare, since the clock is system-wide (the latency probe
+/// of docs/latency.md, "From the datagram's send to the TRANSFORM's receipt", stamps a
+/// datagram's send in the Motive emulator and its TRANSFORM's receipt in the peer with it).
+pub fn monotonic_ns() -> u64 {
+    let t = rustix::time::clock_gettime(rustix::time::ClockId::Monotonic);
+    // Never negative (the clock counts from boot).
+    (t.tv_sec as u64) * 1_000_000_000 + t.tv_nsec as u64
+}
+
 /// The wall and monotonic clocks of a live session.
 #[derive(Debug, Clone, Copy)]
 pub struct SystemClock {
@@ -52,5 +62,19 @@ mod tests {
         let (a, b) = (c.monotonic_s(), c.monotonic_s());
         assert!((0.0..1.0).contains(&a) && b >= a);
         assert!((c.unix_s() - unix_now().as_secs_f64()).abs() < 1.0);
+    }
+
+    /// `monotonic_ns` is the clock `Instant` reads: the interval of one `Instant` pair
+    /// contains that of the `monotonic_ns` pair read inside it (to the nanosecond), and it
+    /// never goes back.
+    #[test]
+    fn monotonic_ns_ticks_with_instant() {
+        let outer = Instant::now();
+        let a = monotonic_ns();
+        std::thread::sleep(Duration::from_millis(2));
+        let b = monotonic_ns();
+        let outer_ns = outer.elapsed().as_nanos() as u64;
+        assert!(b >= a + 2_000_000, "{a} -> {b}");
+        assert!(b - a <= outer_ns, "{} ns inside {outer_ns} ns", b - a);
     }
 }

@@ -11,8 +11,11 @@ mod natnet_support;
 use nalgebra::{Point3, Rotation3, Vector3};
 use natnet_support::{finish, python, spawn_python_on};
 use navtwin_core::{DeviceError, DeviceErrorKind, Pose, RigidBodyState, Tracker, TrackerFrame};
+use navtwin_devices::clock::monotonic_ns;
+use navtwin_devices::natnet::send_log::read_send_log;
 use navtwin_devices::natnet::{
-    EmulatorConfig, MotiveEmulator, NatNetConfig, NatNetTracker, RigidBodyDescription,
+    EmulatorConfig, MotiveEmulator, NatNetConfig, NatNetError, NatNetTracker, Packet,
+    RigidBodyDescription, Version, decode_packet,
 };
 use navtwin_testkit::ports::{port_of, udp_socket};
 use socket2::{Domain, Protocol, Socket, Type};
@@ -80,6 +83,7 @@ fn emulator(destination: SocketAddrV4) -> MotiveEmulator {
         command_port: 0,
         destination,
         marker_size_m: 0.024,
+        send_log: None,
     };
     MotiveEmulator::start(Box::new(Scripted { n: 0 }), bodies(), config).expect("emulator starts")
 }
@@ -129,6 +133,7 @@ fn optirx_reads_emulator(mode: &str) {
         command_port: 0,
         destination: dest,
         marker_size_m: 0.024,
+        send_log: None,
     };
     let emu = MotiveEmulator::start(Box::new(Scripted { n: 0 }), bodies(), config).unwrap();
     let emu_port = emu.command_address().port();
@@ -263,6 +268,7 @@ fn client_reports_timeout_goes_stale_and_reconnects() {
         command_port,
         destination: SocketAddrV4::new(Ipv4Addr::LOCALHOST, data_port),
         marker_size_m: 0.024,
+        send_log: None,
     };
     let emu =
         MotiveEmulator::start_on(Box::new(Scripted { n: 0 }), bodies(), config, command).unwrap();
@@ -318,6 +324,7 @@ fn run_ends_when_the_tracker_does() {
         command_port: 0,
         destination: SocketAddrV4::new(Ipv4Addr::LOCALHOST, port_of(&sink).unwrap()),
         marker_size_m: 0.024,
+        send_log: None,
     };
     let stop = std::sync::atomic::AtomicBool::new(false);
     let sent =
@@ -436,6 +443,7 @@ fn a_second_senders_stream_is_dropped_and_counted(group: Option<Ipv4Addr>) {
             command_port: 0,
             destination,
             marker_size_m: 0.024,
+            send_log: None,
         },
     )
     .expect("a second sender on 127.0.0.2");
@@ -530,4 +538,76 @@ fn a_signal_during_the_wait_is_not_a_socket_failure() {
     );
     assert_eq!(got.map(|f| f.frame_number), Ok(7));
     motive.stop();
+}
+
+/// The send log has one line per datagram sent, in frame order, each stamped before the
+/// datagram could be read: 30 datagrams read on loopback, the emulator stopped, then every
+/// datagram read is a line of the log whose monotonic stamp precedes its receipt, and the
+/// log has exactly as many lines as the emulator counted sends, frames 1, 2, 3, … (the
+/// scripted tracker's numbers), with increasing stamps.
+#[test]
+fn the_send_log_has_one_line_per_datagram_in_frame_order() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("sends.log");
+    let sink = udp_socket().unwrap();
+    sink.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    let config = EmulatorConfig {
+        command_port: 0,
+        destination: SocketAddrV4::new(Ipv4Addr::LOCALHOST, port_of(&sink).unwrap()),
+        send_log: Some(path.clone()),
+        ..EmulatorConfig::default()
+    };
+    let emu = MotiveEmulator::start(Box::new(Scripted { n: 0 }), bodies(), config).unwrap();
+    let mut buf = vec![0u8; 65_536];
+    let mut read = Vec::new();
+    for _ in 0..30 {
+        let n = sink.recv(&mut buf).expect("a datagram within 5 s");
+        let at = monotonic_ns();
+        let Ok(Packet::FrameOfData(f)) = decode_packet(&buf[..n], Version::V2_7) else {
+            panic!("a frame of data")
+        };
+        read.push((u64::try_from(f.frame_number).unwrap(), at));
+    }
+    let sent = emu.stop();
+    let log = read_send_log(&path).unwrap();
+    assert_eq!(log.len() as u64, sent, "one line per datagram sent");
+    for (i, line) in log.iter().enumerate() {
+        assert_eq!(
+            line.frame_number,
+            i as u64 + 1,
+            "frames in order, none missing"
+        );
+    }
+    assert!(
+        log.windows(2)
+            .all(|w| w[1].monotonic_ns > w[0].monotonic_ns && w[1].unix_ns > w[0].unix_ns),
+        "stamps increase"
+    );
+    for (frame, at) in read {
+        let line = log[usize::try_from(frame).unwrap() - 1];
+        assert_eq!(line.frame_number, frame);
+        assert!(
+            line.monotonic_ns < at,
+            "frame {frame} stamped after its receipt"
+        );
+    }
+}
+
+/// A send log that cannot be created stops the emulator from starting (a typed i/o error
+/// naming the log), instead of streaming without it.
+#[test]
+fn an_uncreatable_send_log_is_refused_at_start() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("no such dir").join("sends.log");
+    let config = EmulatorConfig {
+        command_port: 0,
+        destination: SocketAddrV4::new(Ipv4Addr::LOCALHOST, 9),
+        send_log: Some(path),
+        ..EmulatorConfig::default()
+    };
+    let e = MotiveEmulator::start(Box::new(Scripted { n: 0 }), bodies(), config).unwrap_err();
+    assert!(
+        matches!(&e, NatNetError::Io { kind: std::io::ErrorKind::NotFound, message } if message.contains("send log")),
+        "{e:?}"
+    );
 }

@@ -42,6 +42,11 @@ enum Device {
         /// Command port (Motive's 1510; 0 picks a free one).
         #[arg(long, default_value_t = 1510)]
         command_port: u16,
+        /// Log each frame datagram's number and send time (CLOCK_MONOTONIC and wall clock, ns)
+        /// to this file, one line per datagram (docs/latency.md, "From the datagram's send to
+        /// the TRANSFORM's receipt").
+        #[arg(long)]
+        send_log: Option<PathBuf>,
         /// Stop after this many seconds.
         #[arg(long)]
         duration: Option<f64>,
@@ -65,6 +70,11 @@ enum Device {
         /// Motive's command port.
         #[arg(long, default_value_t = 1510)]
         command_port: u16,
+        /// Log each frame datagram's number and send time (CLOCK_MONOTONIC and wall clock, ns)
+        /// to this file, one line per datagram (docs/latency.md, "From the datagram's send to
+        /// the TRANSFORM's receipt").
+        #[arg(long)]
+        send_log: Option<PathBuf>,
         /// KukaVarProxy's address.
         #[arg(long, default_value = "127.0.0.1")]
         kvp_bind: String,
@@ -127,6 +137,7 @@ pub fn run(a: Args) -> VerbResult {
             multicast,
             unicast,
             command_port,
+            send_log,
             duration,
         } => {
             let mut cfg = EmulatorConfig::from_cli(
@@ -136,6 +147,7 @@ pub fn run(a: Args) -> VerbResult {
             )
             .map_err(navtwin_nav::LiveError::from)?;
             cfg.command_port = command_port;
+            cfg.send_log = send_log;
             let lab = lab_of(&scenario, None)?;
             eprintln!("navtwin emulate motive: frames to {}", cfg.destination);
             let sent = run_motive(&lab, cfg, &stop_after(duration))?;
@@ -148,6 +160,7 @@ pub fn run(a: Args) -> VerbResult {
             multicast,
             unicast,
             command_port,
+            send_log,
             kvp_bind,
             kvp_port,
             operator,
@@ -167,6 +180,7 @@ pub fn run(a: Args) -> VerbResult {
             )
             .map_err(navtwin_nav::LiveError::from)?;
             motive.command_port = command_port;
+            motive.send_log = send_log;
             let destination = motive.destination;
             let recording =
                 Recording::open_sampled("navtwin emulate lab", &viz.options(), LIVE_VIZ_EVERY)?;

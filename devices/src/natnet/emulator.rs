@@ -9,9 +9,11 @@ use super::codec::{
 use super::error::NatNetError;
 use super::mapping::from_tracker_frame;
 use super::protocol::{COMMAND_PORT, DATA_PORT, MULTICAST_GROUP, Version};
+use super::send_log::{SendLog, Stamp};
 use navtwin_core::{DeviceErrorKind, Tracker};
 use socket2::{Domain, Protocol, Socket, Type};
 use std::net::{Ipv4Addr, SocketAddr, SocketAddrV4, UdpSocket};
+use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
@@ -31,6 +33,9 @@ pub struct EmulatorConfig {
     pub destination: SocketAddrV4,
     /// Marker size reported for every marker (m).
     pub marker_size_m: f32,
+    /// Where to log each datagram's frame number and send time ([`super::send_log`]);
+    /// none by default.
+    pub send_log: Option<PathBuf>,
 }
 
 impl Default for EmulatorConfig {
@@ -42,6 +47,7 @@ impl Default for EmulatorConfig {
             command_port: COMMAND_PORT,
             destination: SocketAddrV4::new(MULTICAST_GROUP, DATA_PORT),
             marker_size_m: 0.024,
+            send_log: None,
         }
     }
 }
@@ -150,6 +156,11 @@ impl MotiveEmulator {
         command.set_read_timeout(Some(POLL))?;
         let command_address = command.local_addr()?;
         let data = data_socket(&config)?;
+        let log = config
+            .send_log
+            .as_deref()
+            .map(SendLog::create)
+            .transpose()?;
         let stop = Arc::new(AtomicBool::new(false));
         let frames_sent = Arc::new(AtomicU64::new(0));
         let latest = Arc::new(Mutex::new(Vec::new()));
@@ -160,7 +171,7 @@ impl MotiveEmulator {
         let streamer = {
             let (stop, sent) = (stop.clone(), frames_sent.clone());
             std::thread::spawn(move || {
-                stream(tracker, &data, &config, rate, &latest, &sent, &stop);
+                stream(tracker, &data, &config, log, &latest, &sent, &stop);
             })
         };
         Ok(Self {
@@ -273,12 +284,12 @@ fn stream(
     mut tracker: Box<dyn Tracker + Send>,
     data: &UdpSocket,
     config: &EmulatorConfig,
-    rate_hz: f64,
+    mut log: Option<SendLog>,
     latest: &Mutex<Vec<u8>>,
     sent: &AtomicU64,
     stop: &AtomicBool,
 ) {
-    let period = Duration::from_secs_f64(1.0 / rate_hz);
+    let period = Duration::from_secs_f64(1.0 / tracker.frame_rate_hz());
     let mut next = Instant::now();
     let mut bytes = Vec::with_capacity(1024);
     while !stop.load(Ordering::Relaxed) {
@@ -286,15 +297,22 @@ fn stream(
             Ok(frame) => {
                 let packet = Packet::FrameOfData(from_tracker_frame(&frame, config.marker_size_m));
                 match encode_packet_into(&packet, Version::V2_7, &mut bytes) {
-                    Ok(()) => match data.send_to(&bytes, config.destination) {
-                        Ok(_) => {
-                            sent.fetch_add(1, Ordering::Relaxed);
-                            if let Ok(mut l) = latest.lock() {
-                                l.clone_from(&bytes);
+                    Ok(()) => {
+                        // The clocks just before the send; the line is formatted after it.
+                        let stamp = log.is_some().then(Stamp::now);
+                        match data.send_to(&bytes, config.destination) {
+                            Ok(_) => {
+                                if let (Some(l), Some(s)) = (&mut log, stamp) {
+                                    l.record(frame.frame_number, s);
+                                }
+                                sent.fetch_add(1, Ordering::Relaxed);
+                                if let Ok(mut l) = latest.lock() {
+                                    l.clone_from(&bytes);
+                                }
                             }
+                            Err(e) => tracing::warn!("Motive emulator: send failed: {e}"),
                         }
-                        Err(e) => tracing::warn!("Motive emulator: send failed: {e}"),
-                    },
+                    }
                     Err(e) => tracing::error!("Motive emulator: frame not encodable: {e}"),
                 }
             }
@@ -316,5 +334,8 @@ fn stream(
             }
             std::thread::sleep((next - now).min(POLL));
         }
+    }
+    if let Some(l) = log {
+        l.finish();
     }
 }
