@@ -6,14 +6,15 @@
 //! ```text
 //! live_probe record --connect 127.0.0.1:18944 --out RECEIPTS [--duration S]
 //! live_probe pair SENDS RECEIPTS
+//! live_probe floor [--rate HZ] [--frames N]
 //! ```
 //!
-//! `record` connects as Slicer does and reads until the server closes (or `--duration`
-//! seconds); per frame's batch of tracked TRANSFORMs (`ReferenceToTracker`, `Reference`,
-//! `StylusToTracker`, `Stylus`: consecutive, none twice) it keeps the `CLOCK_MONOTONIC`
-//! reading taken when the read that completed the batch returned, and the OpenIGTLink
-//! timestamp of the batch's first message, and writes them to RECEIPTS at the end, one
-//! line `receipt_monotonic_ns stamp_unix_ns transforms`.
+//! `record` connects as Slicer does (retrying for 30 s while refused) and reads until the
+//! server closes (or `--duration` seconds); per frame's batch of tracked TRANSFORMs
+//! (`ReferenceToTracker`, `Reference`, `StylusToTracker`, `Stylus`: consecutive, none
+//! twice) it keeps the `CLOCK_MONOTONIC` reading taken when the read that completed the
+//! batch returned, and the OpenIGTLink timestamp of the batch's first message, and writes
+//! them to RECEIPTS at the end, one line `receipt_monotonic_ns stamp_unix_ns transforms`.
 //!
 //! `pair` joins them with the emulator's send log (`navtwin emulate lab --send-log SENDS`,
 //! `navtwin_devices::natnet::send_log`). Nothing in a TRANSFORM names its frame, but the
@@ -25,6 +26,11 @@
 //! system-wide; it is split at the stamp into send → stamp (wall clock on both sides) and
 //! stamp → receipt. Percentiles are the sample at rank round((n − 1)·q) of the sorted
 //! intervals, as `navtwin live` prints its own.
+//!
+//! `floor` measures what one hop of that path costs on this machine with no work in it: a
+//! datagram a period (100 Hz by default, as the tracker) sent on loopback to a thread
+//! blocked in `recv`, from just before `send_to` to `recv`'s return, on the same clock. The
+//! path above has two such wake-ups (the service's, the probe's) besides the service's work.
 
 // A measuring tool: it prints its result (the lints' exemption stops at #[test] code).
 #![allow(clippy::print_stdout, clippy::print_stderr)]
@@ -33,7 +39,7 @@ use navtwin_devices::clock::monotonic_ns;
 use navtwin_devices::natnet::send_log::{SentFrame, read_send_log};
 use navtwin_devices::openigtlink::{HEADER_SIZE, Header, NamePreset};
 use std::io::{BufRead, BufReader, Read, Write};
-use std::net::{SocketAddr, TcpStream};
+use std::net::{Ipv4Addr, SocketAddr, TcpStream, UdpSocket};
 use std::path::Path;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
@@ -101,6 +107,23 @@ impl Batcher {
     }
 }
 
+/// Connects, waiting up to 30 s for the server to listen (the service starts after the
+/// probe in a script).
+fn connect(server: SocketAddr) -> std::io::Result<TcpStream> {
+    let start = Instant::now();
+    loop {
+        match TcpStream::connect_timeout(&server, Duration::from_secs(5)) {
+            Err(e)
+                if e.kind() == std::io::ErrorKind::ConnectionRefused
+                    && start.elapsed() < Duration::from_secs(30) =>
+            {
+                std::thread::sleep(Duration::from_millis(100));
+            }
+            other => return other,
+        }
+    }
+}
+
 /// Reads the server's stream until it closes or `duration` has passed.
 fn record(server: SocketAddr, duration: Option<Duration>) -> std::io::Result<Vec<Receipt>> {
     let names = NamePreset::Thesis.names();
@@ -110,7 +133,7 @@ fn record(server: SocketAddr, duration: Option<Duration>) -> std::io::Result<Vec
         names.stylus_to_tracker,
         names.stylus,
     ]);
-    let mut stream = TcpStream::connect_timeout(&server, Duration::from_secs(5))?;
+    let mut stream = connect(server)?;
     // Wakes to look at the clock; a read that times out is not an end.
     stream.set_read_timeout(Some(Duration::from_millis(200)))?;
     let start = Instant::now();
@@ -317,9 +340,34 @@ fn report(sends: &[SentFrame], receipts: &[Receipt]) -> String {
     .join("\n")
 }
 
+/// One loopback datagram every `1 / rate_hz` s to a thread blocked in `recv`: the time from
+/// just before `send_to` to `recv`'s return, per datagram (ns).
+fn floor(rate_hz: f64, frames: usize) -> std::io::Result<Vec<u64>> {
+    let rx = UdpSocket::bind((Ipv4Addr::LOCALHOST, 0))?;
+    let to = rx.local_addr()?;
+    let reader = std::thread::spawn(move || -> std::io::Result<Vec<u64>> {
+        let mut buf = [0u8; 8];
+        let mut out = Vec::with_capacity(frames);
+        for _ in 0..frames {
+            rx.recv(&mut buf)?;
+            out.push(monotonic_ns().saturating_sub(u64::from_le_bytes(buf)));
+        }
+        Ok(out)
+    });
+    let tx = UdpSocket::bind((Ipv4Addr::LOCALHOST, 0))?;
+    let period = Duration::from_secs_f64(1.0 / rate_hz);
+    for _ in 0..frames {
+        std::thread::sleep(period);
+        tx.send_to(&monotonic_ns().to_le_bytes(), to)?;
+    }
+    reader
+        .join()
+        .map_err(|_| std::io::Error::other("reader panicked"))?
+}
+
 fn usage() -> ExitCode {
     eprintln!(
-        "usage: live_probe record --connect ADDR --out RECEIPTS [--duration S]\n       live_probe pair SENDS RECEIPTS"
+        "usage: live_probe record --connect ADDR --out RECEIPTS [--duration S]\n       live_probe pair SENDS RECEIPTS\n       live_probe floor [--rate HZ] [--frames N]"
     );
     ExitCode::from(2)
 }
@@ -357,6 +405,22 @@ fn run(args: &[String]) -> Result<String, String> {
             let receipts =
                 read_receipts(Path::new(receipts)).map_err(|e| format!("{receipts}: {e}"))?;
             Ok(report(&sends, &receipts))
+        }
+        Some("floor") => {
+            let rate: f64 = flag("--rate")
+                .map_or(Ok(100.0), |r| r.parse())
+                .map_err(|e| format!("--rate: {e}"))?;
+            let frames: usize = flag("--frames")
+                .map_or(Ok(2000), |n| n.parse())
+                .map_err(|e| format!("--frames: {e}"))?;
+            if !(rate > 0.0 && rate.is_finite()) || frames == 0 {
+                return Err("--rate > 0 and --frames > 0".into());
+            }
+            let ns = floor(rate, frames).map_err(|e| e.to_string())?;
+            Ok(line(
+                &format!("{frames} loopback datagrams at {rate} Hz, send -> recv returns"),
+                ns,
+            ))
         }
         _ => Err(String::new()),
     }
