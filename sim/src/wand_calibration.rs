@@ -20,6 +20,8 @@
 //!   Jacobian of thousands of columns), hence the compact Schur-complement LM here.
 //! - Analytic Jacobians (the chain rule through the rotation vector, the pinhole and the
 //!   distortion); the normal equations are built once per accepted state and damped per try.
+//!   In the slow tail the factored equations of one step are reused for the next ones with
+//!   fresh gradients (a chord iteration, see `FREEZE_BELOW`).
 
 use crate::camera::{BlobDetector, Camera, CameraView, Intrinsics, SensorParams, sphere_image};
 use crate::lens_residual::LensResidual;
@@ -28,8 +30,8 @@ use crate::rig::Rig;
 use crate::scene::Sphere;
 use crate::tracking_error::{TrackingError, check_positive};
 use nalgebra::{
-    DMatrix, DVector, Matrix3, Matrix5, Point2, Point3, Rotation3, SMatrix, SVector, Vector2,
-    Vector3, Vector5,
+    Cholesky, DMatrix, DVector, Dyn, Matrix3, Matrix5, Point2, Point3, Rotation3, SMatrix, SVector,
+    U5, Vector2, Vector3, Vector5,
 };
 use navtwin_core::Pose;
 use navtwin_core::seeded::SeededRng;
@@ -51,6 +53,21 @@ const WAND_PARAMS: usize = 5;
 /// trial's pivot figure by 0.08 of its Monte Carlo error and was not taken
 /// (docs/performance.md, fourth round).
 const STOP_REL_DECREASE: f64 = 1e-10;
+/// A full step that lowers the cost by less than this fraction starts the tail: the
+/// following steps reuse its factored normal equations (the Schur complement and both
+/// Cholesky factors) with the gradient of each new state, a chord (simplified Gauss–Newton)
+/// iteration with the same fixed point, Jᵀr = 0 (Dennis & Schnabel 1996, "Numerical
+/// Methods for Unconstrained Optimization", §5.4; Kelley 1995, "Iterative Methods for
+/// Linear and Nonlinear Equations", §5.4, Shamanskii). In the tail Gauss–Newton itself
+/// converges only linearly (above), and near the minimum the frozen matrix contracts about
+/// as fast at a fifth of the cost a step. Measured on eight thesis-like wandings (600
+/// samples, the lab's lens field): 10⁻⁴ and 10⁻³ cost within 1 % of each other, 10⁻² more
+/// failed chord steps (docs/performance.md, sixth round).
+const FREEZE_BELOW: f64 = 1e-4;
+/// A chord step whose relative decrease exceeds this fraction of the previous step's
+/// (contracting slower than 0.7 an iteration) sends the next iteration back to a full step
+/// on fresh normal equations; so does a chord step that does not lower the cost.
+const REFRESH_RATIO: f64 = 0.7;
 /// Fewest wand samples a calibration accepts.
 pub const MIN_WAND_SAMPLES: usize = 20;
 
@@ -175,6 +192,9 @@ pub struct Calibration {
     pub reprojection_rms_px: f64,
     /// Levenberg–Marquardt iterations used.
     pub iterations: usize,
+    /// Of those, the iterations on fresh normal equations; the others were chord steps on
+    /// an earlier factorization (see `FREEZE_BELOW` in this module's source).
+    pub full_steps: usize,
 }
 
 impl Calibration {
@@ -555,18 +575,76 @@ struct State {
     wands: Vec<(Point3<f64>, Vector3<f64>)>,
 }
 
+/// A step of the adjustment: per camera (zero on the fixed parameters) and per wand sample.
+struct Step {
+    cams: Vec<SVector<f64, CAM_PARAMS>>,
+    wands: Vec<Vector5<f64>>,
+}
+
+impl Step {
+    /// `s` moved by this step (the fixed parameters left as they are).
+    fn apply(&self, s: &State, problem: &Problem) -> State {
+        let mut cams = s.cams.clone();
+        for ((p, d), free) in cams.iter_mut().zip(&self.cams).zip(&problem.free) {
+            for (k, slot) in free.iter().enumerate() {
+                if slot.is_some() {
+                    p[k] += d[k];
+                }
+            }
+        }
+        State {
+            cams,
+            wands: s
+                .wands
+                .iter()
+                .zip(&self.wands)
+                .map(|((x0, d), delta)| step_wand(x0, d, delta))
+                .collect(),
+        }
+    }
+}
+
 /// The undamped normal equations JᵀJ, Jᵀr of a state, in blocks: per camera pair (U), per
 /// observation (W, camera × its sample) and per wand sample (V).
 struct Normal {
     u: Vec<CamBlock>,
-    gc: Vec<SVector<f64, CAM_PARAMS>>,
     w: Vec<CrossBlock>,
     v: Vec<Matrix5<f64>>,
-    gs: Vec<Vector5<f64>>,
+    g: Gradient,
 }
 
 /// A camera–wand-sample block of the Schur complement's factor, `Yₐᵀ = Wₐ L⁻ᵀ`.
 type CrossFactor = SMatrix<f64, CAM_PARAMS, WAND_PARAMS>;
+
+/// The gradient Jᵀr in blocks: per camera and per wand sample.
+struct Gradient {
+    gc: Vec<SVector<f64, CAM_PARAMS>>,
+    gs: Vec<Vector5<f64>>,
+}
+
+impl Gradient {
+    fn zeros(n_cam: usize, samples: usize) -> Self {
+        Self {
+            gc: vec![SVector::zeros(); n_cam],
+            gs: vec![Vector5::zeros(); samples],
+        }
+    }
+
+    /// Adds one observation's `Jᵀr` (`jct` its camera Jacobian's transpose).
+    fn add(&mut self, o: &WandObservation, l: &Linearized, jct: &SMatrix<f64, CAM_PARAMS, 6>) {
+        self.gc[o.camera] += jct * l.r;
+        self.gs[o.sample] += l.js.transpose() * l.r;
+    }
+}
+
+/// Damped normal equations factored by the Schur complement on the wand samples: each
+/// sample's `V = L Lᵀ`, each observation's `Yₐᵀ = Wₐ L⁻ᵀ` (in recording order, grouped by
+/// sample), and the reduced camera system's Cholesky factor.
+struct Factored {
+    v_chol: Vec<Cholesky<f64, U5>>,
+    y: Vec<CrossFactor>,
+    reduced: Cholesky<f64, Dyn>,
+}
 
 /// `s += sign · a bᵀ` (`sign` ±1; `s` a camera block, `a` and `b` of K columns), column by
 /// column as K scaled additions of `a`'s 14-long columns: in place, and a loop the baseline
@@ -590,6 +668,30 @@ fn add_outer<const K: usize>(
     }
 }
 
+/// `W L⁻ᵀ` (the transpose of `L⁻¹ Wᵀ`) for a lower-triangular `L` with a nonzero diagonal
+/// (a Cholesky factor), by forward substitution on W's 14-long columns: per entry the same
+/// operations in the same order as nalgebra's `solve_lower_triangular` of `Wᵀ` (divide by
+/// the pivot, then subtract its multiples from the rows below), so the same bits, without
+/// the transposed copies and a loop the baseline target runs two lanes wide.
+fn solve_lower_right(l: &Matrix5<f64>, w: &CrossBlock) -> CrossFactor {
+    let mut y: [[f64; CAM_PARAMS]; WAND_PARAMS] = (*w).into();
+    for i in 0..WAND_PARAMS {
+        let (done, rest) = y.split_at_mut(i + 1);
+        let yi = &mut done[i];
+        let pivot = l[(i, i)];
+        for x in yi.iter_mut() {
+            *x /= pivot;
+        }
+        for (k, yk) in rest.iter_mut().enumerate() {
+            let lki = l[(i + 1 + k, i)];
+            for (x, c) in yk.iter_mut().zip(yi.iter()) {
+                *x -= lki * c;
+            }
+        }
+    }
+    y.into()
+}
+
 impl Problem<'_> {
     fn cost(&self, s: &State) -> f64 {
         let models: Vec<CamModel> = s.cams.iter().map(CamModel::of).collect();
@@ -607,36 +709,50 @@ impl Problem<'_> {
     fn normal(&self, s: &State) -> Normal {
         let n_cam = s.cams.len();
         let ns = self.recording.samples;
-        let models: Vec<CamModel> = s.cams.iter().map(CamModel::of).collect();
         let mut n = Normal {
             u: vec![CamBlock::zeros(); n_cam],
-            gc: vec![SVector::zeros(); n_cam],
             w: Vec::with_capacity(self.recording.observations.len()),
             v: vec![Matrix5::zeros(); ns],
-            gs: vec![Vector5::zeros(); ns],
+            g: Gradient::zeros(n_cam, ns),
         };
-        for o in &self.recording.observations {
-            let (x0, d) = &s.wands[o.sample];
-            let l = linearize(&models[o.camera], &self.wand, x0, d, &o.px);
-            let jct = l.jc.transpose();
-            add_outer(&mut n.u[o.camera], &jct, &jct, 1.0);
-            n.gc[o.camera] += jct * l.r;
+        self.linearized(s, |o, l, jct| {
+            add_outer(&mut n.u[o.camera], jct, jct, 1.0);
             n.w.push(jct * l.js);
             n.v[o.sample] += l.js.transpose() * l.js;
-            n.gs[o.sample] += l.js.transpose() * l.r;
-        }
+            n.g.add(o, l, jct);
+        });
         n
     }
 
-    /// One damped Gauss–Newton step on the normal equations by the Schur complement;
-    /// `None` if singular.
-    fn step(&self, s: &State, n: &Normal, lambda: f64) -> Option<State> {
-        let p = self.n_free;
-        let n_cam = s.cams.len();
-        let obs = &self.recording.observations;
+    /// The gradient Jᵀr at `s` alone (camera blocks, wand-sample blocks): what a step on
+    /// an earlier state's factored normal equations needs ([`Problem::solve`]).
+    fn gradient(&self, s: &State) -> Gradient {
+        let mut g = Gradient::zeros(s.cams.len(), self.recording.samples);
+        self.linearized(s, |o, l, jct| g.add(o, l, jct));
+        g
+    }
+
+    /// Calls `f` with each observation, its [`linearize`]d residuals at `s` and their
+    /// camera Jacobian's transpose, in recording order.
+    fn linearized(
+        &self,
+        s: &State,
+        mut f: impl FnMut(&WandObservation, &Linearized, &SMatrix<f64, CAM_PARAMS, 6>),
+    ) {
+        let models: Vec<CamModel> = s.cams.iter().map(CamModel::of).collect();
+        for o in &self.recording.observations {
+            let (x0, d) = &s.wands[o.sample];
+            let l = linearize(&models[o.camera], &self.wand, x0, d, &o.px);
+            f(o, &l, &l.jc.transpose());
+        }
+    }
+
+    /// The normal equations damped by `lambda` (Marquardt's diagonal scaling) and factored
+    /// for the Schur complement on the wand samples; `None` if singular.
+    fn factor(&self, n: &Normal, lambda: f64) -> Option<Factored> {
+        let n_cam = n.u.len();
         // The reduced camera system in full camera blocks (fixed parameters dropped below).
         let mut schur = vec![CamBlock::zeros(); n_cam * n_cam];
-        let mut rhs: Vec<SVector<f64, CAM_PARAMS>> = n.gc.iter().map(|g| -g).collect();
         for (c, u) in n.u.iter().enumerate() {
             let mut u = *u;
             for i in 0..CAM_PARAMS {
@@ -646,29 +762,27 @@ impl Problem<'_> {
         }
         // Per wand sample, with V = L Lᵀ and Yₐ = L⁻¹ Wₐᵀ: S_ab −= Yₐᵀ Y_b on the blocks
         // with a ≤ b only (the ones below are their transposes, filled once afterwards, so S
-        // stays exactly symmetric) and rhsₐ += Yₐᵀ L⁻¹ g.
+        // stays exactly symmetric).
+        let obs = &self.recording.observations;
         let mut v_chol = Vec::with_capacity(n.v.len());
-        let mut y: Vec<(usize, CrossFactor)> = Vec::new();
-        for ((vi, gi), members) in n.v.iter().zip(&n.gs).zip(&self.by_sample) {
+        let mut y = Vec::with_capacity(obs.len());
+        for (vi, members) in n.v.iter().zip(&self.by_sample) {
             let mut vi = *vi;
             for k in 0..WAND_PARAMS {
                 vi[(k, k)] += lambda * vi[(k, k)] + 1e-12;
             }
             let chol = vi.cholesky()?;
             let l = chol.l();
-            let lg = l.solve_lower_triangular(gi)?;
-            y.clear();
-            for &a in members {
-                let ya = l.solve_lower_triangular(&n.w[a].transpose())?.transpose();
-                rhs[obs[a].camera] += ya * lg;
-                y.push((obs[a].camera, ya));
-            }
-            for (ia, (ca, ya)) in y.iter().enumerate() {
-                for (cb, yb) in &y[ia..] {
+            let first = y.len();
+            y.extend(members.iter().map(|&a| solve_lower_right(&l, &n.w[a])));
+            for (ia, &a) in members.iter().enumerate() {
+                let (ca, ya) = (obs[a].camera, &y[first + ia]);
+                for (ib, &b) in members.iter().enumerate().skip(ia) {
+                    let (cb, yb) = (obs[b].camera, &y[first + ib]);
                     if ca <= cb {
                         add_outer(&mut schur[ca * n_cam + cb], ya, yb, -1.0);
                     }
-                    if ca >= cb && !std::ptr::eq(ya, yb) {
+                    if ca >= cb && ia != ib {
                         add_outer(&mut schur[cb * n_cam + ca], yb, ya, -1.0);
                     }
                 }
@@ -680,12 +794,11 @@ impl Problem<'_> {
                 schur[ca * n_cam + cb] = schur[cb * n_cam + ca].transpose();
             }
         }
+        let p = self.n_free;
         let mut reduced = DMatrix::<f64>::zeros(p, p);
-        let mut reduced_rhs = DVector::<f64>::zeros(p);
         for (ca, fa) in self.free.iter().enumerate() {
             for (ka, ia) in fa.iter().enumerate() {
                 let Some(ia) = *ia else { continue };
-                reduced_rhs[ia] = rhs[ca][ka];
                 for (cb, fb) in self.free.iter().enumerate() {
                     let block = &schur[ca * n_cam + cb];
                     for (kb, ib) in fb.iter().enumerate() {
@@ -696,41 +809,160 @@ impl Problem<'_> {
                 }
             }
         }
-        let dc = reduced.cholesky()?.solve(&reduced_rhs);
-        let mut next = State {
-            cams: s.cams.clone(),
-            wands: Vec::with_capacity(s.wands.len()),
-        };
-        let mut dcam = vec![SVector::<f64, CAM_PARAMS>::zeros(); n_cam];
-        for (c, free) in self.free.iter().enumerate() {
-            for (k, slot) in free.iter().enumerate() {
-                if let Some(i) = *slot {
-                    next.cams[c][k] += dc[i];
-                    dcam[c][k] = dc[i];
+        Some(Factored {
+            v_chol,
+            y,
+            reduced: reduced.cholesky()?,
+        })
+    }
+
+    /// The step from `s` on factored normal equations `f` (whose cross blocks are `w`) for
+    /// the gradient `g`: the reduced camera system, then each wand sample by
+    /// back-substitution; `None` if singular.
+    fn solve(&self, w: &[CrossBlock], f: &Factored, g: &Gradient) -> Option<Step> {
+        let n_cam = g.gc.len();
+        let obs = &self.recording.observations;
+        // rhsₐ = −gₐ + Yₐᵀ L⁻¹ g_s over the samples camera a saw.
+        let mut rhs: Vec<SVector<f64, CAM_PARAMS>> = g.gc.iter().map(|g| -g).collect();
+        let mut members_y = f.y.iter();
+        for ((chol, gi), members) in f.v_chol.iter().zip(&g.gs).zip(&self.by_sample) {
+            let lg = chol.l().solve_lower_triangular(gi)?;
+            for (&a, ya) in members.iter().zip(members_y.by_ref()) {
+                rhs[obs[a].camera] += ya * lg;
+            }
+        }
+        let mut reduced_rhs = DVector::<f64>::zeros(self.n_free);
+        for (ca, fa) in self.free.iter().enumerate() {
+            for (ka, ia) in fa.iter().enumerate() {
+                if let Some(ia) = *ia {
+                    reduced_rhs[ia] = rhs[ca][ka];
                 }
             }
         }
-        for (((chol, gi), members), (x0, d)) in
-            v_chol.iter().zip(&n.gs).zip(&self.by_sample).zip(&s.wands)
-        {
+        let dc = f.reduced.solve(&reduced_rhs);
+        let mut cams = vec![SVector::<f64, CAM_PARAMS>::zeros(); n_cam];
+        for (c, free) in self.free.iter().enumerate() {
+            for (k, slot) in free.iter().enumerate() {
+                if let Some(i) = *slot {
+                    cams[c][k] = dc[i];
+                }
+            }
+        }
+        let mut wands = Vec::with_capacity(g.gs.len());
+        for ((chol, gi), members) in f.v_chol.iter().zip(&g.gs).zip(&self.by_sample) {
             let mut b = -gi;
             for &a in members {
-                b -= n.w[a].tr_mul(&dcam[obs[a].camera]);
+                b -= w[a].tr_mul(&cams[obs[a].camera]);
             }
-            next.wands.push(step_wand(x0, d, &chol.solve(&b)));
+            wands.push(chol.solve(&b));
         }
-        Some(next)
+        Some(Step { cams, wands })
     }
 }
 
-/// Bundle-adjusts the rig to the recording, starting from `initial` (poses in K, camera 0
-/// at the gauge), with the wand as the software declares it.
-pub fn calibrate(
-    recording: &WandRecording,
+/// The result of [`adjust`].
+struct Adjusted {
+    state: State,
+    cost: f64,
+    /// Iterations, full and chord.
+    iterations: usize,
+    /// Iterations on fresh normal equations.
+    full_steps: usize,
+}
+
+/// Levenberg–Marquardt from `state` (Marquardt's diagonal damping, λ ÷10 on success and
+/// ×10 on failure) until an accepted step lowers the cost by less than
+/// [`STOP_REL_DECREASE`], no damping gives a lower cost, or `max_iterations`; in the tail
+/// chord steps on frozen factored equations once a full step gains less than
+/// `freeze_below` ([`FREEZE_BELOW`]; 0: full steps only), [`REFRESH_RATIO`].
+fn adjust(
+    problem: &Problem,
+    mut state: State,
+    max_iterations: usize,
+    freeze_below: f64,
+) -> Adjusted {
+    let mut cost = problem.cost(&state);
+    let mut lambda = 1e-3;
+    let mut iterations = 0;
+    let mut full_steps = 0;
+    // The factored normal equations of the last full step, reused while they contract.
+    let mut frozen: Option<(Normal, Factored)> = None;
+    let mut last_rel = f64::INFINITY;
+    while iterations < max_iterations {
+        iterations += 1;
+        if let Some((normal, f)) = &frozen {
+            // A step on the frozen equations with the gradient at the current state.
+            let next = problem
+                .solve(&normal.w, f, &problem.gradient(&state))
+                .map(|step| step.apply(&state, problem));
+            if let Some((next, c)) = next.map(|n| {
+                let c = problem.cost(&n);
+                (n, c)
+            }) && c.is_finite()
+                && c < cost
+            {
+                let rel = (cost - c) / cost.max(f64::MIN_POSITIVE);
+                state = next;
+                cost = c;
+                if rel <= STOP_REL_DECREASE {
+                    break;
+                }
+                if rel > REFRESH_RATIO * last_rel {
+                    frozen = None;
+                }
+                last_rel = rel;
+                continue;
+            }
+            // No decrease: this iteration is a full one.
+            frozen = None;
+        }
+        let mut improved = false;
+        full_steps += 1;
+        let normal = problem.normal(&state);
+        while lambda < 1e12 {
+            let step = problem.factor(&normal, lambda).and_then(|f| {
+                let step = problem.solve(&normal.w, &f, &normal.g)?;
+                Some((f, step.apply(&state, problem)))
+            });
+            match step {
+                Some((f, next)) => {
+                    let c = problem.cost(&next);
+                    if c.is_finite() && c < cost {
+                        let rel = (cost - c) / cost.max(f64::MIN_POSITIVE);
+                        state = next;
+                        cost = c;
+                        lambda = (lambda / 10.0).max(1e-12);
+                        improved = rel > STOP_REL_DECREASE;
+                        if rel < freeze_below {
+                            frozen = Some((normal, f));
+                            last_rel = rel;
+                        }
+                        break;
+                    }
+                    lambda *= 10.0;
+                }
+                None => lambda *= 10.0,
+            }
+        }
+        if !improved {
+            break;
+        }
+    }
+    Adjusted {
+        state,
+        cost,
+        iterations,
+        full_steps,
+    }
+}
+
+/// The adjustment's problem and its starting state: the recording checked, camera 0's pose
+/// held fixed (the gauge), each wand sample triangulated from `initial`.
+fn set_up<'a>(
+    recording: &'a WandRecording,
     initial: &Rig,
     wand: &Wand,
-    max_iterations: usize,
-) -> Result<Calibration, TrackingError> {
+) -> Result<(Problem<'a>, State), TrackingError> {
     let n_cam = initial.cameras.len();
     if n_cam < 2 {
         return Err(TrackingError::TooFew {
@@ -805,38 +1037,28 @@ pub fn calibrate(
             .ok_or_else(|| TrackingError::Numerical("wand ends coincide".into()))?;
         wands.push((a, d));
     }
-    let mut state = State {
+    let state = State {
         cams: initial.cameras.iter().map(to_params).collect(),
         wands,
     };
-    let mut cost = problem.cost(&state);
-    let mut lambda = 1e-3;
-    let mut iterations = 0;
-    while iterations < max_iterations {
-        iterations += 1;
-        let mut improved = false;
-        let normal = problem.normal(&state);
-        while lambda < 1e12 {
-            match problem.step(&state, &normal, lambda) {
-                Some(next) => {
-                    let c = problem.cost(&next);
-                    if c.is_finite() && c < cost {
-                        let rel = (cost - c) / cost.max(f64::MIN_POSITIVE);
-                        state = next;
-                        cost = c;
-                        lambda = (lambda / 10.0).max(1e-12);
-                        improved = rel > STOP_REL_DECREASE;
-                        break;
-                    }
-                    lambda *= 10.0;
-                }
-                None => lambda *= 10.0,
-            }
-        }
-        if !improved {
-            break;
-        }
-    }
+    Ok((problem, state))
+}
+
+/// Bundle-adjusts the rig to the recording, starting from `initial` (poses in K, camera 0
+/// at the gauge), with the wand as the software declares it.
+pub fn calibrate(
+    recording: &WandRecording,
+    initial: &Rig,
+    wand: &Wand,
+    max_iterations: usize,
+) -> Result<Calibration, TrackingError> {
+    let (problem, state) = set_up(recording, initial, wand)?;
+    let Adjusted {
+        state,
+        cost,
+        iterations,
+        full_steps,
+    } = adjust(&problem, state, max_iterations, FREEZE_BELOW);
     let cameras: Vec<Camera> = state
         .cams
         .iter()
@@ -851,6 +1073,7 @@ pub fn calibrate(
         reports,
         reprojection_rms_px: (cost / n_res.max(1) as f64).sqrt(),
         iterations,
+        full_steps,
     })
 }
 
@@ -930,6 +1153,87 @@ mod tests {
             js.set_column(k, &col);
         }
         (jc, js)
+    }
+
+    /// Nalgebra's triangular solve of `Wᵀ`, transposed: what [`solve_lower_right`] replaces.
+    #[test]
+    fn solve_lower_right_is_nalgebras_solve_bit_for_bit() {
+        let mut rng = SeededRng::seed_from_u64(5);
+        let mut gauss = || -> f64 { StandardNormal.sample(&mut rng) };
+        for _ in 0..50 {
+            let a = SMatrix::<f64, 8, WAND_PARAMS>::from_fn(|_, _| gauss());
+            let v = a.transpose() * a + Matrix5::identity() * 1e-3;
+            let w = CrossBlock::from_fn(|_, _| gauss() * 1e3);
+            let l = v.cholesky().unwrap().l();
+            let reference = l
+                .solve_lower_triangular(&w.transpose())
+                .unwrap()
+                .transpose();
+            assert_eq!(solve_lower_right(&l, &w), reference);
+        }
+    }
+
+    /// A wanding like the thesis' (scenarios/params.toml: 600 samples; the lab's residual
+    /// lens field on the true cameras), whose tail converges linearly.
+    fn lab_like_problem(seed: u64) -> (WandRecording, Rig, Wand) {
+        let lab = crate::lens_residual::LensResidualParams {
+            rms_px: 0.29,
+            correlation_px: 45.0,
+        };
+        let truth = Rig::lab_default()
+            .unwrap()
+            .with_lens_residuals(&lab, &mut SeededRng::seed_from_u64(11))
+            .unwrap();
+        let params = WandingParams {
+            samples: 600,
+            ..WandingParams::default()
+        };
+        let mut rng = SeededRng::seed_from_u64(seed);
+        let recording = simulate_wanding(&truth, &params, &mut rng).unwrap();
+        let initial = initial_guess(&truth, &params, &mut rng);
+        (recording, initial, params.wand)
+    }
+
+    /// The chord tail stops where full steps would: one more undamped Gauss–Newton step on
+    /// fresh normal equations gains less than the stopping rule's fraction (measured
+    /// 2.9–4.9·10⁻¹¹ on seeds 1–4), and the cameras lie as near the full-step adjustment's
+    /// as the two stopping points allow: measured ≤ 6.1·10⁻⁴ mm in `C_T_K`'s translation and
+    /// ≤ 0.76 µrad in its rotation vector on these seeds; the bounds are what the stopping
+    /// rule leaves (the full-step adjustment's cameras are up to 4·10⁻³ mm from the minimum
+    /// converged to a relative decrease of 10⁻¹⁵, examples/wanding.rs on seeds 1–8).
+    #[test]
+    fn chord_tail_stops_at_the_full_steps_minimum() {
+        for seed in 1..=4 {
+            let (recording, initial, wand) = lab_like_problem(seed);
+            let (problem, start) = set_up(&recording, &initial, &wand).unwrap();
+            let full = adjust(&problem, start, 100, 0.0);
+            let (_, start) = set_up(&recording, &initial, &wand).unwrap();
+            let end = adjust(&problem, start, 100, FREEZE_BELOW);
+            assert_eq!(full.full_steps, full.iterations);
+            assert!(
+                end.full_steps < end.iterations / 2,
+                "{} of {}",
+                end.full_steps,
+                end.iterations
+            );
+            let normal = problem.normal(&end.state);
+            let f = problem.factor(&normal, 0.0).unwrap();
+            let step = problem.solve(&normal.w, &f, &normal.g).unwrap();
+            let gain = (end.cost - problem.cost(&step.apply(&end.state, &problem))) / end.cost;
+            assert!(gain < STOP_REL_DECREASE, "seed {seed}: {gain:e}");
+            for (a, b) in full.state.cams.iter().zip(&end.state.cams) {
+                let (ra, rb) = (
+                    Vector3::new(a[0], a[1], a[2]),
+                    Vector3::new(b[0], b[1], b[2]),
+                );
+                let (ta, tb) = (
+                    Vector3::new(a[3], a[4], a[5]),
+                    Vector3::new(b[3], b[4], b[5]),
+                );
+                assert!((ta - tb).norm() < 5e-3, "seed {seed}: {}", (ta - tb).norm());
+                assert!((ra - rb).norm() < 3e-6, "seed {seed}: {}", (ra - rb).norm());
+            }
+        }
     }
 
     #[test]
