@@ -42,6 +42,10 @@ use serde::{Deserialize, Serialize};
 /// Parameters per camera in the adjustment: rotation vector and translation of `C_T_K`
 /// (6), then f, cx, cy, k1, k2, k3, p1, p2 (8).
 const CAM_PARAMS: usize = 14;
+/// The camera whose pose is the gauge (K is its frame), held fixed in the adjustment.
+const GAUGE_CAMERA: usize = 0;
+/// Its fixed parameters: the first six, the rotation vector and translation of `C_T_K`.
+const GAUGE_PARAMS: usize = 6;
 /// Parameters per wand sample: position of sphere 0 (3) and a tangent step of the direction (2).
 const WAND_PARAMS: usize = 5;
 /// The adjustment stops when an accepted step lowers the cost by less than this fraction.
@@ -648,25 +652,43 @@ struct Factored {
     reduced: Cholesky<f64, Dyn>,
 }
 
-/// `s += sign · a bᵀ` (`sign` ±1; `s` a camera block, `a` and `b` of K columns), column by
-/// column as K scaled additions of `a`'s 14-long columns: in place, and a loop the baseline
+/// `s += sign · a bᵀ` (`sign` ±1; `s` a camera block, `a` and `b` of K columns) on the
+/// rows from R0 and the columns from C0 (the others are left as they are), column by column
+/// as K scaled additions of `a`'s columns: in place, and a loop of fixed length the baseline
 /// target runs two lanes wide. Each entry adds the same K products in the same order as
 /// its transposed twin of `b aᵀ`, so a Gram block (`a` = `b`) comes out exactly symmetric.
-fn add_outer<const K: usize>(
+fn add_outer_from<const K: usize, const R0: usize, const C0: usize>(
     s: &mut CamBlock,
     a: &SMatrix<f64, CAM_PARAMS, K>,
     b: &SMatrix<f64, CAM_PARAMS, K>,
     sign: f64,
 ) {
-    for j in 0..CAM_PARAMS {
+    for j in C0..CAM_PARAMS {
         let mut col: [f64; CAM_PARAMS] = s.column(j).into();
         for k in 0..K {
-            let (c, ak) = (sign * b[(j, k)], a.column(k));
-            for (x, y) in col.iter_mut().zip(ak.iter()) {
+            let c = sign * b[(j, k)];
+            let ak = &a.as_slice()[k * CAM_PARAMS..(k + 1) * CAM_PARAMS];
+            for (x, y) in col[R0..].iter_mut().zip(&ak[R0..]) {
                 *x += y * c;
             }
         }
         s.set_column(j, &col.into());
+    }
+}
+
+/// [`add_outer_from`] on the entries the adjustment solves for: a block's rows (columns)
+/// of the gauge camera's pose, held fixed, are skipped when `a` (`b`) is that camera's.
+fn add_outer<const K: usize>(
+    s: &mut CamBlock,
+    (a, a_gauge): (&SMatrix<f64, CAM_PARAMS, K>, bool),
+    (b, b_gauge): (&SMatrix<f64, CAM_PARAMS, K>, bool),
+    sign: f64,
+) {
+    match (a_gauge, b_gauge) {
+        (false, false) => add_outer_from::<K, 0, 0>(s, a, b, sign),
+        (true, false) => add_outer_from::<K, GAUGE_PARAMS, 0>(s, a, b, sign),
+        (false, true) => add_outer_from::<K, 0, GAUGE_PARAMS>(s, a, b, sign),
+        (true, true) => add_outer_from::<K, GAUGE_PARAMS, GAUGE_PARAMS>(s, a, b, sign),
     }
 }
 
@@ -718,7 +740,8 @@ impl Problem<'_> {
             g: Gradient::zeros(n_cam, ns),
         };
         self.linearized(s, |o, l, jct| {
-            add_outer(&mut n.u[o.camera], jct, jct, 1.0);
+            let gauge = o.camera == GAUGE_CAMERA;
+            add_outer(&mut n.u[o.camera], (jct, gauge), (jct, gauge), 1.0);
             n.w.push(jct * l.js);
             n.v[o.sample] += l.js.transpose() * l.js;
             n.g.add(o, l, jct);
@@ -779,13 +802,15 @@ impl Problem<'_> {
             y.extend(members.iter().map(|&a| solve_lower_right(&l, &n.w[a])));
             for (ia, &a) in members.iter().enumerate() {
                 let (ca, ya) = (obs[a].camera, &y[first + ia]);
+                let ga = ca == GAUGE_CAMERA;
                 for (ib, &b) in members.iter().enumerate().skip(ia) {
                     let (cb, yb) = (obs[b].camera, &y[first + ib]);
+                    let gb = cb == GAUGE_CAMERA;
                     if ca <= cb {
-                        add_outer(&mut schur[ca * n_cam + cb], ya, yb, -1.0);
+                        add_outer(&mut schur[ca * n_cam + cb], (ya, ga), (yb, gb), -1.0);
                     }
                     if ca >= cb && ia != ib {
-                        add_outer(&mut schur[cb * n_cam + ca], yb, ya, -1.0);
+                        add_outer(&mut schur[cb * n_cam + ca], (yb, gb), (ya, ga), -1.0);
                     }
                 }
             }
@@ -995,7 +1020,7 @@ fn set_up<'a>(
         .map(|c| {
             let mut f = [None; CAM_PARAMS];
             for (k, slot) in f.iter_mut().enumerate() {
-                if c > 0 || k >= 6 {
+                if c != GAUGE_CAMERA || k >= GAUGE_PARAMS {
                     *slot = Some(n_free);
                     n_free += 1;
                 }
