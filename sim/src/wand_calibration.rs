@@ -1200,6 +1200,32 @@ mod tests {
         }
     }
 
+    /// The gauge variants of the block product compute the entries the adjustment reads
+    /// bit for bit as the full product does (the others they leave as they were).
+    #[test]
+    fn gauge_block_products_equal_the_full_ones_where_read() {
+        let mut rng = SeededRng::seed_from_u64(6);
+        let mut gauss = || -> f64 { StandardNormal.sample(&mut rng) };
+        for _ in 0..20 {
+            let a = CrossFactor::from_fn(|_, _| gauss());
+            let b = CrossFactor::from_fn(|_, _| gauss());
+            let start = CamBlock::from_fn(|_, _| gauss());
+            let mut full = start;
+            add_outer(&mut full, (&a, false), (&b, false), -1.0);
+            for (ga, gb) in [(true, false), (false, true), (true, true)] {
+                let mut part = start;
+                add_outer(&mut part, (&a, ga), (&b, gb), -1.0);
+                for i in 0..CAM_PARAMS {
+                    for j in 0..CAM_PARAMS {
+                        let read = (!ga || i >= GAUGE_PARAMS) && (!gb || j >= GAUGE_PARAMS);
+                        let expected = if read { full[(i, j)] } else { start[(i, j)] };
+                        assert_eq!(part[(i, j)].to_bits(), expected.to_bits(), "({i}, {j})");
+                    }
+                }
+            }
+        }
+    }
+
     /// A wanding like the thesis' (scenarios/params.toml: 600 samples; the lab's residual
     /// lens field on the true cameras), whose tail converges linearly.
     fn lab_like_problem(seed: u64) -> (WandRecording, Rig, Wand) {
