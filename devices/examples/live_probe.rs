@@ -5,7 +5,8 @@
 //!
 //! ```text
 //! live_probe record --connect 127.0.0.1:18944 --out RECEIPTS [--duration S]
-//! live_probe pair SENDS RECEIPTS
+//!     [--targets-every S]
+//! live_probe pair SENDS RECEIPTS [COMMANDS]
 //! live_probe floor [--rate HZ] [--frames N]
 //! ```
 //!
@@ -16,8 +17,8 @@
 //! batch returned, and the OpenIGTLink timestamp of the batch's first message, and writes
 //! them to RECEIPTS at the end, one line `receipt_monotonic_ns stamp_unix_ns transforms`.
 //!
-//! `pair` joins them with the emulator's send log (`navtwin emulate lab --send-log SENDS`,
-//! `navtwin_devices::natnet::send_log`). Nothing in a TRANSFORM names its frame, but the
+//! `pair` joins them with the Motive emulator's send log (`navtwin emulate lab --send-log
+//! SENDS`, `navtwin_devices::stamp_log`). Nothing in a TRANSFORM names its frame, but the
 //! service stamps each message with the wall clock when it makes it, after its NatNet
 //! client returned the frame, and that client returns the newest datagram queued: so a
 //! batch is the frame of the latest datagram sent (by the log's wall-clock reading) before
@@ -27,6 +28,15 @@
 //! stamp → receipt. Percentiles are the sample at rank round((n − 1)·q) of the sorted
 //! intervals, as `navtwin live` prints its own.
 //!
+//! The command path: with `--targets-every S` the probe also sends a `Target` every S
+//! seconds (10 mm over the mock-up's corner fiducials 0, 5, 30, 35 in turn, tool down, as
+//! the lab-in-a-box test's), and the KukaVarProxy emulator's command log (`navtwin emulate
+//! lab --command-log COMMANDS`) has the arrival of each motion command's trigger (a write
+//! of a non-zero `COM_ACTION`). `pair` gives a command the frame of its step: the step
+//! streams the frame's TRANSFORMs before it polls Slicer and commands, so the step's batch
+//! is the latest stamped (wall clock) before the command arrived, and the interval is the
+//! command's arrival − that frame's send (monotonic).
+//!
 //! `floor` measures what one hop of that path costs on this machine with no work in it: a
 //! datagram a period (100 Hz by default, as the tracker) sent on loopback to a thread
 //! blocked in `recv`, from just before `send_to` to `recv`'s return, on the same clock. The
@@ -35,9 +45,13 @@
 // A measuring tool: it prints its result (the lints' exemption stops at #[test] code).
 #![allow(clippy::print_stdout, clippy::print_stderr)]
 
+use nalgebra::{Rotation3, Vector3};
+use navtwin_core::Pose;
 use navtwin_devices::clock::monotonic_ns;
-use navtwin_devices::natnet::send_log::{SentFrame, read_send_log};
-use navtwin_devices::openigtlink::{HEADER_SIZE, Header, NamePreset};
+use navtwin_devices::openigtlink::{
+    Content, HEADER_SIZE, Header, Message, NamePreset, Transform, encode_message,
+};
+use navtwin_devices::stamp_log::{Stamped, read_stamp_log};
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::{Ipv4Addr, SocketAddr, TcpStream, UdpSocket};
 use std::path::Path;
@@ -124,8 +138,32 @@ fn connect(server: SocketAddr) -> std::io::Result<TcpStream> {
     }
 }
 
-/// Reads the server's stream until it closes or `duration` has passed.
-fn record(server: SocketAddr, duration: Option<Duration>) -> std::io::Result<Vec<Receipt>> {
+/// What `record` does besides reading.
+struct RecordOptions {
+    server: SocketAddr,
+    duration: Option<Duration>,
+    targets_every: Option<Duration>,
+}
+
+/// The `Target` of turn `i`: 10 mm over corner fiducial 0, 5, 30 or 35 of the mock-up (its
+/// frame M), the tool pointing down.
+fn target_message(i: usize) -> Result<Vec<u8>, String> {
+    let corner = navtwin_core::mockup::fiducials()[[0, 5, 30, 35][i % 4]];
+    let pose = Pose::from_parts(
+        Rotation3::from_axis_angle(&Vector3::y_axis(), std::f64::consts::PI),
+        corner.coords + Vector3::new(0.0, 0.0, 10.0),
+    );
+    let names = NamePreset::Thesis.names();
+    encode_message(&Message::new(
+        &names.target,
+        Content::Transform(Transform::from_pose(&pose)),
+    ))
+    .map_err(|e| e.to_string())
+}
+
+/// Reads the server's stream until it closes or `duration` has passed, sending the targets
+/// if asked; the batches read.
+fn record(o: &RecordOptions) -> std::io::Result<Vec<Receipt>> {
     let names = NamePreset::Thesis.names();
     let mut batcher = Batcher::new(vec![
         names.reference_to_tracker,
@@ -133,14 +171,22 @@ fn record(server: SocketAddr, duration: Option<Duration>) -> std::io::Result<Vec
         names.stylus_to_tracker,
         names.stylus,
     ]);
-    let mut stream = connect(server)?;
+    let mut stream = connect(o.server)?;
     // Wakes to look at the clock; a read that times out is not an end.
     stream.set_read_timeout(Some(Duration::from_millis(200)))?;
     let start = Instant::now();
     let mut receipts = Vec::with_capacity(16_384);
     let mut buf: Vec<u8> = Vec::with_capacity(1 << 16);
     let mut chunk = vec![0u8; 1 << 16];
-    while duration.is_none_or(|d| start.elapsed() < d) {
+    let mut targets = 0;
+    while o.duration.is_none_or(|d| start.elapsed() < d) {
+        if let Some(every) = o.targets_every
+            && start.elapsed() >= every * (targets + 1)
+        {
+            let m = target_message(targets as usize).map_err(std::io::Error::other)?;
+            stream.write_all(&m)?;
+            targets += 1;
+        }
         let n = match stream.read(&mut chunk) {
             Ok(0) => break,
             Ok(n) => n,
@@ -175,36 +221,40 @@ fn record(server: SocketAddr, duration: Option<Duration>) -> std::io::Result<Vec
     Ok(receipts)
 }
 
-fn write_receipts(path: &Path, receipts: &[Receipt]) -> std::io::Result<()> {
+/// Writes rows of numbers, one line each.
+fn write_rows<const N: usize>(
+    path: &Path,
+    rows: impl IntoIterator<Item = [u64; N]>,
+) -> std::io::Result<()> {
     let mut w = std::io::BufWriter::new(std::fs::File::create(path)?);
-    for r in receipts {
-        writeln!(w, "{} {} {}", r.monotonic_ns, r.stamp_unix_ns, r.transforms)?;
+    for row in rows {
+        let line: Vec<String> = row.iter().map(u64::to_string).collect();
+        writeln!(w, "{}", line.join(" "))?;
     }
     w.flush()
 }
 
-fn read_receipts(path: &Path) -> std::io::Result<Vec<Receipt>> {
-    let bad = |i: usize| {
-        std::io::Error::new(
-            std::io::ErrorKind::InvalidData,
-            format!("{} line {}: not 3 numbers", path.display(), i + 1),
-        )
-    };
+/// Reads what [`write_rows`] wrote.
+fn read_rows<const N: usize>(path: &Path) -> std::io::Result<Vec<[u64; N]>> {
     let mut out = Vec::new();
     for (i, line) in BufReader::new(std::fs::File::open(path)?)
         .lines()
         .enumerate()
     {
         let line = line?;
-        let f: Vec<&str> = line.split_ascii_whitespace().collect();
-        let [m, s, t] = f[..] else {
-            return Err(bad(i));
-        };
-        out.push(Receipt {
-            monotonic_ns: m.parse().map_err(|_| bad(i))?,
-            stamp_unix_ns: s.parse().map_err(|_| bad(i))?,
-            transforms: t.parse().map_err(|_| bad(i))?,
-        });
+        let row: Option<Vec<u64>> = line
+            .split_ascii_whitespace()
+            .map(|f| f.parse().ok())
+            .collect();
+        let row = row
+            .and_then(|r| <[u64; N]>::try_from(r).ok())
+            .ok_or_else(|| {
+                std::io::Error::new(
+                    std::io::ErrorKind::InvalidData,
+                    format!("{} line {}: not {N} numbers", path.display(), i + 1),
+                )
+            })?;
+        out.push(row);
     }
     Ok(out)
 }
@@ -213,6 +263,10 @@ fn read_receipts(path: &Path) -> std::io::Result<Vec<Receipt>> {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 struct Paired {
     frame_number: u64,
+    /// The frame's send, `CLOCK_MONOTONIC` (ns).
+    send_monotonic_ns: u64,
+    /// The batch's stamp, wall clock (ns).
+    stamp_unix_ns: u64,
     /// Receipt − send, `CLOCK_MONOTONIC` (ns).
     total_ns: u64,
     /// The service's stamp − send, wall clock (ns).
@@ -238,7 +292,7 @@ struct Pairing {
 
 /// Pairs each receipt with the latest datagram sent (wall clock) before its stamp; of two
 /// receipts of one frame, the one read first.
-fn pair(sends: &[SentFrame], receipts: &[Receipt]) -> Pairing {
+fn pair(sends: &[Stamped], receipts: &[Receipt]) -> Pairing {
     let mut sends = sends.to_vec();
     sends.sort_by_key(|s| s.unix_ns);
     let mut receipts = receipts.to_vec();
@@ -264,7 +318,9 @@ fn pair(sends: &[SentFrame], receipts: &[Receipt]) -> Pairing {
         };
         taken[i] = true;
         out.paired.push(Paired {
-            frame_number: s.frame_number,
+            frame_number: s.key,
+            send_monotonic_ns: s.monotonic_ns,
+            stamp_unix_ns: r.stamp_unix_ns,
             total_ns,
             to_stamp_ns: r.stamp_unix_ns - s.unix_ns,
             after_next_send: sends
@@ -279,6 +335,24 @@ fn pair(sends: &[SentFrame], receipts: &[Receipt]) -> Pairing {
         out.frames_without_receipt = taken[first..=last].iter().filter(|&&t| !t).count();
     }
     out
+}
+
+/// Each command's interval from its step's frame's send (ns), and how many commands came
+/// before any paired batch. `paired` in stamp order (as [`pair`] gives them).
+fn pair_commands(paired: &[Paired], commands: &[Stamped]) -> (Vec<u64>, usize) {
+    let mut out = Vec::with_capacity(commands.len());
+    let mut unpaired = 0;
+    for c in commands {
+        let step = paired
+            .partition_point(|p| p.stamp_unix_ns <= c.unix_ns)
+            .checked_sub(1)
+            .and_then(|i| c.monotonic_ns.checked_sub(paired[i].send_monotonic_ns));
+        match step {
+            Some(ns) => out.push(ns),
+            None => unpaired += 1,
+        }
+    }
+    (out, unpaired)
 }
 
 /// p50, p99, p99.9 and max (µs) of intervals in ns.
@@ -300,7 +374,7 @@ fn line(what: &str, ns: Vec<u64>) -> String {
     }
 }
 
-fn report(sends: &[SentFrame], receipts: &[Receipt]) -> String {
+fn report(sends: &[Stamped], receipts: &[Receipt], commands: Option<&[Stamped]>) -> String {
     let p = pair(sends, receipts);
     let offsets = sends
         .iter()
@@ -337,6 +411,16 @@ fn report(sends: &[SentFrame], receipts: &[Receipt]) -> String {
         ),
         format!("wall clock − monotonic over the send log: spread {spread_us:.1} µs"),
     ]
+    .into_iter()
+    .chain(commands.map(|c| {
+        let (ns, unpaired) = pair_commands(&p.paired, c);
+        format!(
+            "{}; {} commands, {unpaired} before any batch",
+            line("datagram sent -> its step's COM_ACTION at the robot's side", ns),
+            c.len()
+        )
+    }))
+    .collect::<Vec<_>>()
     .join("\n")
 }
 
@@ -367,7 +451,7 @@ fn floor(rate_hz: f64, frames: usize) -> std::io::Result<Vec<u64>> {
 
 fn usage() -> ExitCode {
     eprintln!(
-        "usage: live_probe record --connect ADDR --out RECEIPTS [--duration S]\n       live_probe pair SENDS RECEIPTS\n       live_probe floor [--rate HZ] [--frames N]"
+        "usage: live_probe record --connect ADDR --out RECEIPTS [--duration S] [--targets-every S]\n       live_probe pair SENDS RECEIPTS [COMMANDS]\n       live_probe floor [--rate HZ] [--frames N]"
     );
     ExitCode::from(2)
 }
@@ -385,12 +469,25 @@ fn run(args: &[String]) -> Result<String, String> {
                 .parse()
                 .map_err(|e| format!("--connect: {e}"))?;
             let out = Path::new(flag("--out").ok_or("--out RECEIPTS")?);
-            let duration = flag("--duration")
-                .map(|d| d.parse::<f64>().map(Duration::from_secs_f64))
-                .transpose()
-                .map_err(|e| format!("--duration: {e}"))?;
-            let receipts = record(server, duration).map_err(|e| format!("{server}: {e}"))?;
-            write_receipts(out, &receipts).map_err(|e| format!("{}: {e}", out.display()))?;
+            let seconds = |name: &str| {
+                flag(name)
+                    .map(|d| d.parse::<f64>().map(Duration::from_secs_f64))
+                    .transpose()
+                    .map_err(|e| format!("{name}: {e}"))
+            };
+            let o = RecordOptions {
+                server,
+                duration: seconds("--duration")?,
+                targets_every: seconds("--targets-every")?,
+            };
+            let receipts = record(&o).map_err(|e| format!("{server}: {e}"))?;
+            write_rows(
+                out,
+                receipts
+                    .iter()
+                    .map(|r| [r.monotonic_ns, r.stamp_unix_ns, u64::from(r.transforms)]),
+            )
+            .map_err(|e| format!("{}: {e}", out.display()))?;
             Ok(format!(
                 "{} batches of tracked TRANSFORMs read, written to {}",
                 receipts.len(),
@@ -398,13 +495,26 @@ fn run(args: &[String]) -> Result<String, String> {
             ))
         }
         Some("pair") => {
-            let [_, sends, receipts] = args else {
-                return Err("pair SENDS RECEIPTS".into());
+            let (sends, receipts, commands) = match args {
+                [_, s, r] => (s, r, None),
+                [_, s, r, c] => (s, r, Some(c)),
+                _ => return Err("pair SENDS RECEIPTS [COMMANDS]".into()),
             };
-            let sends = read_send_log(Path::new(sends)).map_err(|e| e.to_string())?;
-            let receipts =
-                read_receipts(Path::new(receipts)).map_err(|e| format!("{receipts}: {e}"))?;
-            Ok(report(&sends, &receipts))
+            let sends = read_stamp_log(Path::new(sends)).map_err(|e| e.to_string())?;
+            let receipts: Vec<Receipt> = read_rows::<3>(Path::new(receipts))
+                .map_err(|e| format!("{receipts}: {e}"))?
+                .into_iter()
+                .map(|[m, s, t]| Receipt {
+                    monotonic_ns: m,
+                    stamp_unix_ns: s,
+                    transforms: u32::try_from(t).unwrap_or(u32::MAX),
+                })
+                .collect();
+            let commands = commands
+                .map(|c| read_stamp_log(Path::new(c)))
+                .transpose()
+                .map_err(|e| e.to_string())?;
+            Ok(report(&sends, &receipts, commands.as_deref()))
         }
         Some("floor") => {
             let rate: f64 = flag("--rate")
@@ -449,16 +559,16 @@ mod tests {
     /// Wall clock − monotonic in the synthetic logs.
     const OFFSET: u64 = 1_766_000_000 * 1_000_000_000;
 
-    fn send(frame_number: u64, monotonic_ns: u64) -> SentFrame {
-        SentFrame {
-            frame_number,
+    fn send(frame_number: u64, monotonic_ns: u64) -> Stamped {
+        Stamped {
+            key: frame_number,
             monotonic_ns,
             unix_ns: monotonic_ns + OFFSET,
         }
     }
 
     /// A batch stamped `stamp_us` after frame `n`'s send and read `read_us` after it.
-    fn receipt(sends: &[SentFrame], n: u64, stamp_us: u64, read_us: u64) -> Receipt {
+    fn receipt(sends: &[Stamped], n: u64, stamp_us: u64, read_us: u64) -> Receipt {
         let s = sends[usize::try_from(n).unwrap() - 1];
         Receipt {
             monotonic_ns: s.monotonic_ns + read_us * 1000,
@@ -474,7 +584,7 @@ mod tests {
     /// "before" its send (stamped after frame 6's send, read 1 ns before it).
     #[test]
     fn batches_pair_with_the_latest_send_before_their_stamp() {
-        let sends: Vec<SentFrame> = (1..=6).map(|n| send(n, 5 * MS + n * 10 * MS)).collect();
+        let sends: Vec<Stamped> = (1..=6).map(|n| send(n, 5 * MS + n * 10 * MS)).collect();
         let early = Receipt {
             monotonic_ns: 5 * MS,
             stamp_unix_ns: 5 * MS + OFFSET,
@@ -522,6 +632,45 @@ mod tests {
         let mut reversed = receipts;
         reversed.reverse();
         assert_eq!(pair(&sends, &reversed), p);
+    }
+
+    /// A command takes the frame of the latest batch stamped before it arrived: frames 1
+    /// and 2 paired (batches stamped 40 µs after their sends), a command arriving 300 µs
+    /// after frame 1's send (its step), one 9.9 ms after it (still frame 1's step: frame 2's
+    /// batch is stamped later), one 500 µs after frame 2's send, and one before any batch.
+    #[test]
+    fn a_command_pairs_with_its_steps_frame() {
+        let sends: Vec<Stamped> = (1..=2).map(|n| send(n, n * 10 * MS)).collect();
+        let receipts = [receipt(&sends, 1, 40, 90), receipt(&sends, 2, 40, 90)];
+        let p = pair(&sends, &receipts);
+        let command = |n: usize, after_us: u64| Stamped {
+            key: 1,
+            monotonic_ns: sends[n - 1].monotonic_ns + after_us * 1000,
+            unix_ns: sends[n - 1].unix_ns + after_us * 1000,
+        };
+        let early = Stamped {
+            key: 1,
+            monotonic_ns: 5 * MS,
+            unix_ns: 5 * MS + OFFSET,
+        };
+        let (ns, unpaired) = pair_commands(
+            &p.paired,
+            &[command(1, 300), command(1, 9900), command(2, 500), early],
+        );
+        assert_eq!(ns, [300_000, 9_900_000, 500_000]);
+        assert_eq!(unpaired, 1);
+    }
+
+    #[test]
+    fn rows_round_trip_and_a_short_row_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("rows");
+        write_rows(&path, [[1, 2, 3], [u64::MAX, 0, 7]]).unwrap();
+        assert_eq!(
+            read_rows::<3>(&path).unwrap(),
+            [[1, 2, 3], [u64::MAX, 0, 7]]
+        );
+        assert!(read_rows::<4>(&path).is_err());
     }
 
     #[test]

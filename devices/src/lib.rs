@@ -15,3 +15,4 @@ pub mod openigtlink;
 pub mod plus_sequence;
 pub mod record;
 pub mod replay;
+pub mod stamp_log;

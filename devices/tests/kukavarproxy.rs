@@ -12,6 +12,7 @@ use navtwin_core::{
     CartesianTarget, DeviceError, DeviceErrorKind, Joints, KukaPose, MotionCommand, Pose, Robot,
     RobotState,
 };
+use navtwin_devices::clock::monotonic_ns;
 use navtwin_devices::kukavarproxy::codec::{MODE_WRITE, decode_request, split_frame};
 use navtwin_devices::kukavarproxy::robot::{KrlType, Writer, names};
 use navtwin_devices::kukavarproxy::{
@@ -19,6 +20,7 @@ use navtwin_devices::kukavarproxy::{
     KukaRobotConfig, KukaVarProxyClient, KukaVarProxyEmulator, KvpError, ProgramSettings,
     ProgramStatus, VARIABLES,
 };
+use navtwin_devices::stamp_log::read_stamp_log;
 use std::collections::BTreeSet;
 use std::io::{Read, Write};
 use std::net::{Shutdown, SocketAddr, TcpListener, TcpStream};
@@ -1153,4 +1155,47 @@ fn stop_closes_idle_connections() {
     s.set_read_timeout(Some(Duration::from_secs(1))).unwrap();
     assert_eq!(s.read(&mut b).unwrap_or(0), 0, "closed by the emulator");
     drop(idle);
+}
+
+/// The command log has one line per motion command's trigger as it arrived (a non-zero
+/// `COM_ACTION`, keyed by its value; refused ones too: the log is of arrivals, not
+/// outcomes), none for other writes, reads or a `COM_ACTION` of 0, each stamped between
+/// the client's clock before the request and after its reply.
+#[test]
+fn the_command_log_stamps_each_trigger_as_it_arrives() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("commands.log");
+    let (emu, _) = emulator_with(EmulatorConfig {
+        port: 0,
+        command_log: Some(path.clone()),
+        ..EmulatorConfig::default()
+    });
+    let mut c = ready_client(emu.local_addr());
+    let mut windows = Vec::new();
+    for (name, value) in [
+        (names::COM_ACTION, "7"),
+        (names::COM_ACTION, "0"),
+        ("$OV_PRO", "50"),
+        ("com_action", "2"),
+    ] {
+        let before = monotonic_ns();
+        c.write(name, value).unwrap();
+        windows.push((value, before, monotonic_ns()));
+        c.read(names::COM_ACTION).unwrap();
+    }
+    emu.stop();
+    let log = read_stamp_log(&path).unwrap();
+    let want: Vec<_> = windows
+        .iter()
+        .filter(|(v, ..)| *v == "7" || *v == "2")
+        .collect();
+    assert_eq!(log.len(), want.len(), "{log:?}");
+    for (line, (value, before, after)) in log.iter().zip(want) {
+        assert_eq!(line.key.to_string(), *value);
+        assert!(
+            (*before..=*after).contains(&line.monotonic_ns),
+            "{before} {} {after}",
+            line.monotonic_ns
+        );
+    }
 }

@@ -12,11 +12,11 @@ use nalgebra::{Point3, Rotation3, Vector3};
 use natnet_support::{finish, python, spawn_python_on};
 use navtwin_core::{DeviceError, DeviceErrorKind, Pose, RigidBodyState, Tracker, TrackerFrame};
 use navtwin_devices::clock::monotonic_ns;
-use navtwin_devices::natnet::send_log::read_send_log;
 use navtwin_devices::natnet::{
     EmulatorConfig, MotiveEmulator, NatNetConfig, NatNetError, NatNetTracker, Packet,
     RigidBodyDescription, Version, decode_packet,
 };
+use navtwin_devices::stamp_log::read_stamp_log;
 use navtwin_testkit::ports::{port_of, udp_socket};
 use socket2::{Domain, Protocol, Socket, Type};
 use std::net::{Ipv4Addr, SocketAddrV4, UdpSocket};
@@ -569,14 +569,10 @@ fn the_send_log_has_one_line_per_datagram_in_frame_order() {
         read.push((u64::try_from(f.frame_number).unwrap(), at));
     }
     let sent = emu.stop();
-    let log = read_send_log(&path).unwrap();
+    let log = read_stamp_log(&path).unwrap();
     assert_eq!(log.len() as u64, sent, "one line per datagram sent");
     for (i, line) in log.iter().enumerate() {
-        assert_eq!(
-            line.frame_number,
-            i as u64 + 1,
-            "frames in order, none missing"
-        );
+        assert_eq!(line.key, i as u64 + 1, "frames in order, none missing");
     }
     assert!(
         log.windows(2)
@@ -585,7 +581,7 @@ fn the_send_log_has_one_line_per_datagram_in_frame_order() {
     );
     for (frame, at) in read {
         let line = log[usize::try_from(frame).unwrap() - 1];
-        assert_eq!(line.frame_number, frame);
+        assert_eq!(line.key, frame);
         assert!(
             line.monotonic_ns < at,
             "frame {frame} stamped after its receipt"
@@ -607,7 +603,7 @@ fn an_uncreatable_send_log_is_refused_at_start() {
     };
     let e = MotiveEmulator::start(Box::new(Scripted { n: 0 }), bodies(), config).unwrap_err();
     assert!(
-        matches!(&e, NatNetError::Io { kind: std::io::ErrorKind::NotFound, message } if message.contains("send log")),
+        matches!(&e, NatNetError::Io { kind: std::io::ErrorKind::NotFound, message } if message.contains("stamp log")),
         "{e:?}"
     );
 }

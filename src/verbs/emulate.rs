@@ -81,6 +81,10 @@ enum Device {
         /// KukaVarProxy's port.
         #[arg(long, default_value_t = 7000)]
         kvp_port: u16,
+        /// Log each motion command's arrival at KukaVarProxy (a non-zero COM_ACTION: its
+        /// value, CLOCK_MONOTONIC and wall clock, ns) to this file (docs/latency.md).
+        #[arg(long)]
+        command_log: Option<PathBuf>,
         /// The stand-in operator's address (`[operator] kind = "scripted"`).
         #[arg(long, default_value = "127.0.0.1:7001")]
         operator: std::net::SocketAddr,
@@ -163,6 +167,7 @@ pub fn run(a: Args) -> VerbResult {
             send_log,
             kvp_bind,
             kvp_port,
+            command_log,
             operator,
             truth,
             viz,
@@ -188,6 +193,7 @@ pub fn run(a: Args) -> VerbResult {
                 motive,
                 kvp_bind,
                 kvp_port,
+                kvp_command_log: command_log,
                 operator,
                 truth,
                 observer: recording.clone().map(|r| r as Arc<dyn Observer>),

@@ -28,12 +28,14 @@ use super::robot::{
     ProgramSettings, ProgramStatus, names,
 };
 use super::values::{E6Axis, E6Pos, KrlValue};
+use crate::stamp_log::{Stamp, StampLog};
 use navtwin_core::device::{kuka_turn, kuka_wrist_bit};
 use navtwin_core::envelope::{OperatingMode, T1_SPEED_LIMIT_MM_S};
 use navtwin_core::{DeviceError, Joints, MotionCommand, Robot, RobotState};
 use serde::{Deserialize, Serialize};
 use std::io::{ErrorKind, Read, Write};
 use std::net::{SocketAddr, TcpListener, TcpStream};
+use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::thread::JoinHandle;
@@ -85,6 +87,10 @@ pub struct EmulatorConfig {
     /// The wrapped robot's LIN speed at speed scale 1 (mm/s; navtwin-sim's controller
     /// default): a LIN runs at scale `override · min(1, NT_VEL_CP / this)`.
     pub robot_lin_speed_mm_s: f64,
+    /// Where to log each motion command's trigger as it arrives (a write of a non-zero
+    /// `COM_ACTION`, keyed by its value; [`crate::stamp_log`], the clocks read when the
+    /// `read` that brought it returned); none by default.
+    pub command_log: Option<PathBuf>,
 }
 
 impl Default for EmulatorConfig {
@@ -101,6 +107,7 @@ impl Default for EmulatorConfig {
             override_percent: 100,
             brake_ms: 24,
             robot_lin_speed_mm_s: 250.0,
+            command_log: None,
         }
     }
 }
@@ -534,6 +541,8 @@ struct Shared {
     stop: AtomicBool,
     clients: AtomicUsize,
     config: EmulatorConfig,
+    /// The command log, until the emulator stops.
+    command_log: Mutex<Option<StampLog>>,
 }
 
 impl Shared {
@@ -544,6 +553,23 @@ impl Shared {
 
     fn stopping(&self) -> bool {
         self.stop.load(Ordering::Relaxed)
+    }
+
+    /// Logs the request if it is a motion command's trigger (a non-zero `COM_ACTION`).
+    fn log_trigger(&self, frame: &[u8], stamp: Stamp) {
+        let Ok(req) = codec::decode_request(frame) else {
+            return;
+        };
+        if let RequestKind::Write(v) = &req.kind
+            && req
+                .name
+                .eq_ignore_ascii_case(&self.config.variables.com_action)
+            && let Ok(action) = v.trim().parse::<u64>()
+            && action != 0
+            && let Some(log) = navtwin_core::sync::lock(&self.command_log).as_mut()
+        {
+            log.record(action, stamp);
+        }
     }
 }
 
@@ -560,6 +586,11 @@ impl KukaVarProxyEmulator {
     pub fn bind(config: EmulatorConfig, robot: Box<dyn Robot + Send>) -> std::io::Result<Self> {
         let listener = TcpListener::bind((config.bind.as_str(), config.port))?;
         listener.set_nonblocking(true)?;
+        let command_log = config
+            .command_log
+            .as_deref()
+            .map(StampLog::create)
+            .transpose()?;
         let mut controller = Controller {
             robot,
             vars: config.variables.clone(),
@@ -606,6 +637,7 @@ impl KukaVarProxyEmulator {
                 stop: AtomicBool::new(false),
                 clients: AtomicUsize::new(0),
                 config,
+                command_log: Mutex::new(command_log),
             }),
         })
     }
@@ -707,6 +739,9 @@ impl EmulatorHandle {
     fn shutdown(&mut self) {
         self.shared.stop.store(true, Ordering::Relaxed);
         self.join();
+        if let Some(log) = navtwin_core::sync::lock(&self.shared.command_log).take() {
+            log.finish();
+        }
     }
 
     fn join(&mut self) {
@@ -785,7 +820,11 @@ fn serve(mut stream: TcpStream, shared: &Shared) {
             Err(_) => return,
         }
         last_request = Instant::now();
+        let stamp = shared.config.command_log.is_some().then(Stamp::now);
         while let Some((id, frame, len)) = codec::split_frame(&buf) {
+            if let Some(s) = stamp {
+                shared.log_trigger(frame, s);
+            }
             let reply = shared.lock().answer(id, frame);
             buf.drain(..len);
             // An echo too long for the reply's u16 content length is refused without it.

@@ -9,7 +9,7 @@ use super::codec::{
 use super::error::NatNetError;
 use super::mapping::from_tracker_frame;
 use super::protocol::{COMMAND_PORT, DATA_PORT, MULTICAST_GROUP, Version};
-use super::send_log::{SendLog, Stamp};
+use crate::stamp_log::{Stamp, StampLog};
 use navtwin_core::{DeviceErrorKind, Tracker};
 use socket2::{Domain, Protocol, Socket, Type};
 use std::net::{Ipv4Addr, SocketAddr, SocketAddrV4, UdpSocket};
@@ -33,8 +33,8 @@ pub struct EmulatorConfig {
     pub destination: SocketAddrV4,
     /// Marker size reported for every marker (m).
     pub marker_size_m: f32,
-    /// Where to log each datagram's frame number and send time ([`super::send_log`]);
-    /// none by default.
+    /// Where to log each frame datagram's number and send time ([`crate::stamp_log`], the
+    /// clocks read just before `send_to`); none by default.
     pub send_log: Option<PathBuf>,
 }
 
@@ -159,7 +159,7 @@ impl MotiveEmulator {
         let log = config
             .send_log
             .as_deref()
-            .map(SendLog::create)
+            .map(StampLog::create)
             .transpose()?;
         let stop = Arc::new(AtomicBool::new(false));
         let frames_sent = Arc::new(AtomicU64::new(0));
@@ -284,7 +284,7 @@ fn stream(
     mut tracker: Box<dyn Tracker + Send>,
     data: &UdpSocket,
     config: &EmulatorConfig,
-    mut log: Option<SendLog>,
+    mut log: Option<StampLog>,
     latest: &Mutex<Vec<u8>>,
     sent: &AtomicU64,
     stop: &AtomicBool,

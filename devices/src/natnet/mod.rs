@@ -11,7 +11,6 @@ mod error;
 mod mapping;
 mod protocol;
 pub mod section;
-pub mod send_log;
 mod wire;
 
 pub use client::{MODELS_CHANGED, NatNetClient, NatNetConfig, NatNetTracker};

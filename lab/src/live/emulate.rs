@@ -105,6 +105,9 @@ pub struct LabServers {
     pub kvp_bind: String,
     /// KukaVarProxy's port (7000; 0 picks a free one).
     pub kvp_port: u16,
+    /// Where KukaVarProxy logs each motion command's arrival, if anywhere
+    /// ([`KvpEmulatorConfig::command_log`]).
+    pub kvp_command_log: Option<PathBuf>,
     /// The stand-in operator's address ([`crate::stand_in`]).
     pub operator: SocketAddr,
     /// The ground-truth log (JSON lines), if any.
@@ -125,6 +128,7 @@ impl Default for LabServers {
             },
             kvp_bind: "127.0.0.1".into(),
             kvp_port: 7000,
+            kvp_command_log: None,
             operator: SocketAddr::from((Ipv4Addr::LOCALHOST, 7001)),
             truth: None,
             observer: None,
@@ -340,6 +344,7 @@ impl LabEmulator {
         let kvp_cfg = KvpEmulatorConfig {
             bind: servers.kvp_bind.clone(),
             port: servers.kvp_port,
+            command_log: servers.kvp_command_log.clone(),
             ..KvpEmulatorConfig::default()
         };
         let kvp = serve_paced(kvp_cfg, robot, &speed)?;
