@@ -109,24 +109,35 @@ fn closest_approach(a: &Ray, b: &Ray, w: &Vector3<f64>) -> Option<(f64, Point3<f
     ))
 }
 
+/// Smallest 1 − (da·db)² (plus 10⁻¹²) of two rays that [`lines_surely_apart`] tests;
+/// nearer to parallel, pairs are never skipped.
+const MIN_CROSS2: f64 = 1e-4;
+
+/// `(limit + margin)²` for [`lines_surely_apart`] on a camera pair whose baseline is
+/// `w_norm` long: the margin 10⁻¹²·(|w| + 1)/MIN_CROSS2² + 10⁻⁹ mm is over a thousand times
+/// the rounding of either distance for every pair the test takes (1 − (da·db)² ≥
+/// MIN_CROSS2; the rounding grows as 1/(1 − (da·db)²)²), and at most ~0.15 mm at the
+/// rig's 1.5 m baselines, so the test still skips nearly every pair farther than `limit`.
+fn apart_bound(limit: f64, w_norm: f64) -> f64 {
+    let lim = limit + 1e-12 * (w_norm + 1.0) / (MIN_CROSS2 * MIN_CROSS2) + 1e-9;
+    lim * lim
+}
+
 /// True when the lines of two rays (unit directions; `e` = w × a.dir with w the baseline
-/// a.origin − b.origin of length `w_norm`) are certainly farther apart than `limit`: a
-/// test without division or square root, |e·db|² > (limit + margin)²·|da × db|², that
-/// passes only pairs whose [`closest_approach`] distance exceeds `limit` too (or that it
-/// refuses), so skipping them changes nothing. |da × db|² is bounded above by
-/// 1 − (da·db)² + 10⁻¹², and the margin (10⁻¹²·(|w| + 1)/(1 − (da·db)²)² + 10⁻⁹ mm) is
-/// over a thousand times the rounding of either distance; nearly parallel pairs
-/// (1 − (da·db)² < 10⁻⁴) are never skipped.
-fn lines_surely_apart(e: &Vector3<f64>, a: &Ray, b: &Ray, w_norm: f64, limit: f64) -> bool {
+/// a.origin − b.origin) are certainly farther apart than the limit `bound` was made for
+/// ([`apart_bound`]): a test without division or square root,
+/// |e·db|² > (limit + margin)²·|da × db|², that passes only pairs whose
+/// [`closest_approach`] distance exceeds the limit too (or that it refuses), so skipping
+/// them changes nothing. |da × db|² is bounded above by 1 − (da·db)² + 10⁻¹²; nearly
+/// parallel pairs (below [`MIN_CROSS2`]) are never skipped.
+fn lines_surely_apart(e: &Vector3<f64>, a: &Ray, b: &Ray, bound: f64) -> bool {
     let ab = a.dir.dot(&b.dir);
     let cross2 = 1.0 - ab * ab + 1e-12;
-    if cross2.is_nan() || cross2 < 1e-4 {
+    if cross2.is_nan() || cross2 < MIN_CROSS2 {
         return false;
     }
-    let margin = 1e-12 * (w_norm + 1.0) / (cross2 * cross2) + 1e-9;
     let num = e.dot(&b.dir);
-    let lim = limit + margin;
-    num * num > lim * lim * cross2
+    num * num > bound * cross2
 }
 
 /// Distance of a point from a ray (infinite if the point is behind its camera).
@@ -156,19 +167,28 @@ pub fn triangulate_rays(
 }
 
 /// The nearest of `rays` (one camera's, all from the camera centre; `v` is the point
-/// minus that centre) to the point: (index, distance), the first of equally near ones,
-/// as [`ray_distance`] and `min_by` pick it. Compares squared distances and takes a
-/// square root only when two are within rounding of each other (where the square roots
-/// might tie) and for the winner: the same choice and the same distance.
-fn nearest_ray(rays: &[Ray], v: &Vector3<f64>) -> Option<(usize, f64)> {
+/// minus that centre) to the point if it is within `limit`: (index, distance), the first
+/// of equally near ones, as [`ray_distance`] and `min_by` pick it; `None` when no ray is
+/// within `limit`. Compares squared distances and takes a square root only when two are
+/// within rounding of each other (where the square roots might tie) and for the winner:
+/// the same choice and the same distance.
+///
+/// A ray whose distance is surely beyond `limit` is skipped before its distance is
+/// computed: by Pythagoras its squared distance is |v|² − (v·d)², which the skip test
+/// takes with a margin of 10⁻⁹·(|v|² + limit²), over 10⁵ times the rounding of either
+/// form (a few ulp of |v|², d a unit vector to 2 ulp). A skipped ray is farther than
+/// `limit`, so when the nearest ray is within `limit` it is not skipped and no ray before
+/// it is nearer or as near: the same ray as a scan of every ray.
+fn nearest_ray(rays: &[Ray], v: &Vector3<f64>, limit: f64) -> Option<(usize, f64)> {
+    let vv = v.norm_squared();
+    let skip_above = limit * limit + 1e-9 * (vv + limit * limit);
     let mut best: Option<(usize, f64)> = None;
     for (k, r) in rays.iter().enumerate() {
         let along = v.dot(&r.dir);
-        let q = if along <= 0.0 {
-            f64::INFINITY
-        } else {
-            (v - r.dir * along).norm_squared()
-        };
+        if along <= 0.0 || vv - along * along > skip_above {
+            continue;
+        }
+        let q = (v - r.dir * along).norm_squared();
         let take = match best {
             None => true,
             Some((_, qb)) => {
@@ -186,6 +206,7 @@ fn nearest_ray(rays: &[Ray], v: &Vector3<f64>) -> Option<(usize, f64)> {
         }
     }
     best.map(|(k, q)| (k, q.sqrt()))
+        .filter(|&(_, d)| d <= limit)
 }
 
 impl Reconstructor {
@@ -248,7 +269,7 @@ impl Reconstructor {
         for a in 0..n {
             for b in a + 1..n {
                 let w = self.views[a].centre - self.views[b].centre;
-                let w_norm = w.norm();
+                let bound = apart_bound(2.0 * tol, w.norm());
                 for i in 0..self.rays[a].len() {
                     let ra = self.rays[a][i];
                     // The epipolar plane of ray i: ray j's line passes at distance
@@ -256,7 +277,7 @@ impl Reconstructor {
                     let e = w.cross(&ra.dir);
                     for j in 0..self.rays[b].len() {
                         let rb = &self.rays[b][j];
-                        if lines_surely_apart(&e, &ra, rb, w_norm, 2.0 * tol) {
+                        if lines_surely_apart(&e, &ra, rb, bound) {
                             continue;
                         }
                         let Some((d, mid)) = closest_approach(&ra, rb, &w) else {
@@ -272,7 +293,11 @@ impl Reconstructor {
                             // A set found again from another pair: the same rays give the
                             // same point and residual, and the unique-blob rule would
                             // reject the copy, so it is kept once.
-                            if !self.candidates.iter().any(|x| x.blob == blob) {
+                            if !self
+                                .candidates
+                                .iter()
+                                .any(|x| x.blob[a] == blob[a] && x.blob == blob)
+                            {
                                 self.candidates.push(Candidate {
                                     blob,
                                     rays,
@@ -353,9 +378,7 @@ impl Reconstructor {
         let mut count = 2;
         for c in (0..self.views.len()).filter(|&c| c != a && c != b) {
             let v = p - self.views[c].centre;
-            if let Some((k, d)) = nearest_ray(&self.rays[c], &v)
-                && d <= self.params.max_residual_mm
-            {
+            if let Some((k, _)) = nearest_ray(&self.rays[c], &v, self.params.max_residual_mm) {
                 blob[c] = k as u16;
                 count += 1;
             }
@@ -413,5 +436,136 @@ impl Reconstructor {
             (s + ray_distance(r, p), n + 1)
         });
         sum / n.max(1) as f64
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use navtwin_core::seeded::SeededRng;
+    use rand::{RngExt, SeedableRng};
+
+    /// The nearest-ray scan before rays beyond the limit were skipped (every ray's
+    /// distance computed), as the reference.
+    fn nearest_ray_every_ray(rays: &[Ray], v: &Vector3<f64>) -> Option<(usize, f64)> {
+        let mut best: Option<(usize, f64)> = None;
+        for (k, r) in rays.iter().enumerate() {
+            let along = v.dot(&r.dir);
+            let q = if along <= 0.0 {
+                f64::INFINITY
+            } else {
+                (v - r.dir * along).norm_squared()
+            };
+            let take = match best {
+                None => true,
+                Some((_, qb)) => {
+                    if qb > 1e-200 && q < qb * (1.0 - 1e-14) {
+                        true
+                    } else if qb > 1e-200 && q > qb * (1.0 + 1e-14) {
+                        false
+                    } else {
+                        q.sqrt().total_cmp(&qb.sqrt()).is_lt()
+                    }
+                }
+            };
+            if take {
+                best = Some((k, q));
+            }
+        }
+        best.map(|(k, q)| (k, q.sqrt()))
+    }
+
+    /// A ray from the origin whose line passes `d` mm from `p`, on a random side.
+    fn ray_past(p: &Vector3<f64>, d: f64, rng: &mut SeededRng) -> Ray {
+        let side =
+            Vector3::new(rng.random::<f64>(), rng.random(), rng.random()) - Vector3::repeat(0.5);
+        let off = side - p * (side.dot(p) / p.norm_squared());
+        // Through p + off·s with off ⊥ p: the line passes |p|·s/√(|p|² + s²) = d from p.
+        let s = d * p.norm() / (p.norm_squared() - d * d).sqrt();
+        let dir = (p + off.normalize() * s).normalize();
+        Ray {
+            origin: Point3::origin(),
+            dir,
+            n: Vector2::zeros(),
+        }
+    }
+
+    #[test]
+    fn skipping_far_rays_picks_the_nearest_ray_of_the_full_scan() {
+        let mut rng = SeededRng::seed_from_u64(5);
+        let limit = 5.0;
+        let (mut within, mut beyond) = (0, 0);
+        for trial in 0..20_000 {
+            let v = Vector3::new(
+                rng.random::<f64>() * 1000.0 - 500.0,
+                rng.random::<f64>() * 1000.0 - 500.0,
+                300.0 + rng.random::<f64>() * 3700.0,
+            );
+            // Rays at the limit to within rounding, near it, far from it, behind the
+            // camera, and exact copies (ties).
+            let mut rays: Vec<Ray> = (0..1 + trial % 9)
+                .map(|i| {
+                    let d = match (trial + i) % 5 {
+                        0 => limit * (1.0 + (rng.random::<f64>() - 0.5) * 1e-12),
+                        1 => limit * (0.5 + rng.random::<f64>()),
+                        2 => rng.random::<f64>() * 40.0,
+                        _ => rng.random::<f64>() * limit,
+                    };
+                    ray_past(&v, d, &mut rng)
+                })
+                .collect();
+            if trial % 7 == 0 {
+                rays.push(rays[0]);
+            }
+            if trial % 11 == 0 {
+                rays[0].dir = -rays[0].dir;
+            }
+            let want = nearest_ray_every_ray(&rays, &v).filter(|&(_, d)| d <= limit);
+            let got = nearest_ray(&rays, &v, limit);
+            assert_eq!(
+                got.map(|(k, d)| (k, d.to_bits())),
+                want.map(|(k, d)| (k, d.to_bits())),
+                "trial {trial}"
+            );
+            if got.is_some() {
+                within += 1;
+            } else {
+                beyond += 1;
+            }
+        }
+        // Both outcomes were exercised.
+        assert!(within > 1000 && beyond > 1000, "{within} {beyond}");
+    }
+
+    #[test]
+    fn a_pair_surely_apart_is_one_closest_approach_refuses_or_finds_apart() {
+        let mut rng = SeededRng::seed_from_u64(6);
+        let limit = 10.0;
+        let (a_origin, b_origin) = (
+            Point3::new(-800.0, 100.0, 0.0),
+            Point3::new(700.0, -50.0, 30.0),
+        );
+        let w = a_origin - b_origin;
+        let bound = apart_bound(limit, w.norm());
+        let mut skipped = 0;
+        for _ in 0..100_000 {
+            let p = Point3::new(
+                rng.random::<f64>() * 600.0 - 300.0,
+                rng.random::<f64>() * 600.0 - 300.0,
+                1200.0 + rng.random::<f64>() * 600.0,
+            );
+            let miss = Vector3::new(rng.random::<f64>(), rng.random(), rng.random()) * 2.0 * limit;
+            let ray = |o: Point3<f64>, q: Point3<f64>| Ray {
+                origin: o,
+                dir: (q - o).normalize(),
+                n: Vector2::zeros(),
+            };
+            let (ra, rb) = (ray(a_origin, p), ray(b_origin, p + miss));
+            if lines_surely_apart(&w.cross(&ra.dir), &ra, &rb, bound) {
+                skipped += 1;
+                assert!(closest_approach(&ra, &rb, &w).is_none_or(|(d, _)| d > limit));
+            }
+        }
+        assert!(skipped > 10_000, "{skipped}");
     }
 }
