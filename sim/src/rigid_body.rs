@@ -106,11 +106,10 @@ struct SearchBuffers {
     current: Vec<Option<usize>>,
     best: Vec<Option<usize>>,
     in_use: Vec<bool>,
-    /// For up to 64 measured points: per body edge (k, l < k) and point j, the bit set of
-    /// the points i whose distance to j matches the edge (`(k·m + l)·n + j`).
+    /// For up to 64 measured points: per body edge (k, l < k) and point j not taken, the
+    /// bit set of the other points i not taken whose distance to j matches the edge
+    /// (`(k·m + l)·n + j`; [`fill_fits`]).
     fits: Vec<u64>,
-    /// Per body edge, the bit set of the points j whose `fits` entry is filled.
-    fits_done: Vec<u64>,
 }
 
 /// A partial assignment of body spheres to measured points during the search.
@@ -131,23 +130,76 @@ struct Search<'a> {
     best_score: (usize, f64),
 }
 
-impl Search<'_> {
-    /// The points i (a bit set) whose distance to point j matches body edge (k, l): the
-    /// same test, |‖bₖ − bₗ‖ − dᵢⱼ| ≤ tol, as the search's own. Row j of the symmetric
-    /// distance matrix holds dᵢⱼ for every i.
-    fn fits(&mut self, k: usize, l: usize, j: usize) -> u64 {
-        let (m, n) = (self.m, self.n);
-        let edge = k * m + l;
-        if self.buf.fits_done[edge] & (1u64 << j) == 0 {
-            let body_kl = self.body_dist[edge];
-            let row = &self.dist[j * n..(j + 1) * n];
-            let bits = row.iter().enumerate().fold(0u64, |bits, (i, &d_ij)| {
-                bits | (u64::from((body_kl - d_ij).abs() <= self.tol) << i)
-            });
-            self.buf.fits[edge * n + j] = bits;
-            self.buf.fits_done[edge] |= 1u64 << j;
+/// Fills `fits` (m·m·n, zeroed) for a body of m spheres and n ≤ 64 points: for each body
+/// edge (k, l < k) and each pair of points i ≠ j that are not `blocked`, bits i of entry j
+/// and j of entry i when |‖bₖ − bₗ‖ − dᵢⱼ| ≤ tol (`params.distance_tolerance_mm`), the
+/// search's own test on the same numbers (the distance matrix is exactly symmetric).
+/// Returns the points (a bit set) with at least `params.min_markers` − 1 others whose
+/// distance matches some edge: in a labelling of `min_markers` spheres or more every
+/// sphere's point has that many, one per other matched sphere, so no other point is in
+/// one. A pair farther from every edge's length than the tolerance by a relative 10⁻⁹
+/// (10⁷ times the rounding of the difference) and 10⁻⁹ mm is passed over without the
+/// edges' tests: it fails each of them.
+fn fill_fits(
+    body_dist: &[f64],
+    m: usize,
+    dist: &[f64],
+    n: usize,
+    params: &LabelParams,
+    blocked: u64,
+    fits: &mut [u64],
+) -> u64 {
+    let (tol, partners) = (params.distance_tolerance_mm, params.min_markers - 1);
+    let (mut shortest, mut longest) = (f64::INFINITY, f64::NEG_INFINITY);
+    for k in 1..m {
+        for &body_kl in &body_dist[k * m..k * m + k] {
+            shortest = shortest.min(body_kl);
+            longest = longest.max(body_kl);
         }
-        self.buf.fits[edge * n + j]
+    }
+    let below = (shortest - tol) * (1.0 - 1e-9) - 1e-9;
+    let above = (longest + tol) * (1.0 + 1e-9) + 1e-9;
+    let mut count = [0u8; 64];
+    // The n low bits (none for n = 0, where the shift would be 64).
+    let mut rest = !blocked & u64::MAX.checked_shr(64 - n as u32).unwrap_or(0);
+    while rest != 0 {
+        let j = rest.trailing_zeros() as usize;
+        rest &= rest - 1;
+        let mut others = rest;
+        while others != 0 {
+            let i = others.trailing_zeros() as usize;
+            others &= others - 1;
+            let d_ij = dist[j * n + i];
+            if d_ij < below || d_ij > above {
+                continue;
+            }
+            let mut any = false;
+            for k in 1..m {
+                for (l, &body_kl) in body_dist[k * m..k * m + k].iter().enumerate() {
+                    if (body_kl - d_ij).abs() <= tol {
+                        let edge = k * m + l;
+                        fits[edge * n + j] |= 1u64 << i;
+                        fits[edge * n + i] |= 1u64 << j;
+                        any = true;
+                    }
+                }
+            }
+            if any {
+                count[i] += 1;
+                count[j] += 1;
+            }
+        }
+    }
+    (0..n)
+        .filter(|&i| usize::from(count[i]) >= partners)
+        .fold(0u64, |bits, i| bits | (1u64 << i))
+}
+
+impl Search<'_> {
+    /// The points i (a bit set) whose distance to point j matches body edge (k, l):
+    /// [`fill_fits`]'s entry.
+    fn fits(&self, k: usize, l: usize, j: usize) -> u64 {
+        self.buf.fits[(k * self.m + l) * self.n + j]
     }
 
     /// Depth-first over the body's spheres k = 0, 1, …: each is given every free point
@@ -311,18 +363,26 @@ impl Labeller {
             self.search.best.resize(m, None);
             let masked = n <= 64;
             let tol = self.params.distance_tolerance_mm;
-            if masked {
-                // Filled on first use (`fits_done`): most (edge, point) pairs are never asked.
-                self.search.fits.clear();
-                self.search.fits.resize(m * m * n, 0);
-                self.search.fits_done.clear();
-                self.search.fits_done.resize(m * m, 0);
-            }
             let blocked = if masked {
-                self.taken
+                let taken = self
+                    .taken
                     .iter()
                     .enumerate()
-                    .fold(0u64, |bits, (i, &t)| bits | (u64::from(t) << i))
+                    .fold(0u64, |bits, (i, &t)| bits | (u64::from(t) << i));
+                self.search.fits.clear();
+                self.search.fits.resize(m * m * n, 0);
+                let useful = fill_fits(
+                    &self.body_dist[b],
+                    m,
+                    &self.dist,
+                    n,
+                    &self.params,
+                    taken,
+                    &mut self.search.fits,
+                );
+                // Points that can be in no labelling are blocked like taken ones: the
+                // search visits the same labellings and returns the same one.
+                taken | !useful
             } else {
                 0
             };
@@ -487,6 +547,71 @@ mod tests {
         assert_eq!((left_few, left_many), (10, 70));
         assert_eq!(few.pose, many.pose);
         assert_eq!(few.markers, many.markers);
+    }
+
+    #[test]
+    fn bit_sets_with_unmatchable_points_blocked_label_as_the_plain_search() {
+        // Two bodies, noisy, some spheres hidden, among distractors placed at the bodies'
+        // own segment lengths from their spheres (so that many points match some edge):
+        // up to 64 points the search walks bit sets with the points that fit no labelling
+        // blocked; the same points followed by points ≥ 1 m from every other (which fit
+        // no edge) take the plain loop over every point. The bodies' states must be the
+        // same to the last bit.
+        use navtwin_core::seeded::SeededRng;
+        use rand::{RngExt, SeedableRng};
+        let other: Vec<_> = [
+            [0.0, 0.0, 0.0],
+            [40.0, 39.0, 27.0],
+            [33.0, -55.0, 21.0],
+            [-30.0, -12.0, 39.0],
+        ]
+        .map(Point3::from)
+        .to_vec();
+        let (a, _) = RigidBodyDef::from_markers(1, "A", &design()).unwrap();
+        let (b, _) = RigidBodyDef::from_markers(2, "B", &other).unwrap();
+        let mut rng = SeededRng::seed_from_u64(12);
+        let mut unit =
+            || Vector3::new(rng.random::<f64>(), rng.random(), rng.random()) - Vector3::repeat(0.5);
+        let (mut labelled, mut trials) = (0, 0);
+        for trial in 0..400 {
+            let mut seen = Vec::new();
+            for (def, centre) in [
+                (&a, Vector3::new(-80.0, 0.0, 0.0)),
+                (&b, Vector3::new(80.0, 10.0, 0.0)),
+            ] {
+                let pose = Isometry3::new(centre + unit() * 40.0, unit() * 6.0);
+                for (k, p) in def.markers_b.iter().enumerate() {
+                    if (trial + k) % 7 != 0 {
+                        seen.push(marker(pose * p + unit() * 0.6));
+                    }
+                }
+            }
+            for _ in 0..trial % 25 {
+                let from = seen[(trial * 7) % seen.len()].position;
+                let length = [51.0, 57.0, 62.0, 67.5, 78.4, 99.5][trial % 6];
+                seen.push(marker(from + unit().normalize() * length));
+            }
+            let run = |seen: &[Marker3]| {
+                let mut labeller = Labeller::new(LabelParams::default()).unwrap();
+                labeller.add(a.clone()).unwrap();
+                labeller.add(b.clone()).unwrap();
+                let (mut bodies, mut unlabelled) = (Vec::new(), Vec::new());
+                labeller.label(seen, &mut bodies, &mut unlabelled);
+                (bodies, unlabelled)
+            };
+            let (masked, left) = run(&seen);
+            let n = seen.len();
+            seen.extend((0..65).map(|i| marker(Point3::new(1e4 + 1e3 * i as f64, 0.0, 0.0))));
+            let (plain, plain_left) = run(&seen);
+            assert_eq!(format!("{masked:?}"), format!("{plain:?}"), "trial {trial}");
+            assert_eq!(left[..], plain_left[..left.len()], "trial {trial}");
+            assert_eq!(plain_left.len() - left.len(), 65);
+            assert!(n <= 64);
+            labelled += masked.iter().filter(|s| s.tracking_valid).count();
+            trials += 1;
+        }
+        // Most bodies are found (each has at least three of four spheres in view).
+        assert!(labelled > trials, "{labelled} of {}", 2 * trials);
     }
 
     #[test]
