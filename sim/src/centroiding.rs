@@ -172,15 +172,16 @@ impl CentroidBias {
         } else {
             (radius_px.max(R_MIN_PX), 1.0)
         };
+        // fr ≥ 0 (r ≥ R_MIN_PX) and pu, pv ∈ [0, N_SUB] (x − round(x) ∈ [−0.5, 0.5],
+        // exactly): for these the truncating cast is the floor.
         let fr = (r - R_MIN_PX) / R_STEP_PX;
-        let ir = (floor(fr) as usize).min(self.slices.len() - 2);
+        let ir = (fr as usize).min(self.slices.len() - 2);
         let wr = fr - ir as f64;
         // Subpixel position in table steps: sample k sits at k / N_SUB − 0.5 px.
         let pos = |x: f64| (x - round(x) + 0.5) * N_SUB as f64;
         let (pu, pv) = (pos(centre.x), pos(centre.y));
-        let (iu, iv) = (floor(pu), floor(pv));
-        let (wu, wv) = (pu - iu, pv - iv);
-        let (iu, iv) = (iu as usize, iv as usize);
+        let (iu, iv) = (pu as usize, pv as usize);
+        let (wu, wv) = (pu - iu as f64, pv - iv as f64);
         let mut acc = Vector2::zeros();
         for (dr, w_r) in [(0, 1.0 - wr), (1, wr)] {
             let slice = self.slice(ir + dr);
@@ -204,18 +205,9 @@ impl CentroidBias {
 /// Below this magnitude an f64 may have a fractional part and fits an i64.
 const TWO_52: f64 = 4_503_599_627_370_496.0;
 
-/// `x.floor()` without the library call the baseline x86-64 target makes for it (no
-/// SSE4.1 `roundsd`): the same value for every finite x (−0.0 and 0.0 aside, which the
-/// callers do not tell apart).
-fn floor(x: f64) -> f64 {
-    if x.is_nan() || x.abs() >= TWO_52 {
-        return x.floor();
-    }
-    let t = x as i64 as f64;
-    if t > x { t - 1.0 } else { t }
-}
-
-/// `x.round()` (half away from zero) likewise: x − trunc(x) is exact below 2⁵².
+/// `x.round()` (half away from zero) without the library call the baseline x86-64 target
+/// makes for it (no SSE4.1 `roundsd`): the same value for every finite x; x − trunc(x) is
+/// exact below 2⁵².
 fn round(x: f64) -> f64 {
     if x.is_nan() || x.abs() >= TWO_52 {
         return x.round();
@@ -398,7 +390,7 @@ mod tests {
     }
 
     #[test]
-    fn floor_and_round_are_the_library_ones() {
+    fn round_is_the_library_one() {
         let mut x = -1e6_f64;
         let mut values = vec![
             0.5,
@@ -418,10 +410,77 @@ mod tests {
             x += 0.123_456_789 * (1.0 + x.abs().sqrt());
         }
         for v in values {
-            assert_eq!(floor(v), v.floor(), "floor {v}");
             assert_eq!(round(v), v.round(), "round {v}");
         }
-        assert!(floor(f64::NAN).is_nan() && round(f64::NAN).is_nan());
+        assert!(round(f64::NAN).is_nan());
+    }
+
+    /// The table lookup before its floors became truncating casts (the library's floor), as
+    /// the reference.
+    fn error_with_library_floor(
+        t: &CentroidBias,
+        centre: &Point2<f64>,
+        radius_px: f64,
+    ) -> Option<Vector2<f64>> {
+        if !(centre.x.is_finite() && centre.y.is_finite() && radius_px.is_finite()) {
+            return None;
+        }
+        let (r, decay) = if radius_px > R_MAX_PX {
+            (R_MAX_PX, R_MAX_PX / radius_px)
+        } else {
+            (radius_px.max(R_MIN_PX), 1.0)
+        };
+        let fr = (r - R_MIN_PX) / R_STEP_PX;
+        let ir = (fr.floor() as usize).min(t.slices.len() - 2);
+        let wr = fr - ir as f64;
+        let pos = |x: f64| (x - x.round() + 0.5) * N_SUB as f64;
+        let (pu, pv) = (pos(centre.x), pos(centre.y));
+        let (iu, iv) = (pu.floor(), pv.floor());
+        let (wu, wv) = (pu - iu, pv - iv);
+        let (iu, iv) = (iu as usize, iv as usize);
+        let mut acc = Vector2::zeros();
+        for (dr, w_r) in [(0, 1.0 - wr), (1, wr)] {
+            let slice = t.slice(ir + dr);
+            for (dv, w_v) in [(0, 1.0 - wv), (1, wv)] {
+                for (du, w_u) in [(0, 1.0 - wu), (1, wu)] {
+                    let [eu, ev] = slice[((iv + dv) % N_SUB) * N_SUB + (iu + du) % N_SUB];
+                    let w = w_r * w_v * w_u;
+                    if w > 0.0 {
+                        if eu.is_nan() {
+                            return None;
+                        }
+                        acc += Vector2::new(eu as f64, ev as f64) * w;
+                    }
+                }
+            }
+        }
+        Some(acc * decay)
+    }
+
+    #[test]
+    fn the_lookup_is_the_one_with_the_library_floor() {
+        let t = CentroidBias::shared(&PixelParams::default());
+        let bits = |e: Option<Vector2<f64>>| e.map(|v| (v.x.to_bits(), v.y.to_bits()));
+        // Radii below, across and beyond the table (on its steps too), centres on and
+        // between the subpixel samples, at half pixels, negative and large.
+        let mut n = 0;
+        for k in 0..3000 {
+            let r = 0.3 + k as f64 * 0.003_125;
+            let f = k as f64;
+            for centre in [
+                Point2::new(100.0 + f / 37.0, 50.0 - f / 23.0),
+                Point2::new(-3.5 - f / 16.0, 2.0 * f + 0.5),
+                Point2::new(1e7 + f * 0.0625, -1e7 - f * 0.3),
+            ] {
+                assert_eq!(
+                    bits(t.error(&centre, r)),
+                    bits(error_with_library_floor(&t, &centre, r)),
+                    "{centre} {r}"
+                );
+                n += 1;
+            }
+        }
+        assert_eq!(n, 9000);
     }
 
     #[test]
