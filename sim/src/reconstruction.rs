@@ -292,11 +292,15 @@ impl Reconstructor {
                         if let Some(rays) = self.extend(&mut blob, a, b, &mid) {
                             // A set found again from another pair: the same rays give the
                             // same point and residual, and the unique-blob rule would
-                            // reject the copy, so it is kept once.
-                            if !self
-                                .candidates
-                                .iter()
-                                .any(|x| x.blob[a] == blob[a] && x.blob == blob)
+                            // reject the copy, so it is kept once. Only a pair of its
+                            // cameras visited before (a, b) can have found it: none when a
+                            // and b are its two lowest cameras.
+                            let seen_before = (0..b).any(|c| c != a && blob[c] != NONE);
+                            if !seen_before
+                                || !self
+                                    .candidates
+                                    .iter()
+                                    .any(|x| x.blob[a] == blob[a] && x.blob == blob)
                             {
                                 self.candidates.push(Candidate {
                                     blob,
