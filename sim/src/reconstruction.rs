@@ -270,17 +270,15 @@ impl Reconstructor {
             for b in a + 1..n {
                 let w = self.views[a].centre - self.views[b].centre;
                 let bound = apart_bound(2.0 * tol, w.norm());
-                for i in 0..self.rays[a].len() {
-                    let ra = self.rays[a][i];
+                for (i, ra) in self.rays[a].iter().enumerate() {
                     // The epipolar plane of ray i: ray j's line passes at distance
                     // |(w × da)·db| / |da × db| from ray i's line.
                     let e = w.cross(&ra.dir);
-                    for j in 0..self.rays[b].len() {
-                        let rb = &self.rays[b][j];
-                        if lines_surely_apart(&e, &ra, rb, bound) {
+                    for (j, rb) in self.rays[b].iter().enumerate() {
+                        if lines_surely_apart(&e, ra, rb, bound) {
                             continue;
                         }
-                        let Some((d, mid)) = closest_approach(&ra, rb, &w) else {
+                        let Some((d, mid)) = closest_approach(ra, rb, &w) else {
                             continue;
                         };
                         if d > 2.0 * tol {
