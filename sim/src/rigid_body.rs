@@ -223,33 +223,42 @@ impl Search<'_> {
         if reach < self.best_score.0 || (reach == self.best_score.0 && err >= self.best_score.1) {
             return;
         }
-        let row = &self.body_dist[k * m..k * m + k];
-        // With the bit sets, only the points that fit every assigned sphere are visited,
-        // in the same ascending order as the plain loop.
-        let mut candidates = u64::MAX;
         if self.masked {
+            // With the bit sets, only the points that fit every assigned sphere are
+            // visited, in the same ascending order as the plain loop.
+            let mut candidates =
+                !self.blocked & u64::MAX.checked_shr(64 - self.n as u32).unwrap_or(0);
             for l in 0..k {
                 if let Some(j) = self.buf.current[l] {
                     candidates &= self.fits(k, l, j);
                 }
             }
-            candidates &= !self.blocked;
-        }
-        for i in 0..self.n {
-            if self.masked {
-                if candidates >> i == 0 {
-                    break;
-                }
-                if candidates & (1u64 << i) == 0 {
-                    continue;
-                }
-            } else if self.taken[i] || self.buf.in_use[i] {
-                continue;
+            while candidates != 0 {
+                let i = candidates.trailing_zeros() as usize;
+                candidates &= candidates - 1;
+                self.try_point(k, i, matched, err);
             }
-            let mut e = 0.0;
-            let d_i = &self.dist[i * self.n..(i + 1) * self.n];
-            let fits = row
-                .iter()
+        } else {
+            for i in 0..self.n {
+                if !(self.taken[i] || self.buf.in_use[i]) {
+                    self.try_point(k, i, matched, err);
+                }
+            }
+        }
+        if matched + (m - k - 1) >= self.min {
+            self.run(k + 1, matched, err);
+        }
+    }
+
+    /// Gives body sphere k point i if its distances to the points given so far match the
+    /// definition, and searches on from there.
+    fn try_point(&mut self, k: usize, i: usize, matched: usize, err: f64) {
+        let m = self.m;
+        let row = &self.body_dist[k * m..k * m + k];
+        let mut e = 0.0;
+        let d_i = &self.dist[i * self.n..(i + 1) * self.n];
+        let fits =
+            row.iter()
                 .zip(&self.buf.current[..k])
                 .all(|(&body_kl, current)| match *current {
                     None => true,
@@ -259,22 +268,18 @@ impl Search<'_> {
                         d.abs() <= self.tol
                     }
                 });
-            if fits {
-                self.buf.current[k] = Some(i);
-                self.buf.in_use[i] = true;
-                if self.masked {
-                    self.blocked |= 1u64 << i;
-                }
-                self.run(k + 1, matched + 1, err + e);
-                if self.masked {
-                    self.blocked &= !(1u64 << i);
-                }
-                self.buf.in_use[i] = false;
-                self.buf.current[k] = None;
+        if fits {
+            self.buf.current[k] = Some(i);
+            self.buf.in_use[i] = true;
+            if self.masked {
+                self.blocked |= 1u64 << i;
             }
-        }
-        if matched + (m - k - 1) >= self.min {
-            self.run(k + 1, matched, err);
+            self.run(k + 1, matched + 1, err + e);
+            if self.masked {
+                self.blocked &= !(1u64 << i);
+            }
+            self.buf.in_use[i] = false;
+            self.buf.current[k] = None;
         }
     }
 }
