@@ -549,25 +549,37 @@ mod tests {
         );
         let w = a_origin - b_origin;
         let bound = apart_bound(limit, w.norm());
-        let mut skipped = 0;
-        for _ in 0..100_000 {
+        let (mut skipped, mut near) = (0, 0);
+        for trial in 0..100_000 {
             let p = Point3::new(
                 rng.random::<f64>() * 600.0 - 300.0,
                 rng.random::<f64>() * 600.0 - 300.0,
                 1200.0 + rng.random::<f64>() * 600.0,
             );
-            let miss = Vector3::new(rng.random::<f64>(), rng.random(), rng.random()) * 2.0 * limit;
             let ray = |o: Point3<f64>, q: Point3<f64>| Ray {
                 origin: o,
                 dir: (q - o).normalize(),
                 n: Vector2::zeros(),
             };
-            let (ra, rb) = (ray(a_origin, p), ray(b_origin, p + miss));
+            let ra = ray(a_origin, p);
+            // Every other pair misses by a random offset, the others by the limit ± 0.1 %
+            // along the lines' common normal (their distance is then that to ~10⁻⁵).
+            let miss = if trial % 2 == 0 {
+                Vector3::new(rng.random::<f64>(), rng.random(), rng.random()) * 2.0 * limit
+            } else {
+                let normal = ra.dir.cross(&(p - b_origin)).normalize();
+                normal * limit * (1.0 + (rng.random::<f64>() - 0.5) * 2e-3)
+            };
+            let rb = ray(b_origin, p + miss);
+            let found = closest_approach(&ra, &rb, &w);
+            if found.is_some_and(|(d, _)| (d - limit).abs() < 2e-3 * limit) {
+                near += 1;
+            }
             if lines_surely_apart(&w.cross(&ra.dir), &ra, &rb, bound) {
                 skipped += 1;
-                assert!(closest_approach(&ra, &rb, &w).is_none_or(|(d, _)| d > limit));
+                assert!(found.is_none_or(|(d, _)| d > limit), "trial {trial}");
             }
         }
-        assert!(skipped > 10_000, "{skipped}");
+        assert!(skipped > 10_000 && near > 40_000, "{skipped} {near}");
     }
 }
