@@ -90,6 +90,8 @@ pub struct Labeller {
     bodies: Vec<RigidBodyDef>,
     /// Per body, its defined inter-sphere distances ‖bₖ − bₗ‖ (row-major m × m).
     body_dist: Vec<Vec<f64>>,
+    /// Per body, its edges: (k·m + l, ‖bₖ − bₗ‖) for l < k.
+    body_edges: Vec<Vec<(usize, f64)>>,
     last_pose: Vec<Pose>,
     params: LabelParams,
     dist: Vec<f64>,
@@ -131,8 +133,9 @@ struct Search<'a> {
 }
 
 /// Fills `fits` (m·m·n, zeroed) for a body of m spheres and n ≤ 64 points: for each body
-/// edge (k, l < k) and each pair of points i ≠ j that are not `blocked`, bits i of entry j
-/// and j of entry i when |‖bₖ − bₗ‖ − dᵢⱼ| ≤ tol (`params.distance_tolerance_mm`), the
+/// edge (k, l < k; `edges`, as [`Labeller`] keeps them) and each pair of points i ≠ j that
+/// are not `blocked`, bits i of entry j and j of entry i when |‖bₖ − bₗ‖ − dᵢⱼ| ≤ tol
+/// (`params.distance_tolerance_mm`), the
 /// search's own test on the same numbers (the distance matrix is exactly symmetric).
 /// Returns the points (a bit set) with at least `params.min_markers` − 1 others whose
 /// distance matches some edge: in a labelling of `min_markers` spheres or more every
@@ -141,8 +144,7 @@ struct Search<'a> {
 /// (10⁷ times the rounding of the difference) and 10⁻⁹ mm is passed over without the
 /// edges' tests: it fails each of them.
 fn fill_fits(
-    body_dist: &[f64],
-    m: usize,
+    edges: &[(usize, f64)],
     dist: &[f64],
     n: usize,
     params: &LabelParams,
@@ -151,11 +153,9 @@ fn fill_fits(
 ) -> u64 {
     let (tol, partners) = (params.distance_tolerance_mm, params.min_markers - 1);
     let (mut shortest, mut longest) = (f64::INFINITY, f64::NEG_INFINITY);
-    for k in 1..m {
-        for &body_kl in &body_dist[k * m..k * m + k] {
-            shortest = shortest.min(body_kl);
-            longest = longest.max(body_kl);
-        }
+    for &(_, body_kl) in edges {
+        shortest = shortest.min(body_kl);
+        longest = longest.max(body_kl);
     }
     let below = (shortest - tol) * (1.0 - 1e-9) - 1e-9;
     let above = (longest + tol) * (1.0 + 1e-9) + 1e-9;
@@ -174,14 +174,11 @@ fn fill_fits(
                 continue;
             }
             let mut any = false;
-            for k in 1..m {
-                for (l, &body_kl) in body_dist[k * m..k * m + k].iter().enumerate() {
-                    if (body_kl - d_ij).abs() <= tol {
-                        let edge = k * m + l;
-                        fits[edge * n + j] |= 1u64 << i;
-                        fits[edge * n + i] |= 1u64 << j;
-                        any = true;
-                    }
+            for &(edge, body_kl) in edges {
+                if (body_kl - d_ij).abs() <= tol {
+                    fits[edge * n + j] |= 1u64 << i;
+                    fits[edge * n + i] |= 1u64 << j;
+                    any = true;
                 }
             }
             if any {
@@ -298,6 +295,7 @@ impl Labeller {
         Ok(Self {
             bodies: Vec::new(),
             body_dist: Vec::new(),
+            body_edges: Vec::new(),
             last_pose: Vec::new(),
             params,
             dist: Vec::new(),
@@ -318,11 +316,18 @@ impl Labeller {
             });
         }
         let b = &def.markers_b;
-        self.body_dist.push(
-            b.iter()
-                .flat_map(|p| b.iter().map(move |q| (p - q).norm()))
+        let body_dist: Vec<f64> = b
+            .iter()
+            .flat_map(|p| b.iter().map(move |q| (p - q).norm()))
+            .collect();
+        let m = b.len();
+        self.body_edges.push(
+            (1..m)
+                .flat_map(|k| (0..k).map(move |l| k * m + l))
+                .map(|edge| (edge, body_dist[edge]))
                 .collect(),
         );
+        self.body_dist.push(body_dist);
         self.bodies.push(def);
         self.last_pose.push(Pose::identity());
         Ok(())
@@ -377,8 +382,7 @@ impl Labeller {
                 self.search.fits.clear();
                 self.search.fits.resize(m * m * n, 0);
                 let useful = fill_fits(
-                    &self.body_dist[b],
-                    m,
+                    &self.body_edges[b],
                     &self.dist,
                     n,
                     &self.params,
