@@ -90,6 +90,8 @@ pub struct Labeller {
     bodies: Vec<RigidBodyDef>,
     /// Per body, its defined inter-sphere distances ‖bₖ − bₗ‖ (row-major m × m).
     body_dist: Vec<Vec<f64>>,
+    /// Per body, its edges: (k·m + l, ‖bₖ − bₗ‖) for l < k.
+    body_edges: Vec<Vec<(usize, f64)>>,
     last_pose: Vec<Pose>,
     params: LabelParams,
     dist: Vec<f64>,
@@ -106,11 +108,10 @@ struct SearchBuffers {
     current: Vec<Option<usize>>,
     best: Vec<Option<usize>>,
     in_use: Vec<bool>,
-    /// For up to 64 measured points: per body edge (k, l < k) and point j, the bit set of
-    /// the points i whose distance to j matches the edge (`(k·m + l)·n + j`).
+    /// For up to 64 measured points: per body edge (k, l < k) and point j not taken, the
+    /// bit set of the other points i not taken whose distance to j matches the edge
+    /// (`(k·m + l)·n + j`; [`fill_fits`]).
     fits: Vec<u64>,
-    /// Per body edge, the bit set of the points j whose `fits` entry is filled.
-    fits_done: Vec<u64>,
 }
 
 /// A partial assignment of body spheres to measured points during the search.
@@ -131,23 +132,71 @@ struct Search<'a> {
     best_score: (usize, f64),
 }
 
-impl Search<'_> {
-    /// The points i (a bit set) whose distance to point j matches body edge (k, l): the
-    /// same test, |‖bₖ − bₗ‖ − dᵢⱼ| ≤ tol, as the search's own. Row j of the symmetric
-    /// distance matrix holds dᵢⱼ for every i.
-    fn fits(&mut self, k: usize, l: usize, j: usize) -> u64 {
-        let (m, n) = (self.m, self.n);
-        let edge = k * m + l;
-        if self.buf.fits_done[edge] & (1u64 << j) == 0 {
-            let body_kl = self.body_dist[edge];
-            let row = &self.dist[j * n..(j + 1) * n];
-            let bits = row.iter().enumerate().fold(0u64, |bits, (i, &d_ij)| {
-                bits | (u64::from((body_kl - d_ij).abs() <= self.tol) << i)
-            });
-            self.buf.fits[edge * n + j] = bits;
-            self.buf.fits_done[edge] |= 1u64 << j;
+/// Fills `fits` (m·m·n, zeroed) for a body of m spheres and n ≤ 64 points: for each body
+/// edge (k, l < k; `edges`, as [`Labeller`] keeps them) and each pair of points i ≠ j that
+/// are not `blocked`, bits i of entry j and j of entry i when |‖bₖ − bₗ‖ − dᵢⱼ| ≤ tol
+/// (`params.distance_tolerance_mm`), the
+/// search's own test on the same numbers (the distance matrix is exactly symmetric).
+/// Returns the points (a bit set) with at least `params.min_markers` − 1 others whose
+/// distance matches some edge: in a labelling of `min_markers` spheres or more every
+/// sphere's point has that many, one per other matched sphere, so no other point is in
+/// one. A pair farther from every edge's length than the tolerance by a relative 10⁻⁹
+/// (10⁷ times the rounding of the difference) and 10⁻⁹ mm is passed over without the
+/// edges' tests: it fails each of them.
+fn fill_fits(
+    edges: &[(usize, f64)],
+    dist: &[f64],
+    n: usize,
+    params: &LabelParams,
+    blocked: u64,
+    fits: &mut [u64],
+) -> u64 {
+    let (tol, partners) = (params.distance_tolerance_mm, params.min_markers - 1);
+    let (mut shortest, mut longest) = (f64::INFINITY, f64::NEG_INFINITY);
+    for &(_, body_kl) in edges {
+        shortest = shortest.min(body_kl);
+        longest = longest.max(body_kl);
+    }
+    let below = (shortest - tol) * (1.0 - 1e-9) - 1e-9;
+    let above = (longest + tol) * (1.0 + 1e-9) + 1e-9;
+    let mut count = [0u8; 64];
+    // The n low bits (none for n = 0, where the shift would be 64).
+    let mut rest = !blocked & u64::MAX.checked_shr(64 - n as u32).unwrap_or(0);
+    while rest != 0 {
+        let j = rest.trailing_zeros() as usize;
+        rest &= rest - 1;
+        let mut others = rest;
+        while others != 0 {
+            let i = others.trailing_zeros() as usize;
+            others &= others - 1;
+            let d_ij = dist[j * n + i];
+            if d_ij < below || d_ij > above {
+                continue;
+            }
+            let mut any = false;
+            for &(edge, body_kl) in edges {
+                if (body_kl - d_ij).abs() <= tol {
+                    fits[edge * n + j] |= 1u64 << i;
+                    fits[edge * n + i] |= 1u64 << j;
+                    any = true;
+                }
+            }
+            if any {
+                count[i] += 1;
+                count[j] += 1;
+            }
         }
-        self.buf.fits[edge * n + j]
+    }
+    (0..n)
+        .filter(|&i| usize::from(count[i]) >= partners)
+        .fold(0u64, |bits, i| bits | (1u64 << i))
+}
+
+impl Search<'_> {
+    /// The points i (a bit set) whose distance to point j matches body edge (k, l):
+    /// [`fill_fits`]'s entry.
+    fn fits(&self, k: usize, l: usize, j: usize) -> u64 {
+        self.buf.fits[(k * self.m + l) * self.n + j]
     }
 
     /// Depth-first over the body's spheres k = 0, 1, …: each is given every free point
@@ -171,33 +220,42 @@ impl Search<'_> {
         if reach < self.best_score.0 || (reach == self.best_score.0 && err >= self.best_score.1) {
             return;
         }
-        let row = &self.body_dist[k * m..k * m + k];
-        // With the bit sets, only the points that fit every assigned sphere are visited,
-        // in the same ascending order as the plain loop.
-        let mut candidates = u64::MAX;
         if self.masked {
+            // With the bit sets, only the points that fit every assigned sphere are
+            // visited, in the same ascending order as the plain loop.
+            let mut candidates =
+                !self.blocked & u64::MAX.checked_shr(64 - self.n as u32).unwrap_or(0);
             for l in 0..k {
                 if let Some(j) = self.buf.current[l] {
                     candidates &= self.fits(k, l, j);
                 }
             }
-            candidates &= !self.blocked;
-        }
-        for i in 0..self.n {
-            if self.masked {
-                if candidates >> i == 0 {
-                    break;
-                }
-                if candidates & (1u64 << i) == 0 {
-                    continue;
-                }
-            } else if self.taken[i] || self.buf.in_use[i] {
-                continue;
+            while candidates != 0 {
+                let i = candidates.trailing_zeros() as usize;
+                candidates &= candidates - 1;
+                self.try_point(k, i, matched, err);
             }
-            let mut e = 0.0;
-            let d_i = &self.dist[i * self.n..(i + 1) * self.n];
-            let fits = row
-                .iter()
+        } else {
+            for i in 0..self.n {
+                if !(self.taken[i] || self.buf.in_use[i]) {
+                    self.try_point(k, i, matched, err);
+                }
+            }
+        }
+        if matched + (m - k - 1) >= self.min {
+            self.run(k + 1, matched, err);
+        }
+    }
+
+    /// Gives body sphere k point i if its distances to the points given so far match the
+    /// definition, and searches on from there.
+    fn try_point(&mut self, k: usize, i: usize, matched: usize, err: f64) {
+        let m = self.m;
+        let row = &self.body_dist[k * m..k * m + k];
+        let mut e = 0.0;
+        let d_i = &self.dist[i * self.n..(i + 1) * self.n];
+        let fits =
+            row.iter()
                 .zip(&self.buf.current[..k])
                 .all(|(&body_kl, current)| match *current {
                     None => true,
@@ -207,22 +265,18 @@ impl Search<'_> {
                         d.abs() <= self.tol
                     }
                 });
-            if fits {
-                self.buf.current[k] = Some(i);
-                self.buf.in_use[i] = true;
-                if self.masked {
-                    self.blocked |= 1u64 << i;
-                }
-                self.run(k + 1, matched + 1, err + e);
-                if self.masked {
-                    self.blocked &= !(1u64 << i);
-                }
-                self.buf.in_use[i] = false;
-                self.buf.current[k] = None;
+        if fits {
+            self.buf.current[k] = Some(i);
+            self.buf.in_use[i] = true;
+            if self.masked {
+                self.blocked |= 1u64 << i;
             }
-        }
-        if matched + (m - k - 1) >= self.min {
-            self.run(k + 1, matched, err);
+            self.run(k + 1, matched + 1, err + e);
+            if self.masked {
+                self.blocked &= !(1u64 << i);
+            }
+            self.buf.in_use[i] = false;
+            self.buf.current[k] = None;
         }
     }
 }
@@ -241,6 +295,7 @@ impl Labeller {
         Ok(Self {
             bodies: Vec::new(),
             body_dist: Vec::new(),
+            body_edges: Vec::new(),
             last_pose: Vec::new(),
             params,
             dist: Vec::new(),
@@ -261,11 +316,18 @@ impl Labeller {
             });
         }
         let b = &def.markers_b;
-        self.body_dist.push(
-            b.iter()
-                .flat_map(|p| b.iter().map(move |q| (p - q).norm()))
+        let body_dist: Vec<f64> = b
+            .iter()
+            .flat_map(|p| b.iter().map(move |q| (p - q).norm()))
+            .collect();
+        let m = b.len();
+        self.body_edges.push(
+            (1..m)
+                .flat_map(|k| (0..k).map(move |l| k * m + l))
+                .map(|edge| (edge, body_dist[edge]))
                 .collect(),
         );
+        self.body_dist.push(body_dist);
         self.bodies.push(def);
         self.last_pose.push(Pose::identity());
         Ok(())
@@ -311,18 +373,25 @@ impl Labeller {
             self.search.best.resize(m, None);
             let masked = n <= 64;
             let tol = self.params.distance_tolerance_mm;
-            if masked {
-                // Filled on first use (`fits_done`): most (edge, point) pairs are never asked.
-                self.search.fits.clear();
-                self.search.fits.resize(m * m * n, 0);
-                self.search.fits_done.clear();
-                self.search.fits_done.resize(m * m, 0);
-            }
             let blocked = if masked {
-                self.taken
+                let taken = self
+                    .taken
                     .iter()
                     .enumerate()
-                    .fold(0u64, |bits, (i, &t)| bits | (u64::from(t) << i))
+                    .fold(0u64, |bits, (i, &t)| bits | (u64::from(t) << i));
+                self.search.fits.clear();
+                self.search.fits.resize(m * m * n, 0);
+                let useful = fill_fits(
+                    &self.body_edges[b],
+                    &self.dist,
+                    n,
+                    &self.params,
+                    taken,
+                    &mut self.search.fits,
+                );
+                // Points that can be in no labelling are blocked like taken ones: the
+                // search visits the same labellings and returns the same one.
+                taken | !useful
             } else {
                 0
             };
@@ -487,6 +556,71 @@ mod tests {
         assert_eq!((left_few, left_many), (10, 70));
         assert_eq!(few.pose, many.pose);
         assert_eq!(few.markers, many.markers);
+    }
+
+    #[test]
+    fn bit_sets_with_unmatchable_points_blocked_label_as_the_plain_search() {
+        // Two bodies, noisy, some spheres hidden, among distractors placed at the bodies'
+        // own segment lengths from their spheres (so that many points match some edge):
+        // up to 64 points the search walks bit sets with the points that fit no labelling
+        // blocked; the same points followed by points ≥ 1 m from every other (which fit
+        // no edge) take the plain loop over every point. The bodies' states must be the
+        // same to the last bit.
+        use navtwin_core::seeded::SeededRng;
+        use rand::{RngExt, SeedableRng};
+        let other: Vec<_> = [
+            [0.0, 0.0, 0.0],
+            [40.0, 39.0, 27.0],
+            [33.0, -55.0, 21.0],
+            [-30.0, -12.0, 39.0],
+        ]
+        .map(Point3::from)
+        .to_vec();
+        let (a, _) = RigidBodyDef::from_markers(1, "A", &design()).unwrap();
+        let (b, _) = RigidBodyDef::from_markers(2, "B", &other).unwrap();
+        let mut rng = SeededRng::seed_from_u64(12);
+        let mut unit =
+            || Vector3::new(rng.random::<f64>(), rng.random(), rng.random()) - Vector3::repeat(0.5);
+        let (mut labelled, mut trials) = (0, 0);
+        for trial in 0..400 {
+            let mut seen = Vec::new();
+            for (def, centre) in [
+                (&a, Vector3::new(-80.0, 0.0, 0.0)),
+                (&b, Vector3::new(80.0, 10.0, 0.0)),
+            ] {
+                let pose = Isometry3::new(centre + unit() * 40.0, unit() * 6.0);
+                for (k, p) in def.markers_b.iter().enumerate() {
+                    if (trial + k) % 7 != 0 {
+                        seen.push(marker(pose * p + unit() * 0.6));
+                    }
+                }
+            }
+            for _ in 0..trial % 25 {
+                let from = seen[(trial * 7) % seen.len()].position;
+                let length = [51.0, 57.0, 62.0, 67.5, 78.4, 99.5][trial % 6];
+                seen.push(marker(from + unit().normalize() * length));
+            }
+            let run = |seen: &[Marker3]| {
+                let mut labeller = Labeller::new(LabelParams::default()).unwrap();
+                labeller.add(a.clone()).unwrap();
+                labeller.add(b.clone()).unwrap();
+                let (mut bodies, mut unlabelled) = (Vec::new(), Vec::new());
+                labeller.label(seen, &mut bodies, &mut unlabelled);
+                (bodies, unlabelled)
+            };
+            let (masked, left) = run(&seen);
+            let n = seen.len();
+            seen.extend((0..65).map(|i| marker(Point3::new(1e4 + 1e3 * i as f64, 0.0, 0.0))));
+            let (plain, plain_left) = run(&seen);
+            assert_eq!(format!("{masked:?}"), format!("{plain:?}"), "trial {trial}");
+            assert_eq!(left[..], plain_left[..left.len()], "trial {trial}");
+            assert_eq!(plain_left.len() - left.len(), 65);
+            assert!(n <= 64);
+            labelled += masked.iter().filter(|s| s.tracking_valid).count();
+            trials += 1;
+        }
+        // Most bodies are found (each has at least three of four spheres in view).
+        assert!(labelled > trials, "{labelled} of {}", 2 * trials);
     }
 
     #[test]
