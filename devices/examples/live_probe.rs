@@ -15,7 +15,8 @@
 //! (`ReferenceToTracker`, `Reference`, `StylusToTracker`, `Stylus`: consecutive, none
 //! twice) it keeps the `CLOCK_MONOTONIC` reading taken when the read that completed the
 //! batch returned, and the OpenIGTLink timestamp of the batch's first message, and writes
-//! them to RECEIPTS at the end, one line `receipt_monotonic_ns stamp_unix_ns transforms`.
+//! them to RECEIPTS at the end, one line `transforms receipt_monotonic_ns stamp_unix_ns`
+//! (the layout of `navtwin_devices::stamp_log`: key, monotonic, wall clock).
 //!
 //! `pair` joins them with the Motive emulator's send log (`navtwin emulate lab --send-log
 //! SENDS`, `navtwin_devices::stamp_log`). Nothing in a TRANSFORM names its frame, but the
@@ -52,7 +53,7 @@ use navtwin_devices::openigtlink::{
     Content, HEADER_SIZE, Header, Message, NamePreset, Transform, encode_message,
 };
 use navtwin_devices::stamp_log::{Stamped, read_stamp_log};
-use std::io::{BufRead, BufReader, Read, Write};
+use std::io::{Read, Write};
 use std::net::{Ipv4Addr, SocketAddr, TcpStream, UdpSocket};
 use std::path::Path;
 use std::process::ExitCode;
@@ -221,42 +222,25 @@ fn record(o: &RecordOptions) -> std::io::Result<Vec<Receipt>> {
     Ok(receipts)
 }
 
-/// Writes rows of numbers, one line each.
-fn write_rows<const N: usize>(
-    path: &Path,
-    rows: impl IntoIterator<Item = [u64; N]>,
-) -> std::io::Result<()> {
+/// Writes the receipts in the stamp log's layout (key: the batch's TRANSFORMs).
+fn write_receipts(path: &Path, receipts: &[Receipt]) -> std::io::Result<()> {
     let mut w = std::io::BufWriter::new(std::fs::File::create(path)?);
-    for row in rows {
-        let line: Vec<String> = row.iter().map(u64::to_string).collect();
-        writeln!(w, "{}", line.join(" "))?;
+    for r in receipts {
+        writeln!(w, "{} {} {}", r.transforms, r.monotonic_ns, r.stamp_unix_ns)?;
     }
     w.flush()
 }
 
-/// Reads what [`write_rows`] wrote.
-fn read_rows<const N: usize>(path: &Path) -> std::io::Result<Vec<[u64; N]>> {
-    let mut out = Vec::new();
-    for (i, line) in BufReader::new(std::fs::File::open(path)?)
-        .lines()
-        .enumerate()
-    {
-        let line = line?;
-        let row: Option<Vec<u64>> = line
-            .split_ascii_whitespace()
-            .map(|f| f.parse().ok())
-            .collect();
-        let row = row
-            .and_then(|r| <[u64; N]>::try_from(r).ok())
-            .ok_or_else(|| {
-                std::io::Error::new(
-                    std::io::ErrorKind::InvalidData,
-                    format!("{} line {}: not {N} numbers", path.display(), i + 1),
-                )
-            })?;
-        out.push(row);
-    }
-    Ok(out)
+/// Reads what [`write_receipts`] wrote.
+fn read_receipts(path: &Path) -> std::io::Result<Vec<Receipt>> {
+    Ok(read_stamp_log(path)?
+        .into_iter()
+        .map(|s| Receipt {
+            monotonic_ns: s.monotonic_ns,
+            stamp_unix_ns: s.unix_ns,
+            transforms: u32::try_from(s.key).unwrap_or(u32::MAX),
+        })
+        .collect())
 }
 
 /// A batch paired with its frame's send.
@@ -481,13 +465,7 @@ fn run(args: &[String]) -> Result<String, String> {
                 targets_every: seconds("--targets-every")?,
             };
             let receipts = record(&o).map_err(|e| format!("{server}: {e}"))?;
-            write_rows(
-                out,
-                receipts
-                    .iter()
-                    .map(|r| [r.monotonic_ns, r.stamp_unix_ns, u64::from(r.transforms)]),
-            )
-            .map_err(|e| format!("{}: {e}", out.display()))?;
+            write_receipts(out, &receipts).map_err(|e| format!("{}: {e}", out.display()))?;
             Ok(format!(
                 "{} batches of tracked TRANSFORMs read, written to {}",
                 receipts.len(),
@@ -501,15 +479,7 @@ fn run(args: &[String]) -> Result<String, String> {
                 _ => return Err("pair SENDS RECEIPTS [COMMANDS]".into()),
             };
             let sends = read_stamp_log(Path::new(sends)).map_err(|e| e.to_string())?;
-            let receipts: Vec<Receipt> = read_rows::<3>(Path::new(receipts))
-                .map_err(|e| format!("{receipts}: {e}"))?
-                .into_iter()
-                .map(|[m, s, t]| Receipt {
-                    monotonic_ns: m,
-                    stamp_unix_ns: s,
-                    transforms: u32::try_from(t).unwrap_or(u32::MAX),
-                })
-                .collect();
+            let receipts = read_receipts(Path::new(receipts)).map_err(|e| e.to_string())?;
             let commands = commands
                 .map(|c| read_stamp_log(Path::new(c)))
                 .transpose()
@@ -662,15 +632,25 @@ mod tests {
     }
 
     #[test]
-    fn rows_round_trip_and_a_short_row_is_refused() {
+    fn receipts_round_trip_through_the_stamp_logs_layout() {
         let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("rows");
-        write_rows(&path, [[1, 2, 3], [u64::MAX, 0, 7]]).unwrap();
-        assert_eq!(
-            read_rows::<3>(&path).unwrap(),
-            [[1, 2, 3], [u64::MAX, 0, 7]]
-        );
-        assert!(read_rows::<4>(&path).is_err());
+        let path = dir.path().join("receipts");
+        let receipts = [
+            Receipt {
+                monotonic_ns: 1,
+                stamp_unix_ns: u64::MAX,
+                transforms: 2,
+            },
+            Receipt {
+                monotonic_ns: 3,
+                stamp_unix_ns: 0,
+                transforms: 4,
+            },
+        ];
+        write_receipts(&path, &receipts).unwrap();
+        assert_eq!(read_receipts(&path).unwrap(), receipts);
+        std::fs::write(&path, "1 2\n").unwrap();
+        assert!(read_receipts(&path).is_err(), "a short line is refused");
     }
 
     #[test]
