@@ -339,21 +339,21 @@ fn pair_commands(paired: &[Paired], commands: &[Stamped]) -> (Vec<u64>, usize) {
     (out, unpaired)
 }
 
-/// p50, p99, p99.9 and max (µs) of intervals in ns.
-fn percentiles(mut ns: Vec<u64>) -> Option<[f64; 4]> {
+/// p50, p99, p99.5, p99.9 and max (µs) of intervals in ns.
+fn percentiles(mut ns: Vec<u64>) -> Option<[f64; 5]> {
     if ns.is_empty() {
         return None;
     }
     ns.sort_unstable();
     let at = |q: f64| ns[((ns.len() - 1) as f64 * q).round() as usize] as f64 / 1e3;
-    Some([at(0.5), at(0.99), at(0.999), at(1.0)])
+    Some([at(0.5), at(0.99), at(0.995), at(0.999), at(1.0)])
 }
 
 fn line(what: &str, ns: Vec<u64>) -> String {
     match percentiles(ns) {
-        Some([p50, p99, p999, max]) => {
-            format!("{what}: p50 {p50:.0} µs, p99 {p99:.0} µs, p99.9 {p999:.0} µs, max {max:.0} µs")
-        }
+        Some([p50, p99, p995, p999, max]) => format!(
+            "{what}: p50 {p50:.0} µs, p99 {p99:.0} µs, p99.5 {p995:.0} µs, p99.9 {p999:.0} µs, max {max:.0} µs"
+        ),
         None => format!("{what}: none"),
     }
 }
@@ -656,7 +656,7 @@ mod tests {
     #[test]
     fn percentiles_are_the_samples_at_rank_round_n_minus_1_q() {
         let ns: Vec<u64> = (1..=1001).map(|i| i * 1000).collect();
-        assert_eq!(percentiles(ns), Some([501.0, 991.0, 1000.0, 1001.0]));
+        assert_eq!(percentiles(ns), Some([501.0, 991.0, 996.0, 1000.0, 1001.0]));
         assert_eq!(percentiles(Vec::new()), None);
     }
 
