@@ -615,25 +615,76 @@ impl Envelope {
 
     /// The least signed distance of a segment from the model (mm): per block, the signed
     /// distance of a box is convex, so along a segment it has one minimum, found by
-    /// golden-section search.
+    /// golden-section search ([`Cuboid::closest_on`]). The block nearest by a lower bound
+    /// of its distance ([`Cuboid::bound_on`]) is searched first, and a block whose bound is
+    /// not below the least distance found so far is not searched: it cannot lower it.
+    /// Every value the search returns is a signed distance at a point of the segment, so it
+    /// is at least the bound, and the minimum over the blocks is the same, to the last bit,
+    /// as searching every block (the tests compare the two).
     fn closest(&self, axis: &ToolAxis) -> f64 {
-        self.model
+        // A bound that is not a number (a segment or block beyond f64's range) never skips.
+        let bound = |c: &Cuboid| {
+            let b = c.bound_on(axis);
+            if b.is_nan() { f64::NEG_INFINITY } else { b }
+        };
+        let nearest = self
+            .model
             .iter()
-            .map(|c| {
-                let at = |t: f64| c.signed_distance(&(axis.flange + (axis.tip - axis.flange) * t));
-                let (mut a, mut b) = (0.0, 1.0);
-                let g = (5f64.sqrt() - 1.0) / 2.0;
-                for _ in 0..SEARCH_STEPS {
-                    let (x1, x2) = (b - g * (b - a), a + g * (b - a));
-                    if at(x1) <= at(x2) {
-                        b = x2;
-                    } else {
-                        a = x1;
-                    }
-                }
-                at((a + b) / 2.0).min(at(0.0)).min(at(1.0))
-            })
-            .fold(f64::INFINITY, f64::min)
+            .enumerate()
+            .map(|(i, c)| (bound(c), i))
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+            .map(|(_, i)| i);
+        let Some(nearest) = nearest else {
+            return f64::INFINITY;
+        };
+        let mut best = self.model[nearest].closest_on(axis);
+        for (i, c) in self.model.iter().enumerate() {
+            // The bound's rounding is < 10⁻¹² mm for blocks and segments in the robot's
+            // reach; the margin is a thousand times that.
+            if i != nearest && bound(c) - BOUND_MARGIN_MM < best {
+                best = best.min(c.closest_on(axis));
+            }
+        }
+        best
+    }
+}
+
+/// What [`Envelope::closest`] keeps between a block's distance bound and the least distance
+/// found, against the bound's rounding (mm).
+const BOUND_MARGIN_MM: f64 = 1e-9;
+
+impl Cuboid {
+    /// The least signed distance of a segment from this box (mm), by golden-section search
+    /// on the convex signed distance along it (Kiefer 1953), with its two ends.
+    fn closest_on(&self, axis: &ToolAxis) -> f64 {
+        let at = |t: f64| self.signed_distance(&(axis.flange + (axis.tip - axis.flange) * t));
+        let (mut a, mut b) = (0.0, 1.0);
+        let g = (5f64.sqrt() - 1.0) / 2.0;
+        for _ in 0..SEARCH_STEPS {
+            let (x1, x2) = (b - g * (b - a), a + g * (b - a));
+            if at(x1) <= at(x2) {
+                b = x2;
+            } else {
+                a = x1;
+            }
+        }
+        at((a + b) / 2.0).min(at(0.0)).min(at(1.0))
+    }
+
+    /// A lower bound of the signed distance of every point of a segment from this box
+    /// (mm): the segment's distance from the centre less the half diagonal. Outside, the
+    /// box lies in the ball of that radius; inside, minus the depth −min(hᵢ − |qᵢ − cᵢ|) is
+    /// at least |q − c| − |h|, since |a + d| − |a| ≥ min dᵢ for non-negative a and d.
+    fn bound_on(&self, axis: &ToolAxis) -> f64 {
+        let along = axis.tip - axis.flange;
+        let to_centre = self.center - axis.flange;
+        let len2 = along.norm_squared();
+        let t = if len2 > 0.0 {
+            (to_centre.dot(&along) / len2).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        (to_centre - along * t).norm() - self.half_extents.norm()
     }
 }
 
@@ -646,6 +697,7 @@ mod tests {
     use super::*;
     use nalgebra::{Rotation3, Vector3};
     use proptest::prelude::*;
+    use rand::RngExt;
 
     /// A 100 × 100 × 40 mm base under z = 0 and one 10 mm tower 20 mm high at (50, 50).
     fn model() -> Vec<Cuboid> {
@@ -849,6 +901,95 @@ mod tests {
             [-4.0..4.0f64, -4.0..4.0f64, -4.0..4.0f64],
         )
             .prop_map(|(t, r)| Pose::from_parts(Rotation3::new(Vector3::from(r)), Vector3::from(t)))
+    }
+
+    /// The mock-up as the envelope meets it: a 170 × 170 × 20 mm base under z = 0 and a
+    /// 10 × 10 mm tower under each of the 36 fiducials of Table 6.1, up to its top.
+    fn mockup_model() -> Vec<Cuboid> {
+        let mut blocks = vec![Cuboid {
+            center: Point3::new(85.0, 85.0, -10.0),
+            half_extents: Vector3::new(85.0, 85.0, 10.0),
+        }];
+        blocks.extend(crate::mockup::fiducials().iter().map(|f| Cuboid {
+            center: Point3::new(f.x, f.y, f.z / 2.0),
+            half_extents: Vector3::new(5.0, 5.0, f.z.abs() / 2.0),
+        }));
+        blocks
+    }
+
+    /// What `closest` computed before blocks were skipped: every block searched.
+    fn closest_of_every_block(model: &[Cuboid], axis: &ToolAxis) -> f64 {
+        model
+            .iter()
+            .map(|c| c.closest_on(axis))
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    #[test]
+    fn skipping_blocks_by_their_bound_changes_no_bit() {
+        let model = mockup_model();
+        let env = Envelope::new(EnvelopeSettings::default(), model.clone(), 100.0).unwrap();
+        let mut rng = crate::seeded::seeded(32);
+        let point = |rng: &mut crate::seeded::SeededRng| {
+            Point3::new(
+                rng.random_range(-60.0..230.0),
+                rng.random_range(-60.0..230.0),
+                rng.random_range(-40.0..260.0),
+            )
+        };
+        let mut skipped_some = 0;
+        for i in 0..20_000 {
+            let flange = point(&mut rng);
+            // Long and short segments, some ending on a fiducial, one of no length.
+            let tip = match i % 4 {
+                0 => {
+                    model[1 + i % 36].center
+                        + Vector3::new(0.0, 0.0, model[1 + i % 36].half_extents.z)
+                }
+                1 => flange,
+                _ => point(&mut rng),
+            };
+            let axis = ToolAxis { flange, tip };
+            let want = closest_of_every_block(&model, &axis);
+            assert_eq!(env.closest(&axis).to_bits(), want.to_bits(), "{axis:?}");
+            for c in &model {
+                assert!(
+                    c.bound_on(&axis) <= c.closest_on(&axis) + 1e-12,
+                    "{c:?} {axis:?}"
+                );
+            }
+            skipped_some += usize::from(
+                model
+                    .iter()
+                    .any(|c| c.bound_on(&axis) - BOUND_MARGIN_MM >= want),
+            );
+        }
+        // The bound does skip blocks (else this test would compare a search with itself).
+        assert!(skipped_some > 15_000, "{skipped_some}");
+    }
+
+    #[test]
+    fn a_nan_bound_never_skips_a_block() {
+        let mut model = mockup_model();
+        model.push(Cuboid {
+            center: Point3::new(f64::MAX, 0.0, 0.0),
+            half_extents: Vector3::new(f64::MAX, 1.0, 1.0),
+        });
+        let env = Envelope {
+            settings: EnvelopeSettings::default(),
+            model: model.clone(),
+            tool_length_mm: 100.0,
+            normal: Vector3::z(),
+        };
+        let axis = ToolAxis {
+            flange: Point3::new(50.0, 50.0, 100.0),
+            tip: Point3::new(50.0, 50.0, 30.0),
+        };
+        assert!(model.last().unwrap().bound_on(&axis).is_nan());
+        assert_eq!(
+            env.closest(&axis).to_bits(),
+            closest_of_every_block(&model, &axis).to_bits()
+        );
     }
 
     proptest! {
