@@ -132,6 +132,11 @@ struct Search<'a> {
     best_score: (usize, f64),
 }
 
+/// The bit set of points 0..n (n ≤ 64; none for n = 0, where a shift would be by 64).
+fn low_bits(n: usize) -> u64 {
+    u64::MAX.checked_shr(64 - n as u32).unwrap_or(0)
+}
+
 /// Fills `fits` (m·m·n, zeroed) for a body of m spheres and n ≤ 64 points: for each body
 /// edge (k, l < k; `edges`, as [`Labeller`] keeps them) and each pair of points i ≠ j that
 /// are not `blocked`, bits i of entry j and j of entry i when |‖bₖ − bₗ‖ − dᵢⱼ| ≤ tol
@@ -160,8 +165,7 @@ fn fill_fits(
     let below = (shortest - tol) * (1.0 - 1e-9) - 1e-9;
     let above = (longest + tol) * (1.0 + 1e-9) + 1e-9;
     let mut count = [0u8; 64];
-    // The n low bits (none for n = 0, where the shift would be 64).
-    let mut rest = !blocked & u64::MAX.checked_shr(64 - n as u32).unwrap_or(0);
+    let mut rest = !blocked & low_bits(n);
     while rest != 0 {
         let j = rest.trailing_zeros() as usize;
         rest &= rest - 1;
@@ -223,8 +227,7 @@ impl Search<'_> {
         if self.masked {
             // With the bit sets, only the points that fit every assigned sphere are
             // visited, in the same ascending order as the plain loop.
-            let mut candidates =
-                !self.blocked & u64::MAX.checked_shr(64 - self.n as u32).unwrap_or(0);
+            let mut candidates = !self.blocked & low_bits(self.n);
             for l in 0..k {
                 if let Some(j) = self.buf.current[l] {
                     candidates &= self.fits(k, l, j);
