@@ -266,6 +266,11 @@ pub trait Tracker {
     fn next_frame(&mut self) -> Result<TrackerFrame, DeviceError>;
     /// Nominal frame rate (Hz).
     fn frame_rate_hz(&self) -> f64;
+    /// When the last frame's data reached this host, as the kernel stamped its arrival
+    /// (a live tracker on Linux); `None` when nothing stamps it (a simulation, a replay).
+    fn arrival(&self) -> Option<std::time::SystemTime> {
+        None
+    }
 }
 
 /// A robot arm commanded by motion targets.

@@ -214,6 +214,7 @@ fn client_config(command_port: u16, data_port: u16, group: Option<Ipv4Addr>) -> 
         max_backoff: Duration::from_millis(200),
         camera_latency_ms: 10.0,
         frame_rate_hz: RATE_HZ,
+        poll_window: Duration::ZERO,
     }
 }
 
@@ -249,6 +250,34 @@ fn client_yields_the_frames_the_emulator_was_fed() {
         assert!(!tracker.is_stale());
     }
     assert!(emu.stop() >= 5);
+}
+
+/// A client that polls about the frame due (`poll_window`) reads the stream as one that
+/// sleeps in the socket does: 30 frames in order, each with the kernel's arrival stamp, no
+/// later than the frame's return and later than the frame's before.
+#[cfg(target_os = "linux")]
+#[test]
+fn a_polling_client_reads_every_frame_with_its_arrival() {
+    let data = data_socket(None);
+    let data_port = port_of(&data).unwrap();
+    let emu = emulator(SocketAddrV4::new(Ipv4Addr::LOCALHOST, data_port));
+    let cfg = NatNetConfig {
+        poll_window: Duration::from_millis(2),
+        ..client_config(emu.command_address().port(), data_port, None)
+    };
+    let mut tracker = NatNetTracker::connect_on(cfg, data).expect("client connects");
+    let (mut previous, mut previous_arrival) = (0, None);
+    for _ in 0..30 {
+        let got = tracker.next_frame().expect("frame");
+        let returned = std::time::SystemTime::now();
+        assert!(got.frame_number > previous, "frames in order");
+        previous = got.frame_number;
+        let arrived = tracker.arrival().expect("Linux stamps every datagram");
+        assert!(arrived <= returned);
+        assert!(previous_arrival.is_none_or(|p| p < arrived));
+        previous_arrival = Some(arrived);
+    }
+    assert!(emu.stop() >= 30);
 }
 
 #[test]

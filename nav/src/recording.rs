@@ -55,6 +55,9 @@ impl Tracker for Recorded<dyn Tracker + Send> {
     fn frame_rate_hz(&self) -> f64 {
         self.inner.frame_rate_hz()
     }
+    fn arrival(&self) -> Option<std::time::SystemTime> {
+        self.inner.arrival()
+    }
 }
 
 impl Robot for Recorded<dyn Robot + Send> {

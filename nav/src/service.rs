@@ -307,6 +307,10 @@ pub struct StepReport {
     pub ended: bool,
     /// From the frame's arrival at the service to the tracked transforms sent to Slicer.
     pub streamed_after: Option<std::time::Duration>,
+    /// From the frame's datagram reaching this host (the kernel's stamp,
+    /// [`Tracker::arrival`]) to the tracked transforms sent to Slicer: also the wait for
+    /// the service's thread to wake. `None` when the tracker knows no arrival.
+    pub streamed_since_arrival: Option<std::time::Duration>,
     /// From the frame's arrival to the robot command sent (a step that commanded).
     pub commanded_after: Option<std::time::Duration>,
 }
@@ -854,6 +858,10 @@ impl NavigationService {
         }
         self.stream_tracked(k_t_mi, k_t_i);
         report.streamed_after = Some(arrived.elapsed());
+        report.streamed_since_arrival = self
+            .tracker
+            .arrival()
+            .and_then(|t| std::time::SystemTime::now().duration_since(t).ok());
         match self.receive(report) {
             Ok(()) => self.slicer_lost = false,
             Err(e) if self.settings.safety.hold_on_slicer_loss => {

@@ -8,7 +8,10 @@
 # With TARGETS_EVERY=S the probe also sends a Target every S seconds and KukaVarProxy logs
 # each motion command's COM_ACTION as it arrives: the command path too.
 #
-# Usage: [TARGETS_EVERY=2.4] scripts/perf/live_path.sh [OUT_DIR]   (default target/live-path)
+# CONFIG=FILE runs `navtwin live` on another configuration of the same lab (e.g. one with
+# `[tracker] poll_window_us` set); the emulators keep config/lab-in-a-box.toml.
+#
+# Usage: [TARGETS_EVERY=2.4] [CONFIG=FILE] scripts/perf/live_path.sh [OUT_DIR]   (default target/live-path)
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 out=${1:-target/live-path}
@@ -32,7 +35,7 @@ sleep 2
 "$bin/examples/live_probe" record "${probe[@]}" >"$out/probe.out" &
 probe_pid=$!
 sleep 0.5
-"$bin/navtwin" live config/lab-in-a-box.toml --duration 110 >"$out/live.out" 2>"$out/live.err"
+"$bin/navtwin" live "${CONFIG:-config/lab-in-a-box.toml}" --duration 110 >"$out/live.out" 2>"$out/live.err"
 wait "$probe_pid"
 wait "$emulator"
 echo "load after: $(uptime)" | tee -a "$out/load.txt"

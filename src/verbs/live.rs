@@ -57,9 +57,10 @@ pub fn run(a: Args) -> VerbResult {
     if let Some(addr) = session.slicer_addr {
         eprintln!("navtwin live: OpenIGTLink server on {addr}");
     }
-    let (mut streamed, mut commanded) = (Vec::new(), Vec::new());
+    let (mut streamed, mut since_arrival, mut commanded) = (Vec::new(), Vec::new(), Vec::new());
     let ran = session.run(a.duration, |report| {
         streamed.extend(report.streamed_after);
+        since_arrival.extend(report.streamed_since_arrival);
         commanded.extend(report.commanded_after);
         for (code, message) in &report.statuses {
             eprintln!("navtwin live: STATUS {code}: {message}");
@@ -86,12 +87,17 @@ pub fn run(a: Args) -> VerbResult {
             ),
         }
     }
-    for (what, mut took) in [
-        ("tracked transforms to Slicer", streamed),
-        ("robot command", commanded),
+    for (from, what, mut took) in [
+        ("frame arrival", "tracked transforms to Slicer", streamed),
+        ("frame arrival", "robot command", commanded),
+        (
+            "datagram arrival (kernel stamp)",
+            "tracked transforms to Slicer",
+            since_arrival,
+        ),
     ] {
         if let Some(line) = latency_line(&mut took) {
-            eprintln!("navtwin live: frame arrival → {what}: {line}");
+            eprintln!("navtwin live: {from} → {what}: {line}");
         }
     }
     set_thread_observer(None);

@@ -10,6 +10,7 @@
 //! ([`NatNetClient::foreign_datagrams`]) and its source logged once (a warning). A signal
 //! interrupting a wait (`EINTR`) is not a socket failure: the wait goes on.
 
+use super::arrival::{Received, StampedReceiver};
 use super::codec::{FrameOfData, ModelDefs, Packet, Sender, decode_packet, encode_packet};
 use super::error::NatNetError;
 use super::mapping::{body_names, to_tracker_frame};
@@ -20,7 +21,7 @@ use socket2::{Domain, Protocol, Socket, Type};
 use std::collections::{HashMap, HashSet};
 use std::io::ErrorKind;
 use std::net::{IpAddr, Ipv4Addr, SocketAddr, SocketAddrV4, UdpSocket};
-use std::time::{Duration, Instant};
+use std::time::{Duration, Instant, SystemTime};
 
 /// Largest UDP datagram.
 const MAX_DATAGRAM: usize = 65_536;
@@ -57,6 +58,11 @@ pub struct NatNetConfig {
     pub camera_latency_ms: f64,
     /// Nominal frame rate (Hz) of the Motive project (NatNet 2.7 does not carry it).
     pub frame_rate_hz: f64,
+    /// How long before and after the frame expected next (the last one's arrival plus a
+    /// period) the client polls the data socket instead of sleeping in it, so that a frame
+    /// arriving then is read at once rather than after the host wakes a blocked thread
+    /// (docs/latency.md); each frame costs up to twice this of one core. Zero: never polls.
+    pub poll_window: Duration,
 }
 
 impl Default for NatNetConfig {
@@ -74,6 +80,7 @@ impl Default for NatNetConfig {
             max_backoff: Duration::from_secs(5),
             camera_latency_ms: 10.0,
             frame_rate_hz: 100.0,
+            poll_window: Duration::ZERO,
         }
     }
 }
@@ -82,6 +89,16 @@ impl Default for NatNetConfig {
 pub struct NatNetClient {
     command: UdpSocket,
     data: UdpSocket,
+    /// Reads the data socket with the kernel's receive stamps.
+    stamps: StampedReceiver,
+    /// When the datagram of the frame last returned reached this host (kernel stamp).
+    arrived: Option<SystemTime>,
+    /// When the next frame's datagram is due: the last one's read plus a frame period.
+    due: Option<Instant>,
+    /// A frame period.
+    period: Duration,
+    /// [`NatNetConfig::poll_window`].
+    poll_window: Duration,
     server: SocketAddr,
     timeout: Duration,
     sender: Sender,
@@ -190,6 +207,11 @@ impl NatNetClient {
         let command = UdpSocket::bind(SocketAddrV4::new(cfg.local_address, 0))?;
         let mut client = Self {
             command,
+            stamps: StampedReceiver::new(&data)?,
+            arrived: None,
+            due: None,
+            period: Duration::try_from_secs_f64(1.0 / cfg.frame_rate_hz).unwrap_or(Duration::ZERO),
+            poll_window: cfg.poll_window,
             data,
             server: SocketAddrV4::new(cfg.server_address, cfg.command_port).into(),
             timeout: cfg.timeout,
@@ -213,6 +235,48 @@ impl NatNetClient {
     /// The model definitions last received.
     pub fn model(&self) -> &ModelDefs {
         &self.model
+    }
+
+    /// The next datagram on the data socket, waiting up to `deadline`. Inside the poll window
+    /// about the frame due next the socket is polled without sleeping; before it, and after
+    /// it when nothing came, the thread sleeps in the socket.
+    fn wait_for_datagram(
+        &mut self,
+        deadline: Instant,
+    ) -> Result<std::io::Result<Received>, NatNetError> {
+        let window = self.poll_window;
+        if let Some(due) = self.due.filter(|_| !window.is_zero()) {
+            let (open, close) = (
+                due.checked_sub(window).unwrap_or(due),
+                (due + window).min(deadline),
+            );
+            let now = Instant::now();
+            if now < open {
+                self.data.set_read_timeout(Some(open - now))?;
+                match self.stamps.recv_from(&self.data, &mut self.buf, true) {
+                    Err(e) if is_timeout(&e) => {}
+                    got => return Ok(got),
+                }
+            }
+            while Instant::now() < close {
+                match self.stamps.recv_from(&self.data, &mut self.buf, false) {
+                    Err(e) if e.kind() == ErrorKind::WouldBlock => std::hint::spin_loop(),
+                    got => return Ok(got),
+                }
+            }
+        }
+        let left = deadline.saturating_duration_since(Instant::now());
+        if left.is_zero() {
+            return Err(NatNetError::Timeout("no NatNet frame".into()));
+        }
+        self.data.set_read_timeout(Some(left))?;
+        Ok(self.stamps.recv_from(&self.data, &mut self.buf, true))
+    }
+
+    /// When the datagram of the frame [`Self::receive_frame`] last returned reached this
+    /// host: the kernel's receive stamp (Linux), `None` where there is none.
+    pub fn arrival(&self) -> Option<SystemTime> {
+        self.arrived
     }
 
     /// Datagrams dropped since connecting because they did not come from Motive: on the
@@ -296,32 +360,23 @@ impl NatNetClient {
     /// deadline, so a flood cannot hold the caller.
     pub fn receive_frame(&mut self) -> Result<FrameOfData, NatNetError> {
         let deadline = Instant::now() + self.timeout;
-        // The newest frame so far, its bytes (kept for the tap) and when it arrived.
-        let mut newest: Option<(FrameOfData, Option<Vec<u8>>, Instant)> = None;
+        let mut newest: Option<Newest> = None;
         let mut skipped = 0u32;
         loop {
             let draining = newest.is_some();
+            // Waits for the first datagram; then drains what is already queued, without waiting.
             let got = if draining {
                 if Instant::now() >= deadline {
                     break;
                 }
-                // Drain what is already queued, without waiting.
-                self.data.set_nonblocking(true)?;
-                let got = self.data.recv_from(&mut self.buf);
-                self.data.set_nonblocking(false)?;
-                got
+                self.stamps.recv_from(&self.data, &mut self.buf, false)
             } else {
-                let left = deadline.saturating_duration_since(Instant::now());
-                if left.is_zero() {
-                    return Err(NatNetError::Timeout("no NatNet frame".into()));
-                }
-                self.data.set_read_timeout(Some(left))?;
-                self.data.recv_from(&mut self.buf)
+                self.wait_for_datagram(deadline)?
             };
-            let n = match got {
-                Ok((n, from)) if from.ip() == self.server.ip() => n,
-                Ok((_, from)) => {
-                    self.foreign.drop_from(from, "data", self.server);
+            let (n, arrived) = match got {
+                Ok(r) if r.from.ip() == self.server.ip() => (r.n, r.arrived),
+                Ok(r) => {
+                    self.foreign.drop_from(r.from, "data", self.server);
                     continue;
                 }
                 Err(e) if is_timeout(&e) && draining => break,
@@ -331,7 +386,16 @@ impl NatNetClient {
             match decode_packet(&self.buf[..n], self.sender.natnet_version) {
                 Ok(Packet::FrameOfData(f)) => {
                     let bytes = self.tap.is_some().then(|| self.buf[..n].to_vec());
-                    if newest.replace((f, bytes, Instant::now())).is_some() {
+                    let read = Instant::now();
+                    if newest
+                        .replace(Newest {
+                            frame: f,
+                            bytes,
+                            read,
+                            arrived,
+                        })
+                        .is_some()
+                    {
                         skipped += 1;
                     }
                 }
@@ -347,9 +411,17 @@ impl NatNetClient {
                 }
             }
         }
-        let Some((frame, bytes, at)) = newest else {
+        let Some(Newest {
+            frame,
+            bytes,
+            read: at,
+            arrived,
+        }) = newest
+        else {
             return Err(NatNetError::Timeout("no NatNet frame".into()));
         };
+        self.arrived = arrived;
+        self.due = Some(at + self.period);
         if skipped > 0 {
             tracing::debug!(
                 skipped,
@@ -362,6 +434,17 @@ impl NatNetClient {
         }
         Ok(frame)
     }
+}
+
+/// The newest frame of a [`NatNetClient::receive_frame`] so far.
+struct Newest {
+    frame: FrameOfData,
+    /// Its datagram, kept for the tap.
+    bytes: Option<Vec<u8>>,
+    /// When it was read.
+    read: Instant,
+    /// When its datagram reached this host (the kernel's stamp).
+    arrived: Option<SystemTime>,
 }
 
 /// The live Motive tracker: connects lazily, reconnects with exponential backoff after a
@@ -570,6 +653,10 @@ impl Tracker for NatNetTracker {
 
     fn frame_rate_hz(&self) -> f64 {
         self.config.frame_rate_hz
+    }
+
+    fn arrival(&self) -> Option<SystemTime> {
+        self.client.as_ref().and_then(NatNetClient::arrival)
     }
 }
 

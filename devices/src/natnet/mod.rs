@@ -4,6 +4,7 @@
 //! Layout after the NatNet SDK 2.7 sample `PacketClient.cpp` (NaturalPoint), checked
 //! against captures of Motive 1.7.2.
 
+mod arrival;
 mod client;
 mod codec;
 mod emulator;

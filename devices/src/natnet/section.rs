@@ -31,6 +31,10 @@ pub struct NatNetSection {
     /// How long to wait for a frame or a command answer (ms).
     #[serde(default = "default_timeout_ms")]
     pub timeout_ms: u64,
+    /// [`NatNetConfig::poll_window`] in µs: how long before and after the frame due next the
+    /// client polls instead of sleeping. Default 0: it never polls.
+    #[serde(default)]
+    pub poll_window_us: u64,
 }
 
 fn default_command_port() -> u16 {
@@ -59,6 +63,7 @@ impl NatNetSection {
             multicast_group: self.multicast,
             timeout: Duration::from_millis(self.timeout_ms),
             frame_rate_hz: self.frame_rate_hz,
+            poll_window: Duration::from_micros(self.poll_window_us),
             ..NatNetConfig::default()
         }
     }
@@ -91,9 +96,49 @@ impl NatNetSection {
         if self.timeout_ms == 0 {
             return Some(("tracker.timeout_ms", "must be > 0".into()));
         }
+        // Polling the whole period would take a core for good.
+        if self.poll_window_us as f64 * 4e-6 * self.frame_rate_hz >= 1.0 {
+            return Some((
+                "tracker.poll_window_us",
+                "must be below a quarter of the frame period".into(),
+            ));
+        }
         if let Some(g) = self.multicast.filter(|g| !g.is_multicast()) {
             return Some(("tracker.multicast", format!("{g} is not a multicast group")));
         }
         None
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn section(poll_window_us: u64) -> NatNetSection {
+        NatNetSection {
+            server: Ipv4Addr::LOCALHOST,
+            local_address: Ipv4Addr::LOCALHOST,
+            multicast: None,
+            command_port: COMMAND_PORT,
+            data_port: DATA_PORT,
+            frame_rate_hz: 100.0,
+            timeout_ms: 500,
+            poll_window_us,
+        }
+    }
+
+    #[test]
+    fn a_poll_window_of_a_quarter_period_or_more_is_refused() {
+        // At 100 fps a period is 10 ms: the window (twice it polled a frame) stays below 2.5 ms.
+        assert_eq!(section(0).invalid_key(), None);
+        assert_eq!(section(2499).invalid_key(), None);
+        assert_eq!(
+            section(2500).invalid_key().map(|(k, _)| k),
+            Some("tracker.poll_window_us")
+        );
+        assert_eq!(
+            section(300).client_config().poll_window,
+            Duration::from_micros(300)
+        );
     }
 }

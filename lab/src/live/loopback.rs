@@ -59,6 +59,7 @@ impl LoopbackSim {
                     data_port,
                     frame_rate_hz,
                     timeout_ms: 500,
+                    poll_window_us: 0,
                 });
                 (Some(motive), wire, Some(data))
             }
