@@ -7,7 +7,7 @@
 use crate::camera::{Blob, CameraView};
 use crate::rig::Rig;
 use crate::tracking_error::{TrackingError, check_positive};
-use nalgebra::{Matrix3, Point3, Vector2, Vector3};
+use nalgebra::{Point3, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 
 /// Most cameras a rig may have (the OptiHub 2 takes six; a little headroom).
@@ -154,16 +154,63 @@ fn ray_distance(ray: &Ray, p: &Point3<f64>) -> f64 {
 /// direction): Σ(I − dᵢdᵢᵀ)·p = Σ(I − dᵢdᵢᵀ)·oᵢ (Hartley & Zisserman §12.2's linear
 /// triangulation, on rays). `None` when the rays do not fix a point (fewer than two, or
 /// all parallel). Reconstruction and wand calibration both triangulate with it.
+///
+/// The normal matrix is symmetric to the last bit (dᵢdₖ = dₖdᵢ), so only its upper
+/// triangle is summed and [`solve_symmetric3`] solves it: the same bits as nalgebra's
+/// `(I − d·dᵀ)` sums and `try_inverse() * rhs`.
 pub fn triangulate_rays(
     rays: impl IntoIterator<Item = (Point3<f64>, Vector3<f64>)>,
 ) -> Option<Point3<f64>> {
-    let (mut a, mut rhs) = (Matrix3::zeros(), Vector3::zeros());
-    for (origin, dir) in rays {
-        let m = Matrix3::identity() - dir * dir.transpose();
-        a += m;
-        rhs += m * origin.coords;
+    let (mut a, mut rhs) = ([0.0; 6], Vector3::zeros());
+    for (origin, d) in rays {
+        let m = [
+            1.0 - d.x * d.x,
+            0.0 - d.x * d.y,
+            0.0 - d.x * d.z,
+            1.0 - d.y * d.y,
+            0.0 - d.y * d.z,
+            1.0 - d.z * d.z,
+        ];
+        for (s, v) in a.iter_mut().zip(m) {
+            *s += v;
+        }
+        let o = origin.coords;
+        rhs += Vector3::new(
+            m[0] * o.x + m[1] * o.y + m[2] * o.z,
+            m[1] * o.x + m[3] * o.y + m[4] * o.z,
+            m[2] * o.x + m[4] * o.y + m[5] * o.z,
+        );
     }
-    a.try_inverse().map(|inv| Point3::from(inv * rhs))
+    solve_symmetric3(&a, &rhs).map(Point3::from)
+}
+
+/// A⁻¹·b for the symmetric 3×3 matrix A given by its upper triangle
+/// (a₀₀, a₀₁, a₀₂, a₁₁, a₁₂, a₂₂): nalgebra's `try_inverse` (cofactors over the
+/// determinant, `None` when it is 0) and product, computed on the six distinct entries of
+/// the inverse. For a symmetric A each entry below the diagonal is its mirror's numerator
+/// (x − y against −(y − x), equal in IEEE arithmetic) over the same determinant, so the
+/// result has the same bits (up to the sign of a zero entry, which an added non-zero
+/// product erases).
+fn solve_symmetric3(a: &[f64; 6], b: &Vector3<f64>) -> Option<Vector3<f64>> {
+    let [a00, a01, a02, a11, a12, a22] = *a;
+    let minor0 = a11 * a22 - a12 * a12;
+    let minor1 = a01 * a22 - a02 * a12;
+    let minor2 = a01 * a12 - a02 * a11;
+    let det = a00 * minor0 - a01 * minor1 + a02 * minor2;
+    if det == 0.0 {
+        return None;
+    }
+    let i00 = minor0 / det;
+    let i01 = (a02 * a12 - a22 * a01) / det;
+    let i02 = (a01 * a12 - a11 * a02) / det;
+    let i11 = (a00 * a22 - a02 * a02) / det;
+    let i12 = (a02 * a01 - a12 * a00) / det;
+    let i22 = (a00 * a11 - a01 * a01) / det;
+    Some(Vector3::new(
+        i00 * b.x + i01 * b.y + i02 * b.z,
+        i01 * b.x + i11 * b.y + i12 * b.z,
+        i02 * b.x + i12 * b.y + i22 * b.z,
+    ))
 }
 
 /// The nearest of `rays` (one camera's, all from the camera centre; `v` is the point
@@ -405,9 +452,15 @@ impl Reconstructor {
     }
 
     /// Gauss–Newton on the squared reprojection error in undistorted normalised coordinates.
+    ///
+    /// Each ray's Jacobian is J = D·R with D = [[1/z, 0, −x/z²], [0, 1/z, −y/z²]] (q = (x, y, z)
+    /// the point in the camera, R = `r_cf`): its rows are computed without D's two zeros
+    /// (a product 0·r adds ±0, which changes no non-zero sum), and JᵀJ, symmetric to the
+    /// last bit, on its upper triangle for [`solve_symmetric3`]: the same bits as nalgebra's
+    /// `D * R`, `Jᵀ * J`, `try_inverse` and product.
     fn refine(&self, blob: &[u16; MAX_CAMERAS], mut p: Point3<f64>) -> Point3<f64> {
         for _ in 0..self.params.refine_iterations {
-            let (mut jtj, mut jtr) = (Matrix3::zeros(), Vector3::zeros());
+            let (mut jtj, mut jtr) = ([0.0; 6], Vector3::zeros());
             for (c, r) in self.rays_of(blob) {
                 let view = &self.views[c];
                 let q = view.to_camera(&p);
@@ -415,16 +468,32 @@ impl Reconstructor {
                     return p;
                 }
                 let iz = 1.0 / q.z;
-                let e = Vector2::new(q.x * iz, q.y * iz) - r.n;
-                let dq = nalgebra::Matrix2x3::new(iz, 0.0, -q.x * iz * iz, 0.0, iz, -q.y * iz * iz);
-                let j = dq * view.r_cf;
-                jtj += j.transpose() * j;
-                jtr += j.transpose() * e;
+                let (e0, e1) = (q.x * iz - r.n.x, q.y * iz - r.n.y);
+                let (dx, dy) = (-q.x * iz * iz, -q.y * iz * iz);
+                let m = &view.r_cf;
+                let j0 = [
+                    iz * m[(0, 0)] + dx * m[(2, 0)],
+                    iz * m[(0, 1)] + dx * m[(2, 1)],
+                    iz * m[(0, 2)] + dx * m[(2, 2)],
+                ];
+                let j1 = [
+                    iz * m[(1, 0)] + dy * m[(2, 0)],
+                    iz * m[(1, 1)] + dy * m[(2, 1)],
+                    iz * m[(1, 2)] + dy * m[(2, 2)],
+                ];
+                let upper = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)];
+                for (s, (i, k)) in jtj.iter_mut().zip(upper) {
+                    *s += j0[i] * j0[k] + j1[i] * j1[k];
+                }
+                jtr += Vector3::new(
+                    j0[0] * e0 + j1[0] * e1,
+                    j0[1] * e0 + j1[1] * e1,
+                    j0[2] * e0 + j1[2] * e1,
+                );
             }
-            let Some(inv) = jtj.try_inverse() else {
+            let Some(step) = solve_symmetric3(&jtj, &jtr) else {
                 return p;
             };
-            let step = inv * jtr;
             p -= step;
             if step.norm_squared() < REFINE_STEP_MM * REFINE_STEP_MM {
                 break;
@@ -581,5 +650,149 @@ mod tests {
             }
         }
         assert!(skipped > 10_000 && near > 40_000, "{skipped} {near}");
+    }
+    /// The linear triangulation as nalgebra computed it before the symmetric solve (the
+    /// reference).
+    fn triangulate_rays_nalgebra(rays: &[(Point3<f64>, Vector3<f64>)]) -> Option<Point3<f64>> {
+        let (mut a, mut rhs) = (nalgebra::Matrix3::zeros(), Vector3::zeros());
+        for (origin, dir) in rays {
+            let m = nalgebra::Matrix3::identity() - dir * dir.transpose();
+            a += m;
+            rhs += m * origin.coords;
+        }
+        a.try_inverse().map(|inv| Point3::from(inv * rhs))
+    }
+
+    /// The refinement as nalgebra computed it before the symmetric solve (the reference).
+    fn refine_nalgebra(
+        views: &[CameraView],
+        rays: &[(usize, Ray)],
+        iterations: usize,
+        mut p: Point3<f64>,
+    ) -> Point3<f64> {
+        for _ in 0..iterations {
+            let (mut jtj, mut jtr) = (nalgebra::Matrix3::zeros(), Vector3::zeros());
+            for (c, r) in rays {
+                let view = &views[*c];
+                let q = view.to_camera(&p);
+                if q.z <= 1e-9 {
+                    return p;
+                }
+                let iz = 1.0 / q.z;
+                let e = Vector2::new(q.x * iz, q.y * iz) - r.n;
+                let dq = nalgebra::Matrix2x3::new(iz, 0.0, -q.x * iz * iz, 0.0, iz, -q.y * iz * iz);
+                let j = dq * view.r_cf;
+                jtj += j.transpose() * j;
+                jtr += j.transpose() * e;
+            }
+            let Some(inv) = jtj.try_inverse() else {
+                return p;
+            };
+            let step = inv * jtr;
+            p -= step;
+            if step.norm_squared() < REFINE_STEP_MM * REFINE_STEP_MM {
+                break;
+            }
+        }
+        p
+    }
+
+    fn bits(p: &Point3<f64>) -> [u64; 3] {
+        [p.x.to_bits(), p.y.to_bits(), p.z.to_bits()]
+    }
+
+    #[test]
+    fn the_symmetric_triangulation_is_nalgebras_to_the_last_bit() {
+        let mut rng = SeededRng::seed_from_u64(7);
+        let unit = |rng: &mut SeededRng| {
+            Vector3::new(rng.random::<f64>(), rng.random(), rng.random()) - Vector3::repeat(0.5)
+        };
+        let (mut found, mut none) = (0, 0);
+        for trial in 0..50_000 {
+            let target = unit(&mut rng) * 600.0;
+            let rays: Vec<_> = (0..2 + trial % 4)
+                .map(|_| {
+                    let origin = Point3::from(unit(&mut rng) * 4000.0);
+                    let miss = unit(&mut rng) * [0.0, 0.01, 3.0, 40.0][trial % 4];
+                    let mut dir = (target + miss - origin.coords).normalize();
+                    // Parallel and axis-aligned rays: singular or with exact zeros.
+                    if trial % 13 == 0 {
+                        dir = Vector3::new(0.0, 0.0, 1.0);
+                    }
+                    if trial % 17 == 0 {
+                        dir.x = 0.0;
+                        dir = dir.normalize();
+                    }
+                    (origin, dir)
+                })
+                .collect();
+            let want = triangulate_rays_nalgebra(&rays);
+            let got = triangulate_rays(rays.iter().copied());
+            assert_eq!(
+                got.map(|p| bits(&p)),
+                want.map(|p| bits(&p)),
+                "trial {trial}"
+            );
+            if want.is_some() {
+                found += 1;
+            } else {
+                none += 1;
+            }
+        }
+        // Both outcomes were exercised.
+        assert!(found > 40_000 && none > 100, "{found} {none}");
+    }
+
+    #[test]
+    fn the_refinement_is_the_nalgebra_one_to_the_last_bit() {
+        let rig = Rig::lab_default().unwrap();
+        let mut rec = Reconstructor::new(&rig, ReconstructionParams::default()).unwrap();
+        let views = rig.views();
+        // Where the optical axes meet: the middle of the cameras' common view.
+        let axes = views
+            .iter()
+            .map(|v| (v.centre, v.r_fc * Vector3::new(0.0, 0.0, 1.0)));
+        let middle = triangulate_rays(axes).unwrap();
+        let mut rng = SeededRng::seed_from_u64(8);
+        let unit = |rng: &mut SeededRng| {
+            Vector3::new(rng.random::<f64>(), rng.random(), rng.random()) - Vector3::repeat(0.5)
+        };
+        let (mut steps_cut, mut moved) = (0, 0);
+        for trial in 0..20_000 {
+            let p = middle + unit(&mut rng) * 600.0;
+            let mut blob = [NONE; MAX_CAMERAS];
+            let mut rays = Vec::new();
+            for (c, view) in views.iter().enumerate() {
+                rec.rays[c].clear();
+                if trial % 3 == 0 && c == trial % views.len() {
+                    continue;
+                }
+                let q = view.to_camera(&p);
+                let noise = [1e-5, 1e-4, 1e-3][trial % 3];
+                let n = Vector2::new(q.x / q.z, q.y / q.z)
+                    + Vector2::new(rng.random::<f64>() - 0.5, rng.random::<f64>() - 0.5) * noise;
+                let ray = Ray {
+                    origin: view.centre,
+                    dir: (view.r_fc * Vector3::new(n.x, n.y, 1.0)).normalize(),
+                    n,
+                };
+                rec.rays[c].push(ray);
+                blob[c] = 0;
+                rays.push((c, ray));
+            }
+            rec.params.refine_iterations = 1 + trial % 4;
+            let start = p + unit(&mut rng) * [0.01, 1.0, 10.0, 1e4][trial % 4];
+            let want = refine_nalgebra(&views, &rays, rec.params.refine_iterations, start);
+            let got = rec.refine(&blob, start);
+            assert_eq!(bits(&got), bits(&want), "trial {trial}");
+            if want != start {
+                moved += 1;
+            }
+            if (want - p).norm() < 0.1 {
+                steps_cut += 1;
+            }
+        }
+        // Most refinements converged; some stopped early (behind a camera).
+        assert!(moved > 15_000 && steps_cut > 5_000, "{moved} {steps_cut}");
     }
 }
