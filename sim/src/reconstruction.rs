@@ -17,10 +17,13 @@ const NONE: u16 = u16::MAX;
 /// linear point contracts linearly here: each step at most 1.4·10⁻³ of the one before
 /// (measured over 4197 refinements of the tracker bench's scene, first steps up to
 /// 0.11 mm, second up to 6·10⁻⁵ mm; over 6132 refinements of sim's `tracker_frames`
-/// tests at most 1.3·10⁻³), so after a step below 10⁻² mm the point is within
-/// ~1.4·10⁻⁵ mm of the converged one (measured there: ≤ 2.8·10⁻⁶ mm), against ~0.03 mm of
-/// centroid noise per frame. Most first steps are below it (78 % there): one step.
-const REFINE_STEP_MM: f64 = 1e-2;
+/// tests at most 1.3·10⁻³), so after a step below 0.1 mm the point is within
+/// ~1.4·10⁻⁴ mm of the converged one, against ~0.03 mm of centroid noise per frame.
+/// Measured against a stop at 10⁻² mm over 20 000 frames of the bench's scene on the
+/// residual-field rig (172 470 points; 64 % of them refined twice at 10⁻² mm): largest
+/// move 1.0·10⁻⁴ mm, 99.9 % below 6.3·10⁻⁵ mm, residuals within 8.3·10⁻⁶ mm, the same
+/// blobs in the same points in the same order.
+const REFINE_STEP_MM: f64 = 0.1;
 
 /// Reconstruction settings (Motive's reconstruction pane).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
