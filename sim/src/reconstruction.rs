@@ -68,97 +68,6 @@ struct Ray {
     n: Vector2<f64>,
 }
 
-/// The pair tests' results for every ordered camera pair (x, y): for ray k of camera x, the
-/// bit set of camera y's rays whose lines [`lines_surely_apart`] does not put beyond twice
-/// the tolerance from ray k's line (bit l of word l / 64 for ray l).
-#[derive(Debug, Clone)]
-struct NearLines {
-    bits: Vec<u64>,
-    /// Where the rows of (x, y) start in `bits`, at x·MAX_CAMERAS + y.
-    start: [usize; MAX_CAMERAS * MAX_CAMERAS],
-    /// Words in a row of (·, y): ⌈rays of camera y / 64⌉.
-    words: [usize; MAX_CAMERAS],
-}
-
-impl NearLines {
-    fn new() -> Self {
-        Self {
-            bits: Vec::new(),
-            start: [0; MAX_CAMERAS * MAX_CAMERAS],
-            words: [0; MAX_CAMERAS],
-        }
-    }
-
-    /// Empty sets for cameras with these ray counts.
-    fn reset(&mut self, rays: &[Vec<Ray>]) {
-        for (y, r) in rays.iter().enumerate() {
-            self.words[y] = r.len().div_ceil(64);
-        }
-        let mut total = 0;
-        for (x, rx) in rays.iter().enumerate() {
-            for y in 0..rays.len() {
-                self.start[x * MAX_CAMERAS + y] = total;
-                if y != x {
-                    total += rx.len() * self.words[y];
-                }
-            }
-        }
-        self.bits.clear();
-        self.bits.resize(total, 0);
-    }
-
-    /// Ray k of camera x and ray l of camera y are near: in both pairs' sets.
-    fn set(&mut self, (x, k): (usize, usize), (y, l): (usize, usize)) {
-        let xy = self.start[x * MAX_CAMERAS + y] + k * self.words[y] + l / 64;
-        let yx = self.start[y * MAX_CAMERAS + x] + l * self.words[x] + k / 64;
-        self.bits[xy] |= 1 << (l % 64);
-        self.bits[yx] |= 1 << (k % 64);
-    }
-
-    /// The set of camera y's rays near ray k of camera x.
-    fn row(&self, x: usize, y: usize, k: usize) -> &[u64] {
-        let s = self.start[x * MAX_CAMERAS + y] + k * self.words[y];
-        &self.bits[s..s + self.words[y]]
-    }
-}
-
-/// The indices of the bits set in both of two equally long bit sets (bit l of word
-/// l / 64), ascending.
-struct BothSet<'a> {
-    a: &'a [u64],
-    b: &'a [u64],
-    /// The word `bits` came from.
-    word: usize,
-    /// What is left of that word's bits.
-    bits: u64,
-}
-
-impl<'a> BothSet<'a> {
-    fn new(a: &'a [u64], b: &'a [u64]) -> Self {
-        let bits = a.first().zip(b.first()).map_or(0, |(x, y)| x & y);
-        Self {
-            a,
-            b,
-            word: 0,
-            bits,
-        }
-    }
-}
-
-impl Iterator for BothSet<'_> {
-    type Item = usize;
-
-    fn next(&mut self) -> Option<usize> {
-        while self.bits == 0 {
-            self.word += 1;
-            self.bits = self.a.get(self.word)? & self.b.get(self.word)?;
-        }
-        let bit = self.bits.trailing_zeros() as usize;
-        self.bits &= self.bits - 1;
-        Some(self.word * 64 + bit)
-    }
-}
-
 #[derive(Debug, Clone, Copy)]
 struct Candidate {
     blob: [u16; MAX_CAMERAS],
@@ -178,8 +87,6 @@ pub struct Reconstructor {
     params: ReconstructionParams,
     rays: Vec<Vec<Ray>>,
     used: Vec<Vec<bool>>,
-    /// The pair tests of this frame's rays.
-    near: NearLines,
     candidates: Vec<Candidate>,
     order: Vec<u32>,
 }
@@ -322,19 +229,11 @@ fn solve_symmetric3(a: &[f64; 6], b: &Vector3<f64>) -> Option<Vector3<f64>> {
 /// form (a few ulp of |v|², d a unit vector to 2 ulp). A skipped ray is farther than
 /// `limit`, so when the nearest ray is within `limit` it is not skipped and no ray before
 /// it is nearer or as near: the same ray as a scan of every ray.
-///
-/// `rays` are (index, ray) in ascending index; any subset of a camera's rays that holds
-/// every ray within `limit` of the point gives the same answer as all of them: the nearest
-/// ray, when within `limit`, is in it, and no ray left out is nearer or as near.
-fn nearest_ray<'a>(
-    rays: impl IntoIterator<Item = (usize, &'a Ray)>,
-    v: &Vector3<f64>,
-    limit: f64,
-) -> Option<(usize, f64)> {
+fn nearest_ray(rays: &[Ray], v: &Vector3<f64>, limit: f64) -> Option<(usize, f64)> {
     let vv = v.norm_squared();
     let skip_above = limit * limit + 1e-9 * (vv + limit * limit);
     let mut best: Option<(usize, f64)> = None;
-    for (k, r) in rays {
+    for (k, r) in rays.iter().enumerate() {
         let along = v.dot(&r.dir);
         if along <= 0.0 || vv - along * along > skip_above {
             continue;
@@ -385,7 +284,6 @@ impl Reconstructor {
             params,
             rays: vec![Vec::new(); n],
             used: vec![Vec::new(); n],
-            near: NearLines::new(),
             candidates: Vec::new(),
             order: Vec::new(),
         })
@@ -418,15 +316,18 @@ impl Reconstructor {
             self.used[c].resize(rays.len(), false);
         }
         let tol = self.params.max_residual_mm;
-        // Every pair test first: the extension of a pair searches only the rays near both.
-        self.test_pairs();
         for a in 0..n {
             for b in a + 1..n {
                 let w = self.views[a].centre - self.views[b].centre;
+                let bound = apart_bound(2.0 * tol, w.norm());
                 for (i, ra) in self.rays[a].iter().enumerate() {
-                    let near = self.near.row(a, b, i);
-                    for j in BothSet::new(near, near) {
-                        let rb = &self.rays[b][j];
+                    // The epipolar plane of ray i: ray j's line passes at distance
+                    // |(w × da)·db| / |da × db| from ray i's line.
+                    let e = w.cross(&ra.dir);
+                    for (j, rb) in self.rays[b].iter().enumerate() {
+                        if lines_surely_apart(&e, ra, rb, bound) {
+                            continue;
+                        }
                         let Some((d, mid)) = closest_approach(ra, rb, &w) else {
                             continue;
                         };
@@ -436,7 +337,7 @@ impl Reconstructor {
                         let mut blob = [NONE; MAX_CAMERAS];
                         blob[a] = i as u16;
                         blob[b] = j as u16;
-                        if let Some(rays) = self.extend(&mut blob, (a, i), (b, j), &mid) {
+                        if let Some(rays) = self.extend(&mut blob, a, b, &mid) {
                             // A set found again from another pair: the same rays give the
                             // same point and residual, and the unique-blob rule would
                             // reject the copy, so it is kept once. Only a pair of its
@@ -511,59 +412,25 @@ impl Reconstructor {
         self.order = order;
     }
 
-    /// Runs the pair test ([`lines_surely_apart`], twice the tolerance) on every pair of
-    /// rays of two cameras into [`Reconstructor::near`].
-    fn test_pairs(&mut self) {
-        let n = self.views.len();
-        let tol = self.params.max_residual_mm;
-        self.near.reset(&self.rays[..n]);
-        for a in 0..n {
-            for b in a + 1..n {
-                let w = self.views[a].centre - self.views[b].centre;
-                let bound = apart_bound(2.0 * tol, w.norm());
-                for (i, ra) in self.rays[a].iter().enumerate() {
-                    // The epipolar plane of ray i: ray j's line passes at distance
-                    // |(w × da)·db| / |da × db| from ray i's line.
-                    let e = w.cross(&ra.dir);
-                    for (j, rb) in self.rays[b].iter().enumerate() {
-                        if !lines_surely_apart(&e, ra, rb, bound) {
-                            self.near.set((a, i), (b, j));
-                        }
-                    }
-                }
-            }
-        }
-    }
-
     /// True when no blob of the set has been given to a point yet.
     fn free(&self, blob: &[u16; MAX_CAMERAS]) -> bool {
         (0..self.views.len()).all(|c| blob[c] == NONE || !self.used[c][blob[c] as usize])
     }
 
-    /// Adds to a pair (ray i of camera a, ray j of camera b, whose closest approach `p`
-    /// is at most twice the tolerance long) the nearest ray of every other camera within
-    /// the tolerance; `None` if the set has fewer rays than required. A set found again
-    /// from another pair is a duplicate that the unique-blob rule rejects later.
-    ///
-    /// Only the rays near both i and j in the pair tests ([`NearLines`]) are searched,
-    /// which is exact: p is within the tolerance of both lines (half the approach), so by
-    /// the triangle inequality a ray within the tolerance of p has a line within twice
-    /// the tolerance of i's and of j's, which the pair test never puts apart (its margin,
-    /// ≥ 10⁻⁴ mm, is over 10⁴ times the rounding of these distances, ~10⁻¹² mm at 4 m);
-    /// [`nearest_ray`] then picks the same ray.
+    /// Adds to a pair (cameras a, b) the nearest ray of every other camera within the
+    /// tolerance; `None` if the set has fewer rays than required. A set found again from
+    /// another pair is a duplicate that the unique-blob rule rejects later.
     fn extend(
         &self,
         blob: &mut [u16; MAX_CAMERAS],
-        (a, i): (usize, usize),
-        (b, j): (usize, usize),
+        a: usize,
+        b: usize,
         p: &Point3<f64>,
     ) -> Option<usize> {
         let mut count = 2;
         for c in (0..self.views.len()).filter(|&c| c != a && c != b) {
             let v = p - self.views[c].centre;
-            let both = BothSet::new(self.near.row(a, c, i), self.near.row(b, c, j));
-            let near = both.map(|k| (k, &self.rays[c][k]));
-            if let Some((k, _)) = nearest_ray(near, &v, self.params.max_residual_mm) {
+            if let Some((k, _)) = nearest_ray(&self.rays[c], &v, self.params.max_residual_mm) {
                 blob[c] = k as u16;
                 count += 1;
             }
@@ -728,7 +595,7 @@ mod tests {
                 rays[0].dir = -rays[0].dir;
             }
             let want = nearest_ray_every_ray(&rays, &v).filter(|&(_, d)| d <= limit);
-            let got = nearest_ray(rays.iter().enumerate(), &v, limit);
+            let got = nearest_ray(&rays, &v, limit);
             assert_eq!(
                 got.map(|(k, d)| (k, d.to_bits())),
                 want.map(|(k, d)| (k, d.to_bits())),
@@ -930,122 +797,5 @@ mod tests {
         }
         // Most refinements converged; some stopped early (behind a camera).
         assert!(moved > 15_000 && steps_cut > 5_000, "{moved} {steps_cut}");
-    }
-    /// The extension as it was before the pair tests' sets: the nearest ray of every
-    /// other camera among all its rays (the reference).
-    fn extend_every_ray(
-        rec: &Reconstructor,
-        blob: &mut [u16; MAX_CAMERAS],
-        a: usize,
-        b: usize,
-        p: &Point3<f64>,
-    ) -> (Option<usize>, f64) {
-        let (mut count, mut nearest) = (2, f64::INFINITY);
-        for c in (0..rec.views.len()).filter(|&c| c != a && c != b) {
-            let v = p - rec.views[c].centre;
-            // The nearest distance of all, for the count of near-limit cases.
-            for r in &rec.rays[c] {
-                nearest = nearest.min(ray_distance(r, p));
-            }
-            let found = nearest_ray(
-                rec.rays[c].iter().enumerate(),
-                &v,
-                rec.params.max_residual_mm,
-            );
-            if let Some((k, _)) = found {
-                blob[c] = k as u16;
-                count += 1;
-            }
-        }
-        ((count >= rec.params.min_rays).then_some(count), nearest)
-    }
-
-    #[test]
-    fn extending_over_the_rays_near_both_is_extending_over_every_ray() {
-        let rig = Rig::lab_default().unwrap();
-        let mut rec = Reconstructor::new(&rig, ReconstructionParams::default()).unwrap();
-        let tol = rec.params.max_residual_mm;
-        let views = rig.views();
-        let axes = views
-            .iter()
-            .map(|v| (v.centre, v.r_fc * Vector3::new(0.0, 0.0, 1.0)));
-        let middle = triangulate_rays(axes).unwrap();
-        let mut rng = SeededRng::seed_from_u64(9);
-        let unit = |rng: &mut SeededRng| {
-            Vector3::new(rng.random::<f64>(), rng.random(), rng.random()) - Vector3::repeat(0.5)
-        };
-        let (mut pairs, mut at_limit, mut extended, mut not) = (0, 0, 0, 0);
-        for trial in 0..3000 {
-            // Crowded scenes (many ghost pairs), rays missing by up to ~2·tol.
-            let side = [40.0, 120.0, 400.0][trial % 3];
-            let centre = middle + unit(&mut rng) * 400.0;
-            let points: Vec<_> = (0..4 + trial % 20)
-                .map(|_| centre + unit(&mut rng) * side)
-                .collect();
-            for (c, view) in views.iter().enumerate() {
-                rec.rays[c].clear();
-                let noise = [1e-4, 1e-3, 3e-3][(trial / 3) % 3];
-                for p in &points {
-                    if rng.random::<f64>() < 0.15 {
-                        continue;
-                    }
-                    let q = view.to_camera(p);
-                    let n = Vector2::new(q.x / q.z, q.y / q.z)
-                        + Vector2::new(rng.random::<f64>() - 0.5, rng.random::<f64>() - 0.5)
-                            * noise;
-                    rec.rays[c].push(Ray {
-                        origin: view.centre,
-                        dir: (view.r_fc * Vector3::new(n.x, n.y, 1.0)).normalize(),
-                        n,
-                    });
-                }
-                // Not in point order: the cameras' indices differ.
-                let len = rec.rays[c].len();
-                for k in 0..len {
-                    rec.rays[c].swap(k, rng.random_range(k..len));
-                }
-            }
-            rec.test_pairs();
-            for a in 0..views.len() {
-                for b in a + 1..views.len() {
-                    let w = views[a].centre - views[b].centre;
-                    for (i, ra) in rec.rays[a].iter().enumerate() {
-                        for (j, rb) in rec.rays[b].iter().enumerate() {
-                            let Some((d, mid)) = closest_approach(ra, rb, &w) else {
-                                continue;
-                            };
-                            if d > 2.0 * tol {
-                                continue;
-                            }
-                            pairs += 1;
-                            let mut want = [NONE; MAX_CAMERAS];
-                            want[a] = i as u16;
-                            want[b] = j as u16;
-                            let mut got = want;
-                            let (count, nearest) = extend_every_ray(&rec, &mut want, a, b, &mid);
-                            assert_eq!(
-                                rec.extend(&mut got, (a, i), (b, j), &mid),
-                                count,
-                                "trial {trial}"
-                            );
-                            assert_eq!(got, want, "trial {trial}");
-                            if (nearest - tol).abs() < 0.1 * tol {
-                                at_limit += 1;
-                            }
-                            if got.iter().filter(|&&k| k != NONE).count() > 2 {
-                                extended += 1;
-                            } else {
-                                not += 1;
-                            }
-                        }
-                    }
-                }
-            }
-        }
-        // Pairs with and without a third ray, and third rays within 10 % of the tolerance.
-        assert!(
-            pairs > 50_000 && at_limit > 1000 && extended > 10_000 && not > 10_000,
-            "{pairs} {at_limit} {extended} {not}"
-        );
     }
 }
