@@ -442,9 +442,12 @@ impl Reconstructor {
         &'a self,
         blob: &'a [u16; MAX_CAMERAS],
     ) -> impl Iterator<Item = (usize, &'a Ray)> + 'a {
-        (0..self.views.len())
-            .filter(|&c| blob[c] != NONE)
-            .map(|c| (c, &self.rays[c][blob[c] as usize]))
+        self.rays
+            .iter()
+            .zip(blob)
+            .enumerate()
+            .filter(|&(_, (_, &k))| k != NONE)
+            .filter_map(|(c, (rays, &k))| rays.get(usize::from(k)).map(|r| (c, r)))
     }
 
     /// The point minimising the sum of squared distances to the rays (linear least squares).
