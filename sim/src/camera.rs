@@ -163,7 +163,7 @@ impl Intrinsics {
 
 /// A camera: its intrinsics and its pose `frame_T_camera` in some frame (W for the true
 /// rig, K for a calibrated one).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Camera {
     /// Intrinsic parameters.
     pub intrinsics: Intrinsics,
@@ -176,7 +176,7 @@ pub struct Camera {
 }
 
 /// A camera prepared for the hot loop: rotations as matrices, the centre in the frame.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct CameraView {
     /// Intrinsic parameters.
     pub intrinsics: Intrinsics,
@@ -203,7 +203,7 @@ impl Camera {
             r_cf,
             t_cf: -(r_cf * centre.coords),
             r_fc,
-            lens_residual: self.lens_residual,
+            lens_residual: self.lens_residual.clone(),
             centre,
         }
     }
