@@ -172,28 +172,47 @@ impl CentroidBias {
         } else {
             (radius_px.max(R_MIN_PX), 1.0)
         };
-        // fr ≥ 0 (r ≥ R_MIN_PX) and pu, pv ∈ [0, N_SUB] (x − round(x) ∈ [−0.5, 0.5],
-        // exactly): for these the truncating cast is the floor.
+        // fr ∈ [0, 58] (r ∈ [R_MIN_PX, R_MAX_PX]) and pu, pv ∈ [0, N_SUB] (x − round(x) ∈
+        // [−0.5, 0.5], exactly): for these the truncating casts are the floors.
         let fr = (r - R_MIN_PX) / R_STEP_PX;
-        let ir = (fr as usize).min(self.slices.len() - 2);
+        let ir = (fr as u32 as usize).min(self.slices.len() - 2);
         let wr = fr - ir as f64;
         // Subpixel position in table steps: sample k sits at k / N_SUB − 0.5 px.
         let pos = |x: f64| (x - round(x) + 0.5) * N_SUB as f64;
         let (pu, pv) = (pos(centre.x), pos(centre.y));
-        let (iu, iv) = (pu as usize, pv as usize);
+        let (iu, iv) = (pu as u32 as usize, pv as u32 as usize);
         let (wu, wv) = (pu - iu as f64, pv - iv as f64);
+        let slices = [self.slice(ir), self.slice(ir + 1)];
+        let cell = |dr: usize, dv: usize, du: usize| {
+            slices[dr][((iv + dv) % N_SUB) * N_SUB + (iu + du) % N_SUB]
+        };
+        let weights = |w: f64| [(0, 1.0 - w), (1, w)];
+        // Every weight is ≥ 0 and every cell finite or NaN (the blob below the threshold),
+        // so a cell of weight 0 adds ±0 to a sum that is never −0 (it starts at +0, and
+        // x + (−x) is +0): the sum over all eight is the sum over those of positive weight
+        // to the last bit unless some cell is NaN. Only then are the weights looked at.
         let mut acc = Vector2::zeros();
-        for (dr, w_r) in [(0, 1.0 - wr), (1, wr)] {
-            let slice = self.slice(ir + dr);
-            for (dv, w_v) in [(0, 1.0 - wv), (1, wv)] {
-                for (du, w_u) in [(0, 1.0 - wu), (1, wu)] {
-                    let [eu, ev] = slice[((iv + dv) % N_SUB) * N_SUB + (iu + du) % N_SUB];
-                    let w = w_r * w_v * w_u;
-                    if w > 0.0 {
-                        if eu.is_nan() {
-                            return None;
+        for (dr, w_r) in weights(wr) {
+            for (dv, w_v) in weights(wv) {
+                for (du, w_u) in weights(wu) {
+                    let [eu, ev] = cell(dr, dv, du);
+                    acc += Vector2::new(eu as f64, ev as f64) * (w_r * w_v * w_u);
+                }
+            }
+        }
+        if acc.x.is_nan() {
+            acc = Vector2::zeros();
+            for (dr, w_r) in weights(wr) {
+                for (dv, w_v) in weights(wv) {
+                    for (du, w_u) in weights(wu) {
+                        let [eu, ev] = cell(dr, dv, du);
+                        let w = w_r * w_v * w_u;
+                        if w > 0.0 {
+                            if eu.is_nan() {
+                                return None;
+                            }
+                            acc += Vector2::new(eu as f64, ev as f64) * w;
                         }
-                        acc += Vector2::new(eu as f64, ev as f64) * w;
                     }
                 }
             }
@@ -459,28 +478,54 @@ mod tests {
 
     #[test]
     fn the_lookup_is_the_one_with_the_library_floor() {
-        let t = CentroidBias::shared(&PixelParams::default());
         let bits = |e: Option<Vector2<f64>>| e.map(|v| (v.x.to_bits(), v.y.to_bits()));
-        // Radii below, across and beyond the table (on its steps too), centres on and
-        // between the subpixel samples, at half pixels, negative and large.
-        let mut n = 0;
-        for k in 0..3000 {
-            let r = 0.3 + k as f64 * 0.003_125;
-            let f = k as f64;
-            for centre in [
-                Point2::new(100.0 + f / 37.0, 50.0 - f / 23.0),
-                Point2::new(-3.5 - f / 16.0, 2.0 * f + 0.5),
-                Point2::new(1e7 + f * 0.0625, -1e7 - f * 0.3),
-            ] {
-                assert_eq!(
-                    bits(t.error(&centre, r)),
-                    bits(error_with_library_floor(&t, &centre, r)),
-                    "{centre} {r}"
+        // Blobs bright enough everywhere, and blobs that reach the threshold at some radii
+        // and subpixel positions only (cells of NaN beside finite ones).
+        for p in [
+            PixelParams::default(),
+            PixelParams {
+                peak: 0.8,
+                ..PixelParams::default()
+            },
+            PixelParams {
+                peak: 0.79,
+                psf_sigma_px: 0.8,
+                ..PixelParams::default()
+            },
+        ] {
+            let t = CentroidBias::new(&p);
+            let (mut some, mut none) = (0, 0);
+            // Radii below, across and beyond the table (on its steps too), centres on and
+            // between the subpixel samples, at half pixels, negative and large.
+            for k in 0..3000 {
+                let r = 0.3 + k as f64 * 0.003_125;
+                let f = k as f64;
+                for centre in [
+                    Point2::new(100.0 + f / 37.0, 50.0 - f / 23.0),
+                    Point2::new(-3.5 - f / 16.0, 2.0 * f + 0.5),
+                    Point2::new(1e7 + f * 0.0625, -1e7 - f * 0.3),
+                ] {
+                    let e = t.error(&centre, r);
+                    assert_eq!(
+                        bits(e),
+                        bits(error_with_library_floor(&t, &centre, r)),
+                        "{centre} {r} {p:?}"
+                    );
+                    if e.is_some() {
+                        some += 1;
+                    } else {
+                        none += 1;
+                    }
+                }
+            }
+            assert_eq!(some + none, 9000);
+            if p != PixelParams::default() {
+                assert!(
+                    some > 100 && none > 100,
+                    "{some} detected, {none} not: {p:?}"
                 );
-                n += 1;
             }
         }
-        assert_eq!(n, 9000);
     }
 
     #[test]
