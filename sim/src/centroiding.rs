@@ -265,8 +265,8 @@ fn render_error(r: f64, fu: f64, fv: f64, p: &PixelParams) -> Option<Vector2<f64
     let dark2 = (r + sigma * GH_NODES[8] + 1e-9).powi(2);
     let mut level = vec![0.0; side * side];
     let mut above = Vec::new();
-    for j in -reach..=reach {
-        for i in -reach..=reach {
+    for j in -reach..reach + 1 {
+        for i in -reach..reach + 1 {
             let d2 = (i as f64 - fu).powi(2) + (j as f64 - fv).powi(2);
             if d2 > dark2 && threshold > 0.0 {
                 continue;
@@ -298,22 +298,30 @@ fn kept_centroid_error(
     }
     let side = (2 * reach + 1) as usize;
     let idx = |i: i32, j: i32| (j + reach) as usize * side + (i + reach) as usize;
+    // Each halo is a square clipped to the grid, so the halos of a run of pixels in a row
+    // (`above` is in row-major order) cover a run of each of their rows.
     let mut kept = vec![false; side * side];
-    for &(i, j) in above {
-        for dj in -halo..=halo {
-            for di in -halo..=halo {
-                let (a, b) = (i + di, j + dj);
-                if a.abs() <= reach && b.abs() <= reach {
-                    kept[idx(a, b)] = true;
-                }
-            }
+    let mut k = 0;
+    while k < above.len() {
+        let (i0, j) = above[k];
+        let mut i1 = i0;
+        while above.get(k + 1) == Some(&(i1 + 1, j)) {
+            (k, i1) = (k + 1, i1 + 1);
+        }
+        k += 1;
+        let (a0, a1) = ((i0 - halo).max(-reach), (i1 + halo).min(reach));
+        for b in (j - halo).max(-reach)..(j + halo).min(reach) + 1 {
+            kept[idx(a0, b)..idx(a1, b) + 1].fill(true);
         }
     }
     let (mut w_sum, mut m) = (0.0, Vector2::zeros());
-    for j in -reach..=reach {
-        for i in -reach..=reach {
-            if kept[idx(i, j)] {
-                let w = level[idx(i, j)];
+    for ((kept, level), j) in kept
+        .chunks_exact(side)
+        .zip(level.chunks_exact(side))
+        .zip(-reach..)
+    {
+        for ((&kept, &w), i) in kept.iter().zip(level).zip(-reach..) {
+            if kept {
                 w_sum += w;
                 m += Vector2::new(i as f64, j as f64) * w;
             }
@@ -352,8 +360,47 @@ mod tests {
         (s / (n * n) as f64).sqrt()
     }
 
-    /// The rendering before dark pixels were skipped (every pixel evaluated, libm's
-    /// rounding), as the reference; the kept pixels' centroid is the one both use.
+    /// The kept pixels' centroid before the halos were marked a run at a time, as the
+    /// reference.
+    fn kept_centroid_error_marking_each_halo_pixel(
+        level: &[f64],
+        above: &[(i32, i32)],
+        reach: i32,
+        halo: i32,
+        fu: f64,
+        fv: f64,
+    ) -> Option<Vector2<f64>> {
+        if above.is_empty() {
+            return None;
+        }
+        let side = (2 * reach + 1) as usize;
+        let idx = |i: i32, j: i32| (j + reach) as usize * side + (i + reach) as usize;
+        let mut kept = vec![false; side * side];
+        for &(i, j) in above {
+            for dj in -halo..=halo {
+                for di in -halo..=halo {
+                    let (a, b) = (i + di, j + dj);
+                    if a.abs() <= reach && b.abs() <= reach {
+                        kept[idx(a, b)] = true;
+                    }
+                }
+            }
+        }
+        let (mut w_sum, mut m) = (0.0, Vector2::zeros());
+        for j in -reach..=reach {
+            for i in -reach..=reach {
+                if kept[idx(i, j)] {
+                    let w = level[idx(i, j)];
+                    w_sum += w;
+                    m += Vector2::new(i as f64, j as f64) * w;
+                }
+            }
+        }
+        Some(m / w_sum - Vector2::new(fu, fv))
+    }
+
+    /// The rendering before dark pixels were skipped and halos marked a run at a time (every
+    /// pixel evaluated with libm's rounding, each halo pixel marked alone), as the reference.
     fn render_error_every_pixel(r: f64, fu: f64, fv: f64, p: &PixelParams) -> Option<Vector2<f64>> {
         let sigma = (p.psf_sigma_px * p.psf_sigma_px + 1.0 / 12.0).sqrt();
         let halo = p.halo_px as i32;
@@ -376,15 +423,19 @@ mod tests {
                 }
             }
         }
-        kept_centroid_error(&level, &above, reach, halo, fu, fv)
+        kept_centroid_error_marking_each_halo_pixel(&level, &above, reach, halo, fu, fv)
     }
 
     #[test]
-    fn skipping_dark_pixels_changes_no_bit() {
+    fn the_rendering_is_the_reference_one_to_the_last_bit() {
         for p in [
             PixelParams::default(),
             PixelParams {
                 halo_px: 0,
+                ..PixelParams::default()
+            },
+            PixelParams {
+                halo_px: 4,
                 ..PixelParams::default()
             },
             PixelParams {
