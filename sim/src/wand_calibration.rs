@@ -692,6 +692,60 @@ fn add_outer<const K: usize>(
     }
 }
 
+/// `s += sign · a aᵀ` on columns `J0` and `J0 + 1` of `s`, rows `0..N` (`N` ≥ `J0 + 2`,
+/// so the entries on and above the diagonal), each entry by the same operations in the same
+/// order as [`add_outer_from`]: the loops have fixed lengths, as there.
+fn add_gram_pair<const K: usize, const J0: usize, const N: usize>(
+    s: &mut CamBlock,
+    a: &SMatrix<f64, CAM_PARAMS, K>,
+    sign: f64,
+) {
+    for j in J0..J0 + 2 {
+        let mut col = [0.0; N];
+        col.copy_from_slice(&s.as_slice()[j * CAM_PARAMS..j * CAM_PARAMS + N]);
+        for k in 0..K {
+            let c = sign * a[(j, k)];
+            let ak = &a.as_slice()[k * CAM_PARAMS..k * CAM_PARAMS + N];
+            for (x, y) in col.iter_mut().zip(ak) {
+                *x += y * c;
+            }
+        }
+        s.as_mut_slice()[j * CAM_PARAMS..j * CAM_PARAMS + N].copy_from_slice(&col);
+    }
+}
+
+/// `s += sign · a aᵀ` (a Gram block) on the entries on and above the diagonal that the
+/// adjustment solves for, column pair by column pair (112 of the 196 entries, a few below
+/// the diagonal included; the gauge camera's 64, as in [`add_outer`]); the others are left
+/// as they are, for [`mirror_upper`] to fill. Each entry computed is the one
+/// [`add_outer`] computes, to the bit.
+fn add_gram_upper<const K: usize>(
+    s: &mut CamBlock,
+    (a, gauge): (&SMatrix<f64, CAM_PARAMS, K>, bool),
+    sign: f64,
+) {
+    if gauge {
+        add_outer_from::<K, GAUGE_PARAMS, GAUGE_PARAMS>(s, a, a, sign);
+        return;
+    }
+    add_gram_pair::<K, 0, 2>(s, a, sign);
+    add_gram_pair::<K, 2, 4>(s, a, sign);
+    add_gram_pair::<K, 4, 6>(s, a, sign);
+    add_gram_pair::<K, 6, 8>(s, a, sign);
+    add_gram_pair::<K, 8, 10>(s, a, sign);
+    add_gram_pair::<K, 10, 12>(s, a, sign);
+    add_gram_pair::<K, 12, 14>(s, a, sign);
+}
+
+/// Fills the entries below the diagonal of `s` with their transposed twins above it.
+fn mirror_upper(s: &mut CamBlock) {
+    for j in 0..CAM_PARAMS {
+        for i in j + 1..CAM_PARAMS {
+            s[(i, j)] = s[(j, i)];
+        }
+    }
+}
+
 /// `W L⁻ᵀ` (the transpose of `L⁻¹ Wᵀ`) for a lower-triangular `L` with a nonzero diagonal
 /// (a Cholesky factor), by forward substitution on W's 14-long columns: per entry the same
 /// operations in the same order as nalgebra's `solve_lower_triangular` of `Wᵀ` (divide by
@@ -741,11 +795,12 @@ impl Problem<'_> {
         };
         self.linearized(s, |o, l, jct| {
             let gauge = o.camera == GAUGE_CAMERA;
-            add_outer(&mut n.u[o.camera], (jct, gauge), (jct, gauge), 1.0);
+            add_gram_upper(&mut n.u[o.camera], (jct, gauge), 1.0);
             n.w.push(jct * l.js);
             n.v[o.sample] += l.js.transpose() * l.js;
             n.g.add(o, l, jct);
         });
+        n.u.iter_mut().for_each(mirror_upper);
         n
     }
 
@@ -786,8 +841,9 @@ impl Problem<'_> {
             schur[c * n_cam + c] = u;
         }
         // Per wand sample, with V = L Lᵀ and Yₐ = L⁻¹ Wₐᵀ: S_ab −= Yₐᵀ Y_b on the blocks
-        // with a ≤ b only (the ones below are their transposes, filled once afterwards, so S
-        // stays exactly symmetric).
+        // with a ≤ b only, the diagonal ones on and above their diagonal (the others are
+        // their transposes, filled once afterwards, so S stays exactly symmetric; a sample
+        // has one observation per camera, see `set_up`).
         let obs = &self.recording.observations;
         let mut v_chol = Vec::with_capacity(n.v.len());
         let mut y = Vec::with_capacity(obs.len());
@@ -803,13 +859,13 @@ impl Problem<'_> {
             for (ia, &a) in members.iter().enumerate() {
                 let (ca, ya) = (obs[a].camera, &y[first + ia]);
                 let ga = ca == GAUGE_CAMERA;
-                for (ib, &b) in members.iter().enumerate().skip(ia) {
+                add_gram_upper(&mut schur[ca * n_cam + ca], (ya, ga), -1.0);
+                for (ib, &b) in members.iter().enumerate().skip(ia + 1) {
                     let (cb, yb) = (obs[b].camera, &y[first + ib]);
                     let gb = cb == GAUGE_CAMERA;
-                    if ca <= cb {
+                    if ca < cb {
                         add_outer(&mut schur[ca * n_cam + cb], (ya, ga), (yb, gb), -1.0);
-                    }
-                    if ca >= cb && ia != ib {
+                    } else {
                         add_outer(&mut schur[cb * n_cam + ca], (yb, gb), (ya, ga), -1.0);
                     }
                 }
@@ -817,6 +873,7 @@ impl Problem<'_> {
             v_chol.push(chol);
         }
         for ca in 0..n_cam {
+            mirror_upper(&mut schur[ca * n_cam + ca]);
             for cb in 0..ca {
                 schur[ca * n_cam + cb] = schur[cb * n_cam + ca].transpose();
             }
@@ -1014,6 +1071,17 @@ fn set_up<'a>(
             name: "recording",
             reason: "an observation names a camera or sample that does not exist".into(),
         });
+    }
+    let mut seen = vec![false; n_cam * recording.samples];
+    for o in &recording.observations {
+        let slot = &mut seen[o.sample * n_cam + o.camera];
+        if *slot {
+            return Err(TrackingError::InvalidParameter {
+                name: "recording",
+                reason: "a camera observes one wand sample twice".into(),
+            });
+        }
+        *slot = true;
     }
     let mut n_free = 0;
     let free = (0..n_cam)
@@ -1224,6 +1292,54 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// The Gram products on and above the diagonal, mirrored, equal the full products
+    /// ([`add_outer`], the oracle) bit for bit on every entry the adjustment reads, for the
+    /// normal equations' `U` (six rows a factor) and the Schur complement's diagonal (five).
+    #[test]
+    fn upper_gram_products_mirrored_equal_the_full_ones() {
+        fn check<const K: usize>(gauss: &mut impl FnMut() -> f64) {
+            let a = SMatrix::<f64, CAM_PARAMS, K>::from_fn(|_, _| gauss());
+            let half = CamBlock::from_fn(|_, _| gauss());
+            let start = half + half.transpose();
+            for (gauge, sign) in [(false, 1.0), (false, -1.0), (true, 1.0), (true, -1.0)] {
+                let mut full = start;
+                add_outer(&mut full, (&a, gauge), (&a, gauge), sign);
+                let mut upper = start;
+                add_gram_upper(&mut upper, (&a, gauge), sign);
+                mirror_upper(&mut upper);
+                for i in 0..CAM_PARAMS {
+                    for j in 0..CAM_PARAMS {
+                        if !gauge || (i >= GAUGE_PARAMS && j >= GAUGE_PARAMS) {
+                            assert_eq!(
+                                upper[(i, j)].to_bits(),
+                                full[(i, j)].to_bits(),
+                                "({i}, {j})"
+                            );
+                        }
+                    }
+                }
+            }
+        }
+        let mut rng = SeededRng::seed_from_u64(7);
+        let mut gauss = || -> f64 { StandardNormal.sample(&mut rng) };
+        for _ in 0..200 {
+            check::<6>(&mut gauss);
+            check::<WAND_PARAMS>(&mut gauss);
+        }
+    }
+
+    /// A recording in which one camera observes one sample twice is refused.
+    #[test]
+    fn a_camera_seeing_a_sample_twice_is_refused() {
+        let (mut recording, initial, wand) = lab_like_problem(1);
+        let twice = recording.observations[0];
+        recording.observations.insert(1, twice);
+        assert!(matches!(
+            set_up(&recording, &initial, &wand),
+            Err(TrackingError::InvalidParameter { .. })
+        ));
     }
 
     /// A wanding like the thesis' (scenarios/params.toml: 600 samples; the lab's residual
