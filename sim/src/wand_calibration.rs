@@ -431,16 +431,51 @@ fn residual_of(
     d: &Vector3<f64>,
     obs: &[Point2<f64>; 3],
 ) -> SMatrix<f64, 6, 1> {
-    let (r, t, k) = (&cam.r, &cam.t, &cam.k);
     let mut out = SMatrix::<f64, 6, 1>::zeros();
-    for (i, x) in wand.points(x0, d).iter().enumerate() {
-        let q = r * x.coords + t;
-        let z = q.z.max(1e-6);
-        let px = k.normalized_to_pixel(Vector2::new(q.x / z, q.y / z));
-        out[2 * i] = px.x - obs[i].x;
-        out[2 * i + 1] = px.y - obs[i].y;
+    for (i, s) in wand.positions_mm.iter().enumerate() {
+        let e = project(cam, &(x0.coords + d * *s), &obs[i]).e;
+        out[2 * i] = e.x;
+        out[2 * i + 1] = e.y;
     }
     out
+}
+
+/// A wand sphere's centre seen by a camera: the quantities the residual and its
+/// derivatives are built from.
+struct Projection {
+    /// `R x`, the centre rotated into the camera (before the translation).
+    rx: Vector3<f64>,
+    /// Its depth, clamped at 10⁻⁶ mm.
+    z: f64,
+    /// ∂z/∂q_z: 1, or 0 where the depth is clamped.
+    dz: f64,
+    /// The pinhole's normalised point.
+    n: Vector2<f64>,
+    /// That point distorted (Brown–Conrady), normalised.
+    dist: Vector2<f64>,
+    /// The residual against the blob (px).
+    e: Vector2<f64>,
+}
+
+/// The sphere centre `x` (K) projected by `cam` and its residual against the blob `obs`.
+fn project(cam: &CamModel, x: &Vector3<f64>, obs: &Point2<f64>) -> Projection {
+    let k = &cam.k;
+    let rx = cam.r.matrix() * x;
+    let q = rx + cam.t;
+    let z = q.z.max(1e-6);
+    let n = Vector2::new(q.x / z, q.y / z);
+    let dist = k.distort(n);
+    Projection {
+        rx,
+        z,
+        dz: if q.z > 1e-6 { 1.0 } else { 0.0 },
+        n,
+        dist,
+        e: Vector2::new(
+            k.f_px * dist.x + k.cx_px - obs.x,
+            k.f_px * dist.y + k.cy_px - obs.y,
+        ),
+    }
 }
 
 /// The tangent basis a wand direction is stepped in (see [`step_direction`]).
@@ -488,7 +523,7 @@ fn linearize(
     d: &Vector3<f64>,
     obs: &[Point2<f64>; 3],
 ) -> Linearized {
-    let (rot, t, k) = (cam.r.matrix(), &cam.t, &cam.k);
+    let (rot, k) = (cam.r.matrix(), &cam.k);
     let (e1, e2) = tangent_basis(d);
     let (re1, re2) = (rot * e1, rot * e2);
     let mut out = Linearized {
@@ -497,21 +532,19 @@ fn linearize(
         js: SMatrix::zeros(),
     };
     for (i, s) in wand.positions_mm.iter().enumerate() {
-        let rx = rot * (x0.coords + d * *s);
-        let q = rx + t;
-        let z = q.z.max(1e-6);
-        let n = Vector2::new(q.x / z, q.y / z);
+        let Projection {
+            rx,
+            z,
+            dz,
+            n,
+            dist,
+            e,
+        } = project(cam, &(x0.coords + d * *s), &obs[i]);
         let (x, y) = (n.x, n.y);
         let r2 = x * x + y * y;
-        let radial = 1.0 + r2 * (k.k1 + r2 * (k.k2 + r2 * k.k3));
-        let dist = Vector2::new(
-            x * radial + 2.0 * k.p1 * x * y + k.p2 * (r2 + 2.0 * x * x),
-            y * radial + k.p1 * (r2 + 2.0 * y * y) + 2.0 * k.p2 * x * y,
-        );
-        out.r[2 * i] = k.f_px * dist.x + k.cx_px - obs[i].x;
-        out.r[2 * i + 1] = k.f_px * dist.y + k.cy_px - obs[i].y;
+        out.r[2 * i] = e.x;
+        out.r[2 * i + 1] = e.y;
         // ∂px/∂q = f · ∂distort/∂n · ∂n/∂q (z clamped: no dependence on q.z).
-        let dz = if q.z > 1e-6 { 1.0 } else { 0.0 };
         let dn_dq = SMatrix::<f64, 2, 3>::new(1.0 / z, 0.0, -x / z * dz, 0.0, 1.0 / z, -y / z * dz);
         let a = k.distort_jacobian(n) * dn_dq * k.f_px;
         let a_rot = a * (-rx.cross_matrix() * cam.jl);
