@@ -837,11 +837,62 @@ impl Problem<'_> {
         n
     }
 
-    /// The gradient Jᵀr at `s` alone (camera blocks, wand-sample blocks): what a step on
-    /// an earlier state's factored normal equations needs ([`Problem::solve`]).
+    /// The gradient Jᵀr at `s` alone (camera blocks, wand-sample blocks), what a step on
+    /// an earlier state's factored normal equations needs ([`Problem::solve`]), without
+    /// forming J: [`linearize`]'s chain rule applied transposed (reverse mode, as in the
+    /// adjoint of Griewank & Walther 2008, "Evaluating Derivatives", §3.2). Per sphere
+    /// `t = aᵀe` with `a = ∂px/∂q` (2×3); from it the translation's share `t`, the
+    /// rotation's `J_lᵀ (R x × t)` (`J_lᵀ` once per camera, on the sum), the wand position's
+    /// `Rᵀ t` and its direction's `(R eₖ)·t s`, each summed before the last product. The
+    /// same gradient as `linearize`'s `Jᵀr` but for rounding (a test bounds the difference).
     fn gradient(&self, s: &State) -> Gradient {
-        let mut g = Gradient::zeros(s.cams.len(), self.recording.samples);
-        self.linearized(s, |o, l, jct| g.add(o, l, jct));
+        let n_cam = s.cams.len();
+        let models: Vec<CamModel> = s.cams.iter().map(CamModel::of).collect();
+        let mut g = Gradient::zeros(n_cam, self.recording.samples);
+        // Σ R x × t per camera: the rotation vector's gradient is J_lᵀ of it.
+        let mut turn = vec![Vector3::zeros(); n_cam];
+        for o in &self.recording.observations {
+            let cam = &models[o.camera];
+            let (k, f) = (&cam.k, cam.k.f_px);
+            let (x0, d) = &s.wands[o.sample];
+            let gc = &mut g.gc[o.camera];
+            let (mut t_sum, mut st_sum) = (Vector3::zeros(), Vector3::zeros());
+            for (i, s) in self.wand.positions_mm.iter().enumerate() {
+                let p = project(cam, &(x0.coords + d * *s), &o.px[i]);
+                let (x, y, e) = (p.n.x, p.n.y, p.e);
+                // t = aᵀe = ∂n/∂qᵀ (f ∂distort/∂nᵀ e).
+                let h = k.distort_jacobian(p.n).tr_mul(&e) * f;
+                let t = Vector3::new(h.x, h.y, -(x * h.x + y * h.y) * p.dz) / p.z;
+                turn[o.camera] += p.rx.cross(&t);
+                t_sum += t;
+                st_sum += t * *s;
+                // The intrinsics' columns of `linearize`, each dotted with e.
+                let r2 = x * x + y * y;
+                let w = f * (x * e.x + y * e.y);
+                let xy2 = 2.0 * x * y;
+                gc[6] += p.dist.dot(&e);
+                gc[7] += e.x;
+                gc[8] += e.y;
+                gc[9] += w * r2;
+                gc[10] += w * r2 * r2;
+                gc[11] += w * r2 * r2 * r2;
+                gc[12] += f * (xy2 * e.x + (r2 + 2.0 * y * y) * e.y);
+                gc[13] += f * ((r2 + 2.0 * x * x) * e.x + xy2 * e.y);
+            }
+            for (c, v) in t_sum.iter().enumerate() {
+                gc[3 + c] += v;
+            }
+            let rot = cam.r.matrix();
+            let (along, tilt) = (rot.tr_mul(&t_sum), rot.tr_mul(&st_sum));
+            let (e1, e2) = tangent_basis(d);
+            g.gs[o.sample] += Vector5::new(along.x, along.y, along.z, e1.dot(&tilt), e2.dot(&tilt));
+        }
+        for ((gc, cam), turn) in g.gc.iter_mut().zip(&models).zip(&turn) {
+            let r = cam.jl.tr_mul(turn);
+            for (c, v) in r.iter().enumerate() {
+                gc[c] = *v;
+            }
+        }
         g
     }
 
@@ -1373,6 +1424,58 @@ mod tests {
             set_up(&recording, &initial, &wand),
             Err(TrackingError::InvalidParameter { .. })
         ));
+    }
+
+    /// The reverse-mode gradient equals `linearize`'s `Jᵀr` (the oracle: the normal
+    /// equations' gradient) but for rounding, block by block, at the start and at states
+    /// stepped randomly from it, on a lab-like wanding (measured: camera entries within
+    /// 6.6·10⁻¹⁵ of their value, wand blocks within 1.2·10⁻¹⁵ of the largest block).
+    #[test]
+    fn gradient_without_the_jacobian_is_linearizes() {
+        let (recording, initial, wand) = lab_like_problem(3);
+        let (problem, start) = set_up(&recording, &initial, &wand).unwrap();
+        let mut rng = SeededRng::seed_from_u64(8);
+        let mut gauss = || -> f64 { StandardNormal.sample(&mut rng) };
+        let mut states = vec![start];
+        for _ in 0..3 {
+            let step = Step {
+                cams: (0..initial.cameras.len())
+                    .map(|_| {
+                        SVector::<f64, CAM_PARAMS>::from_fn(|k, _| {
+                            gauss()
+                                * [
+                                    1e-3, 1e-3, 1e-3, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1e-3, 1e-3,
+                                    1e-3, 1e-4, 1e-4,
+                                ][k]
+                        })
+                    })
+                    .collect(),
+                wands: (0..recording.samples)
+                    .map(|_| Vector5::from_fn(|k, _| gauss() * if k < 3 { 1.0 } else { 1e-3 }))
+                    .collect(),
+            };
+            let next = step.apply(&states[0], &problem);
+            states.push(next);
+        }
+        for s in &states {
+            let oracle = problem.normal(s).g;
+            let g = problem.gradient(s);
+            for (c, (a, b)) in g.gc.iter().zip(&oracle.gc).enumerate() {
+                let first = if c == GAUGE_CAMERA { GAUGE_PARAMS } else { 0 };
+                for k in first..CAM_PARAMS {
+                    assert!(
+                        (a[k] - b[k]).abs() <= 1e-11 * b[k].abs(),
+                        "camera {c} parameter {k}: {} vs {}",
+                        a[k],
+                        b[k]
+                    );
+                }
+            }
+            let scale = oracle.gs.iter().map(|b| b.norm()).fold(0.0, f64::max);
+            for (a, b) in g.gs.iter().zip(&oracle.gs) {
+                assert!((a - b).norm() <= 1e-12 * scale, "{a} vs {b}");
+            }
+        }
     }
 
     /// A wanding like the thesis' (scenarios/params.toml: 600 samples; the lab's residual
