@@ -508,11 +508,12 @@ fn step_wand(
 }
 
 /// Residuals of one observation and their analytic Jacobians with respect to the camera's
-/// 14 parameters and the wand sample's 5 (the chain rule through the rotation vector's
-/// left Jacobian, the pinhole and Brown–Conrady distortion).
+/// 14 parameters (transposed: the normal equations' products read its rows as columns) and
+/// the wand sample's 5 (the chain rule through the rotation vector's left Jacobian, the
+/// pinhole and Brown–Conrady distortion).
 struct Linearized {
     r: SMatrix<f64, 6, 1>,
-    jc: SMatrix<f64, 6, CAM_PARAMS>,
+    jct: SMatrix<f64, CAM_PARAMS, 6>,
     js: SMatrix<f64, 6, WAND_PARAMS>,
 }
 
@@ -528,7 +529,7 @@ fn linearize(
     let (re1, re2) = (rot * e1, rot * e2);
     let mut out = Linearized {
         r: SMatrix::zeros(),
-        jc: SMatrix::zeros(),
+        jct: SMatrix::zeros(),
         js: SMatrix::zeros(),
     };
     for (i, s) in wand.positions_mm.iter().enumerate() {
@@ -568,8 +569,8 @@ fn linearize(
             [f * (r2 + 2.0 * x * x), f * 2.0 * xy],
         ];
         for (c, [u, v]) in cols.iter().enumerate() {
-            out.jc[(2 * i, c)] = *u;
-            out.jc[(2 * i + 1, c)] = *v;
+            out.jct[(c, 2 * i)] = *u;
+            out.jct[(c, 2 * i + 1)] = *v;
         }
         let (da, db) = (a * re1 * *s, a * re2 * *s);
         for c in 0..3 {
@@ -669,9 +670,9 @@ impl Gradient {
         }
     }
 
-    /// Adds one observation's `Jᵀr` (`jct` its camera Jacobian's transpose).
-    fn add(&mut self, o: &WandObservation, l: &Linearized, jct: &SMatrix<f64, CAM_PARAMS, 6>) {
-        self.gc[o.camera] += jct * l.r;
+    /// Adds one observation's `Jᵀr`.
+    fn add(&mut self, o: &WandObservation, l: &Linearized) {
+        self.gc[o.camera] += l.jct * l.r;
         self.gs[o.sample] += l.js.transpose() * l.r;
     }
 }
@@ -826,13 +827,16 @@ impl Problem<'_> {
             v: vec![Matrix5::zeros(); ns],
             g: Gradient::zeros(n_cam, ns),
         };
-        self.linearized(s, |o, l, jct| {
+        let models: Vec<CamModel> = s.cams.iter().map(CamModel::of).collect();
+        for o in &self.recording.observations {
+            let (x0, d) = &s.wands[o.sample];
+            let l = linearize(&models[o.camera], &self.wand, x0, d, &o.px);
             let gauge = o.camera == GAUGE_CAMERA;
-            add_gram_upper(&mut n.u[o.camera], (jct, gauge), 1.0);
-            n.w.push(jct * l.js);
+            add_gram_upper(&mut n.u[o.camera], (&l.jct, gauge), 1.0);
+            n.w.push(l.jct * l.js);
             n.v[o.sample] += l.js.transpose() * l.js;
-            n.g.add(o, l, jct);
-        });
+            n.g.add(o, &l);
+        }
         n.u.iter_mut().for_each(mirror_upper);
         n
     }
@@ -894,21 +898,6 @@ impl Problem<'_> {
             }
         }
         g
-    }
-
-    /// Calls `f` with each observation, its [`linearize`]d residuals at `s` and their
-    /// camera Jacobian's transpose, in recording order.
-    fn linearized(
-        &self,
-        s: &State,
-        mut f: impl FnMut(&WandObservation, &Linearized, &SMatrix<f64, CAM_PARAMS, 6>),
-    ) {
-        let models: Vec<CamModel> = s.cams.iter().map(CamModel::of).collect();
-        for o in &self.recording.observations {
-            let (x0, d) = &s.wands[o.sample];
-            let l = linearize(&models[o.camera], &self.wand, x0, d, &o.px);
-            f(o, &l, &l.jc.transpose());
-        }
     }
 
     /// The normal equations damped by `lambda` (Marquardt's diagonal scaling) and factored
@@ -1571,7 +1560,7 @@ mod tests {
             assert!((lin.r - residual(&p, &wand, &x0, &d, &obs)).norm() < 1e-9);
             let (jc, js) = central_differences(&p, &wand, &x0, &d, &obs);
             for (a, b) in [
-                (lin.jc.as_slice(), jc.as_slice()),
+                (lin.jct.transpose().as_slice(), jc.as_slice()),
                 (lin.js.as_slice(), js.as_slice()),
             ] {
                 for (x, y) in a.iter().zip(b) {
