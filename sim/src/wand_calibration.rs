@@ -784,19 +784,21 @@ fn mirror_upper(s: &mut CamBlock) {
 /// (a Cholesky factor), by forward substitution on W's 14-long columns: per entry the same
 /// operations in the same order as nalgebra's `solve_lower_triangular` of `Wᵀ` (divide by
 /// the pivot, then subtract its multiples from the rows below), so the same bits, without
-/// the transposed copies and a loop the baseline target runs two lanes wide.
+/// the transposed copies. The pivot row is copied out before the rows below are updated, so
+/// those updates run two lanes wide on the baseline target (740 instructions a call against
+/// 1135 with both rows borrowed from the one array; callgrind, examples/wanding lab 1 8).
 fn solve_lower_right(l: &Matrix5<f64>, w: &CrossBlock) -> CrossFactor {
     let mut y: [[f64; CAM_PARAMS]; WAND_PARAMS] = (*w).into();
     for i in 0..WAND_PARAMS {
-        let (done, rest) = y.split_at_mut(i + 1);
-        let yi = &mut done[i];
         let pivot = l[(i, i)];
+        let mut yi = y[i];
         for x in yi.iter_mut() {
             *x /= pivot;
         }
-        for (k, yk) in rest.iter_mut().enumerate() {
-            let lki = l[(i + 1 + k, i)];
-            for (x, c) in yk.iter_mut().zip(yi.iter()) {
+        y[i] = yi;
+        for (k, yk) in y.iter_mut().enumerate().skip(i + 1) {
+            let lki = l[(k, i)];
+            for (x, c) in yk.iter_mut().zip(&yi) {
                 *x -= lki * c;
             }
         }
