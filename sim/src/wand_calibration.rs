@@ -781,7 +781,7 @@ fn mirror_upper(s: &mut CamBlock) {
 }
 
 /// `W L⁻ᵀ` (the transpose of `L⁻¹ Wᵀ`) for a lower-triangular `L` with a nonzero diagonal
-/// (a Cholesky factor), by forward substitution on W's 14-long columns: per entry the same
+/// (a Cholesky factor; its strict upper triangle is never read), by forward substitution on W's 14-long columns: per entry the same
 /// operations in the same order as nalgebra's `solve_lower_triangular` of `Wᵀ` (divide by
 /// the pivot, then subtract its multiples from the rows below), so the same bits, without
 /// the transposed copies. The pivot row is copied out before the rows below are updated, so
@@ -928,9 +928,9 @@ impl Problem<'_> {
                 vi[(k, k)] += lambda * vi[(k, k)] + 1e-12;
             }
             let chol = vi.cholesky()?;
-            let l = chol.l();
+            let l = chol.l_dirty();
             let first = y.len();
-            y.extend(members.iter().map(|&a| solve_lower_right(&l, &n.w[a])));
+            y.extend(members.iter().map(|&a| solve_lower_right(l, &n.w[a])));
             for (ia, &a) in members.iter().enumerate() {
                 let (ca, ya) = (obs[a].camera, &y[first + ia]);
                 let ga = ca == GAUGE_CAMERA;
@@ -985,7 +985,7 @@ impl Problem<'_> {
         let mut rhs: Vec<SVector<f64, CAM_PARAMS>> = g.gc.iter().map(|g| -g).collect();
         let mut members_y = f.y.iter();
         for ((chol, gi), members) in f.v_chol.iter().zip(&g.gs).zip(&self.by_sample) {
-            let lg = chol.l().solve_lower_triangular(gi)?;
+            let lg = chol.l_dirty().solve_lower_triangular(gi)?;
             for (&a, ya) in members.iter().zip(members_y.by_ref()) {
                 rhs[obs[a].camera] += ya * lg;
             }
