@@ -64,11 +64,11 @@ const STOP_REL_DECREASE: f64 = 1e-10;
 /// Methods for Unconstrained Optimization", §5.4; Kelley 1995, "Iterative Methods for
 /// Linear and Nonlinear Equations", §5.4, Shamanskii). In the tail Gauss–Newton itself
 /// converges only linearly (above), and near the minimum the frozen matrix contracts about
-/// as fast (0.3–0.6 an iteration in the cost's decrease) at about a quarter of the cost a
-/// step (4.6 M instructions against 22.3 M). Measured on eight thesis-like wandings (600
-/// samples, the lab's lens field; examples/wanding.rs): 10⁻⁴ and 10⁻³ cost within 1 % of
-/// each other, 10⁻² three times as many failed chord steps (docs/performance.md, sixth
-/// round).
+/// as fast (0.3–0.6 an iteration in the cost's decrease) at about a sixth of the cost a
+/// step (2.9 M instructions: gradient 1.5 M, solve 0.85 M, cost 0.5 M; a full step 16.7 M).
+/// Measured on eight thesis-like wandings (600 samples, the lab's lens field;
+/// examples/wanding.rs): 10⁻⁴ and 10⁻³ cost within 1 % of each other, 10⁻² three times as
+/// many failed chord steps (docs/performance.md, sixth round).
 const FREEZE_BELOW: f64 = 1e-4;
 /// A chord step whose relative decrease exceeds this fraction of the previous step's
 /// (contracting slower than 0.7 an iteration) sends the next iteration back to a full step
