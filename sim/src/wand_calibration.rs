@@ -726,49 +726,54 @@ fn add_outer<const K: usize>(
     }
 }
 
-/// `s += sign · a aᵀ` on columns `J0` and `J0 + 1` of `s`, rows `0..N` (`N` ≥ `J0 + 2`,
-/// so the entries on and above the diagonal), each entry by the same operations in the same
-/// order as [`add_outer_from`]: the loops have fixed lengths, as there.
-fn add_gram_pair<const K: usize, const J0: usize, const N: usize>(
+/// `s += sign · a aᵀ` on columns `J0` and `J0 + 1` of `s`, rows `R0..N` (`N` ≥ `J0 + 2`,
+/// so the entries on and above the diagonal from row `R0`), each entry by the same
+/// operations in the same order as [`add_outer_from`]: the loops have fixed lengths, as
+/// there.
+fn add_gram_pair<const K: usize, const J0: usize, const R0: usize, const N: usize>(
     s: &mut CamBlock,
     a: &SMatrix<f64, CAM_PARAMS, K>,
     sign: f64,
 ) {
     for j in J0..J0 + 2 {
-        let mut col = [0.0; N];
-        col.copy_from_slice(&s.as_slice()[j * CAM_PARAMS..j * CAM_PARAMS + N]);
+        let mut col = [0.0; CAM_PARAMS];
+        col[R0..N].copy_from_slice(&s.as_slice()[j * CAM_PARAMS + R0..j * CAM_PARAMS + N]);
         for k in 0..K {
             let c = sign * a[(j, k)];
-            let ak = &a.as_slice()[k * CAM_PARAMS..k * CAM_PARAMS + N];
-            for (x, y) in col.iter_mut().zip(ak) {
+            let ak = &a.as_slice()[k * CAM_PARAMS + R0..k * CAM_PARAMS + N];
+            for (x, y) in col[R0..N].iter_mut().zip(ak) {
                 *x += y * c;
             }
         }
-        s.as_mut_slice()[j * CAM_PARAMS..j * CAM_PARAMS + N].copy_from_slice(&col);
+        s.as_mut_slice()[j * CAM_PARAMS + R0..j * CAM_PARAMS + N].copy_from_slice(&col[R0..N]);
     }
 }
 
 /// `s += sign · a aᵀ` (a Gram block) on the entries on and above the diagonal that the
 /// adjustment solves for, column pair by column pair (112 of the 196 entries, a few below
-/// the diagonal included; the gauge camera's 64, as in [`add_outer`]); the others are left
-/// as they are, for [`mirror_upper`] to fill. Each entry computed is the one
-/// [`add_outer`] computes, to the bit.
+/// the diagonal included; of the gauge camera's, whose pose rows and columns are skipped
+/// as in [`add_outer`], 40 of 64); the others are left as they are, for [`mirror_upper`]
+/// to fill. Each entry computed is the one [`add_outer`] computes, to the bit.
 fn add_gram_upper<const K: usize>(
     s: &mut CamBlock,
     (a, gauge): (&SMatrix<f64, CAM_PARAMS, K>, bool),
     sign: f64,
 ) {
+    const G: usize = GAUGE_PARAMS;
     if gauge {
-        add_outer_from::<K, GAUGE_PARAMS, GAUGE_PARAMS>(s, a, a, sign);
+        add_gram_pair::<K, G, G, { G + 2 }>(s, a, sign);
+        add_gram_pair::<K, { G + 2 }, G, { G + 4 }>(s, a, sign);
+        add_gram_pair::<K, { G + 4 }, G, { G + 6 }>(s, a, sign);
+        add_gram_pair::<K, { G + 6 }, G, { G + 8 }>(s, a, sign);
         return;
     }
-    add_gram_pair::<K, 0, 2>(s, a, sign);
-    add_gram_pair::<K, 2, 4>(s, a, sign);
-    add_gram_pair::<K, 4, 6>(s, a, sign);
-    add_gram_pair::<K, 6, 8>(s, a, sign);
-    add_gram_pair::<K, 8, 10>(s, a, sign);
-    add_gram_pair::<K, 10, 12>(s, a, sign);
-    add_gram_pair::<K, 12, 14>(s, a, sign);
+    add_gram_pair::<K, 0, 0, 2>(s, a, sign);
+    add_gram_pair::<K, 2, 0, 4>(s, a, sign);
+    add_gram_pair::<K, 4, 0, 6>(s, a, sign);
+    add_gram_pair::<K, 6, 0, 8>(s, a, sign);
+    add_gram_pair::<K, 8, 0, 10>(s, a, sign);
+    add_gram_pair::<K, 10, 0, 12>(s, a, sign);
+    add_gram_pair::<K, 12, 0, 14>(s, a, sign);
 }
 
 /// Fills the entries below the diagonal of `s` with their transposed twins above it.
