@@ -686,11 +686,30 @@ struct Factored {
     reduced: Cholesky<f64, Dyn>,
 }
 
-/// `s += sign · a bᵀ` (`sign` ±1; `s` a camera block, `a` and `b` of K columns) on the
-/// rows from R0 and the columns from C0 (the others are left as they are), column by column
-/// as K scaled additions of `a`'s columns: in place, and a loop of fixed length the baseline
-/// target runs two lanes wide. Each entry adds the same K products in the same order as
-/// its transposed twin of `b aᵀ`, so a Gram block (`a` = `b`) comes out exactly symmetric.
+/// `s += sign · a bᵀ` (`sign` ±1; `s` a camera block, `a` and `b` of K columns) on column
+/// `j` and rows `R0..N` (the others are left as they are), as K scaled additions of `a`'s
+/// columns: in place, and a loop of fixed length the baseline target runs two lanes wide.
+/// Each entry adds the same K products in the same order as its transposed twin of `b aᵀ`,
+/// so a Gram block (`a` = `b`) comes out exactly symmetric.
+fn add_outer_column<const K: usize, const R0: usize, const N: usize>(
+    s: &mut CamBlock,
+    a: &SMatrix<f64, CAM_PARAMS, K>,
+    b: &SMatrix<f64, CAM_PARAMS, K>,
+    sign: f64,
+    j: usize,
+) {
+    let mut col: [f64; CAM_PARAMS] = s.column(j).into();
+    for k in 0..K {
+        let c = sign * b[(j, k)];
+        let ak = &a.as_slice()[k * CAM_PARAMS..(k + 1) * CAM_PARAMS];
+        for (x, y) in col[R0..N].iter_mut().zip(&ak[R0..N]) {
+            *x += y * c;
+        }
+    }
+    s.set_column(j, &col.into());
+}
+
+/// [`add_outer_column`] on all rows from R0 of every column from C0.
 fn add_outer_from<const K: usize, const R0: usize, const C0: usize>(
     s: &mut CamBlock,
     a: &SMatrix<f64, CAM_PARAMS, K>,
@@ -698,15 +717,7 @@ fn add_outer_from<const K: usize, const R0: usize, const C0: usize>(
     sign: f64,
 ) {
     for j in C0..CAM_PARAMS {
-        let mut col: [f64; CAM_PARAMS] = s.column(j).into();
-        for k in 0..K {
-            let c = sign * b[(j, k)];
-            let ak = &a.as_slice()[k * CAM_PARAMS..(k + 1) * CAM_PARAMS];
-            for (x, y) in col[R0..].iter_mut().zip(&ak[R0..]) {
-                *x += y * c;
-            }
-        }
-        s.set_column(j, &col.into());
+        add_outer_column::<K, R0, CAM_PARAMS>(s, a, b, sign, j);
     }
 }
 
@@ -726,54 +737,42 @@ fn add_outer<const K: usize>(
     }
 }
 
-/// `s += sign · a aᵀ` on columns `J0` and `J0 + 1` of `s`, rows `R0..N` (`N` ≥ `J0 + 2`,
-/// so the entries on and above the diagonal from row `R0`), each entry by the same
-/// operations in the same order as [`add_outer_from`]: the loops have fixed lengths, as
-/// there.
-fn add_gram_pair<const K: usize, const J0: usize, const R0: usize, const N: usize>(
-    s: &mut CamBlock,
-    a: &SMatrix<f64, CAM_PARAMS, K>,
-    sign: f64,
-) {
-    for j in J0..J0 + 2 {
-        let mut col = [0.0; CAM_PARAMS];
-        col[R0..N].copy_from_slice(&s.as_slice()[j * CAM_PARAMS + R0..j * CAM_PARAMS + N]);
-        for k in 0..K {
-            let c = sign * a[(j, k)];
-            let ak = &a.as_slice()[k * CAM_PARAMS + R0..k * CAM_PARAMS + N];
-            for (x, y) in col[R0..N].iter_mut().zip(ak) {
-                *x += y * c;
-            }
-        }
-        s.as_mut_slice()[j * CAM_PARAMS + R0..j * CAM_PARAMS + N].copy_from_slice(&col[R0..N]);
-    }
-}
-
 /// `s += sign · a aᵀ` (a Gram block) on the entries on and above the diagonal that the
-/// adjustment solves for, column pair by column pair (112 of the 196 entries, a few below
-/// the diagonal included; of the gauge camera's, whose pose rows and columns are skipped
-/// as in [`add_outer`], 40 of 64); the others are left as they are, for [`mirror_upper`]
-/// to fill. Each entry computed is the one [`add_outer`] computes, to the bit.
+/// adjustment solves for, column pair by column pair with rows up to the pair's diagonal
+/// (112 of the 196 entries, a few below the diagonal included; of the gauge camera's,
+/// whose pose rows and columns are skipped as in [`add_outer`], 40 of 64); the others are
+/// left as they are, for [`mirror_upper`] to fill. Each entry computed is the one
+/// [`add_outer`] computes, to the bit.
 fn add_gram_upper<const K: usize>(
     s: &mut CamBlock,
     (a, gauge): (&SMatrix<f64, CAM_PARAMS, K>, bool),
     sign: f64,
 ) {
+    /// Columns `j` and `j + 1`, rows `R0..N`.
+    fn pair<const K: usize, const R0: usize, const N: usize>(
+        s: &mut CamBlock,
+        a: &SMatrix<f64, CAM_PARAMS, K>,
+        sign: f64,
+        j: usize,
+    ) {
+        add_outer_column::<K, R0, N>(s, a, a, sign, j);
+        add_outer_column::<K, R0, N>(s, a, a, sign, j + 1);
+    }
     const G: usize = GAUGE_PARAMS;
     if gauge {
-        add_gram_pair::<K, G, G, { G + 2 }>(s, a, sign);
-        add_gram_pair::<K, { G + 2 }, G, { G + 4 }>(s, a, sign);
-        add_gram_pair::<K, { G + 4 }, G, { G + 6 }>(s, a, sign);
-        add_gram_pair::<K, { G + 6 }, G, { G + 8 }>(s, a, sign);
+        pair::<K, G, { G + 2 }>(s, a, sign, G);
+        pair::<K, G, { G + 4 }>(s, a, sign, G + 2);
+        pair::<K, G, { G + 6 }>(s, a, sign, G + 4);
+        pair::<K, G, { G + 8 }>(s, a, sign, G + 6);
         return;
     }
-    add_gram_pair::<K, 0, 0, 2>(s, a, sign);
-    add_gram_pair::<K, 2, 0, 4>(s, a, sign);
-    add_gram_pair::<K, 4, 0, 6>(s, a, sign);
-    add_gram_pair::<K, 6, 0, 8>(s, a, sign);
-    add_gram_pair::<K, 8, 0, 10>(s, a, sign);
-    add_gram_pair::<K, 10, 0, 12>(s, a, sign);
-    add_gram_pair::<K, 12, 0, 14>(s, a, sign);
+    pair::<K, 0, 2>(s, a, sign, 0);
+    pair::<K, 0, 4>(s, a, sign, 2);
+    pair::<K, 0, 6>(s, a, sign, 4);
+    pair::<K, 0, 8>(s, a, sign, 6);
+    pair::<K, 0, 10>(s, a, sign, 8);
+    pair::<K, 0, 12>(s, a, sign, 10);
+    pair::<K, 0, 14>(s, a, sign, 12);
 }
 
 /// Fills the entries below the diagonal of `s` with their transposed twins above it.
