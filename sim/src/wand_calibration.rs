@@ -64,11 +64,11 @@ const STOP_REL_DECREASE: f64 = 1e-10;
 /// Methods for Unconstrained Optimization", §5.4; Kelley 1995, "Iterative Methods for
 /// Linear and Nonlinear Equations", §5.4, Shamanskii). In the tail Gauss–Newton itself
 /// converges only linearly (above), and near the minimum the frozen matrix contracts about
-/// as fast (0.3–0.6 an iteration in the cost's decrease) at about a quarter of the cost a
-/// step (4.6 M instructions against 22.3 M). Measured on eight thesis-like wandings (600
-/// samples, the lab's lens field; examples/wanding.rs): 10⁻⁴ and 10⁻³ cost within 1 % of
-/// each other, 10⁻² three times as many failed chord steps (docs/performance.md, sixth
-/// round).
+/// as fast (0.3–0.6 an iteration in the cost's decrease) at about a sixth of the cost a
+/// step (2.9 M instructions: gradient 1.5 M, solve 0.85 M, cost 0.5 M; a full step 16.7 M).
+/// Measured on eight thesis-like wandings (600 samples, the lab's lens field;
+/// examples/wanding.rs): 10⁻⁴ and 10⁻³ cost within 1 % of each other, 10⁻² three times as
+/// many failed chord steps (docs/performance.md, sixth round).
 const FREEZE_BELOW: f64 = 1e-4;
 /// A chord step whose relative decrease exceeds this fraction of the previous step's
 /// (contracting slower than 0.7 an iteration) sends the next iteration back to a full step
@@ -431,16 +431,51 @@ fn residual_of(
     d: &Vector3<f64>,
     obs: &[Point2<f64>; 3],
 ) -> SMatrix<f64, 6, 1> {
-    let (r, t, k) = (&cam.r, &cam.t, &cam.k);
     let mut out = SMatrix::<f64, 6, 1>::zeros();
-    for (i, x) in wand.points(x0, d).iter().enumerate() {
-        let q = r * x.coords + t;
-        let z = q.z.max(1e-6);
-        let px = k.normalized_to_pixel(Vector2::new(q.x / z, q.y / z));
-        out[2 * i] = px.x - obs[i].x;
-        out[2 * i + 1] = px.y - obs[i].y;
+    for (i, s) in wand.positions_mm.iter().enumerate() {
+        let e = project(cam, &(x0.coords + d * *s), &obs[i]).e;
+        out[2 * i] = e.x;
+        out[2 * i + 1] = e.y;
     }
     out
+}
+
+/// A wand sphere's centre seen by a camera: the quantities the residual and its
+/// derivatives are built from.
+struct Projection {
+    /// `R x`, the centre rotated into the camera (before the translation).
+    rx: Vector3<f64>,
+    /// Its depth, clamped at 10⁻⁶ mm.
+    z: f64,
+    /// ∂z/∂q_z: 1, or 0 where the depth is clamped.
+    dz: f64,
+    /// The pinhole's normalised point.
+    n: Vector2<f64>,
+    /// That point distorted (Brown–Conrady), normalised.
+    dist: Vector2<f64>,
+    /// The residual against the blob (px).
+    e: Vector2<f64>,
+}
+
+/// The sphere centre `x` (K) projected by `cam` and its residual against the blob `obs`.
+fn project(cam: &CamModel, x: &Vector3<f64>, obs: &Point2<f64>) -> Projection {
+    let k = &cam.k;
+    let rx = cam.r.matrix() * x;
+    let q = rx + cam.t;
+    let z = q.z.max(1e-6);
+    let n = Vector2::new(q.x / z, q.y / z);
+    let dist = k.distort(n);
+    Projection {
+        rx,
+        z,
+        dz: if q.z > 1e-6 { 1.0 } else { 0.0 },
+        n,
+        dist,
+        e: Vector2::new(
+            k.f_px * dist.x + k.cx_px - obs.x,
+            k.f_px * dist.y + k.cy_px - obs.y,
+        ),
+    }
 }
 
 /// The tangent basis a wand direction is stepped in (see [`step_direction`]).
@@ -473,11 +508,12 @@ fn step_wand(
 }
 
 /// Residuals of one observation and their analytic Jacobians with respect to the camera's
-/// 14 parameters and the wand sample's 5 (the chain rule through the rotation vector's
-/// left Jacobian, the pinhole and Brown–Conrady distortion).
+/// 14 parameters (transposed: the normal equations' products read its rows as columns) and
+/// the wand sample's 5 (the chain rule through the rotation vector's left Jacobian, the
+/// pinhole and Brown–Conrady distortion).
 struct Linearized {
     r: SMatrix<f64, 6, 1>,
-    jc: SMatrix<f64, 6, CAM_PARAMS>,
+    jct: SMatrix<f64, CAM_PARAMS, 6>,
     js: SMatrix<f64, 6, WAND_PARAMS>,
 }
 
@@ -488,30 +524,28 @@ fn linearize(
     d: &Vector3<f64>,
     obs: &[Point2<f64>; 3],
 ) -> Linearized {
-    let (rot, t, k) = (cam.r.matrix(), &cam.t, &cam.k);
+    let (rot, k) = (cam.r.matrix(), &cam.k);
     let (e1, e2) = tangent_basis(d);
     let (re1, re2) = (rot * e1, rot * e2);
     let mut out = Linearized {
         r: SMatrix::zeros(),
-        jc: SMatrix::zeros(),
+        jct: SMatrix::zeros(),
         js: SMatrix::zeros(),
     };
     for (i, s) in wand.positions_mm.iter().enumerate() {
-        let rx = rot * (x0.coords + d * *s);
-        let q = rx + t;
-        let z = q.z.max(1e-6);
-        let n = Vector2::new(q.x / z, q.y / z);
+        let Projection {
+            rx,
+            z,
+            dz,
+            n,
+            dist,
+            e,
+        } = project(cam, &(x0.coords + d * *s), &obs[i]);
         let (x, y) = (n.x, n.y);
         let r2 = x * x + y * y;
-        let radial = 1.0 + r2 * (k.k1 + r2 * (k.k2 + r2 * k.k3));
-        let dist = Vector2::new(
-            x * radial + 2.0 * k.p1 * x * y + k.p2 * (r2 + 2.0 * x * x),
-            y * radial + k.p1 * (r2 + 2.0 * y * y) + 2.0 * k.p2 * x * y,
-        );
-        out.r[2 * i] = k.f_px * dist.x + k.cx_px - obs[i].x;
-        out.r[2 * i + 1] = k.f_px * dist.y + k.cy_px - obs[i].y;
+        out.r[2 * i] = e.x;
+        out.r[2 * i + 1] = e.y;
         // ∂px/∂q = f · ∂distort/∂n · ∂n/∂q (z clamped: no dependence on q.z).
-        let dz = if q.z > 1e-6 { 1.0 } else { 0.0 };
         let dn_dq = SMatrix::<f64, 2, 3>::new(1.0 / z, 0.0, -x / z * dz, 0.0, 1.0 / z, -y / z * dz);
         let a = k.distort_jacobian(n) * dn_dq * k.f_px;
         let a_rot = a * (-rx.cross_matrix() * cam.jl);
@@ -535,8 +569,8 @@ fn linearize(
             [f * (r2 + 2.0 * x * x), f * 2.0 * xy],
         ];
         for (c, [u, v]) in cols.iter().enumerate() {
-            out.jc[(2 * i, c)] = *u;
-            out.jc[(2 * i + 1, c)] = *v;
+            out.jct[(c, 2 * i)] = *u;
+            out.jct[(c, 2 * i + 1)] = *v;
         }
         let (da, db) = (a * re1 * *s, a * re2 * *s);
         for c in 0..3 {
@@ -636,9 +670,9 @@ impl Gradient {
         }
     }
 
-    /// Adds one observation's `Jᵀr` (`jct` its camera Jacobian's transpose).
-    fn add(&mut self, o: &WandObservation, l: &Linearized, jct: &SMatrix<f64, CAM_PARAMS, 6>) {
-        self.gc[o.camera] += jct * l.r;
+    /// Adds one observation's `Jᵀr`.
+    fn add(&mut self, o: &WandObservation, l: &Linearized) {
+        self.gc[o.camera] += l.jct * l.r;
         self.gs[o.sample] += l.js.transpose() * l.r;
     }
 }
@@ -652,11 +686,30 @@ struct Factored {
     reduced: Cholesky<f64, Dyn>,
 }
 
-/// `s += sign · a bᵀ` (`sign` ±1; `s` a camera block, `a` and `b` of K columns) on the
-/// rows from R0 and the columns from C0 (the others are left as they are), column by column
-/// as K scaled additions of `a`'s columns: in place, and a loop of fixed length the baseline
-/// target runs two lanes wide. Each entry adds the same K products in the same order as
-/// its transposed twin of `b aᵀ`, so a Gram block (`a` = `b`) comes out exactly symmetric.
+/// `s += sign · a bᵀ` (`sign` ±1; `s` a camera block, `a` and `b` of K columns) on column
+/// `j` and rows `R0..N` (the others are left as they are), as K scaled additions of `a`'s
+/// columns: in place, and a loop of fixed length the baseline target runs two lanes wide.
+/// Each entry adds the same K products in the same order as its transposed twin of `b aᵀ`,
+/// so a Gram block (`a` = `b`) comes out exactly symmetric.
+fn add_outer_column<const K: usize, const R0: usize, const N: usize>(
+    s: &mut CamBlock,
+    a: &SMatrix<f64, CAM_PARAMS, K>,
+    b: &SMatrix<f64, CAM_PARAMS, K>,
+    sign: f64,
+    j: usize,
+) {
+    let mut col: [f64; CAM_PARAMS] = s.column(j).into();
+    for k in 0..K {
+        let c = sign * b[(j, k)];
+        let ak = &a.as_slice()[k * CAM_PARAMS..(k + 1) * CAM_PARAMS];
+        for (x, y) in col[R0..N].iter_mut().zip(&ak[R0..N]) {
+            *x += y * c;
+        }
+    }
+    s.set_column(j, &col.into());
+}
+
+/// [`add_outer_column`] on all rows from R0 of every column from C0.
 fn add_outer_from<const K: usize, const R0: usize, const C0: usize>(
     s: &mut CamBlock,
     a: &SMatrix<f64, CAM_PARAMS, K>,
@@ -664,15 +717,7 @@ fn add_outer_from<const K: usize, const R0: usize, const C0: usize>(
     sign: f64,
 ) {
     for j in C0..CAM_PARAMS {
-        let mut col: [f64; CAM_PARAMS] = s.column(j).into();
-        for k in 0..K {
-            let c = sign * b[(j, k)];
-            let ak = &a.as_slice()[k * CAM_PARAMS..(k + 1) * CAM_PARAMS];
-            for (x, y) in col[R0..].iter_mut().zip(&ak[R0..]) {
-                *x += y * c;
-            }
-        }
-        s.set_column(j, &col.into());
+        add_outer_column::<K, R0, CAM_PARAMS>(s, a, b, sign, j);
     }
 }
 
@@ -692,23 +737,72 @@ fn add_outer<const K: usize>(
     }
 }
 
+/// `s += sign · a aᵀ` (a Gram block) on the entries on and above the diagonal that the
+/// adjustment solves for, column pair by column pair with rows up to the pair's diagonal
+/// (112 of the 196 entries, a few below the diagonal included; of the gauge camera's,
+/// whose pose rows and columns are skipped as in [`add_outer`], 40 of 64); the others are
+/// left as they are, for [`mirror_upper`] to fill. Each entry computed is the one
+/// [`add_outer`] computes, to the bit.
+fn add_gram_upper<const K: usize>(
+    s: &mut CamBlock,
+    (a, gauge): (&SMatrix<f64, CAM_PARAMS, K>, bool),
+    sign: f64,
+) {
+    /// Columns `j` and `j + 1`, rows `R0..N`.
+    fn pair<const K: usize, const R0: usize, const N: usize>(
+        s: &mut CamBlock,
+        a: &SMatrix<f64, CAM_PARAMS, K>,
+        sign: f64,
+        j: usize,
+    ) {
+        add_outer_column::<K, R0, N>(s, a, a, sign, j);
+        add_outer_column::<K, R0, N>(s, a, a, sign, j + 1);
+    }
+    const G: usize = GAUGE_PARAMS;
+    if gauge {
+        pair::<K, G, { G + 2 }>(s, a, sign, G);
+        pair::<K, G, { G + 4 }>(s, a, sign, G + 2);
+        pair::<K, G, { G + 6 }>(s, a, sign, G + 4);
+        pair::<K, G, { G + 8 }>(s, a, sign, G + 6);
+        return;
+    }
+    pair::<K, 0, 2>(s, a, sign, 0);
+    pair::<K, 0, 4>(s, a, sign, 2);
+    pair::<K, 0, 6>(s, a, sign, 4);
+    pair::<K, 0, 8>(s, a, sign, 6);
+    pair::<K, 0, 10>(s, a, sign, 8);
+    pair::<K, 0, 12>(s, a, sign, 10);
+    pair::<K, 0, 14>(s, a, sign, 12);
+}
+
+/// Fills the entries below the diagonal of `s` with their transposed twins above it.
+fn mirror_upper(s: &mut CamBlock) {
+    for j in 0..CAM_PARAMS {
+        for i in j + 1..CAM_PARAMS {
+            s[(i, j)] = s[(j, i)];
+        }
+    }
+}
+
 /// `W L⁻ᵀ` (the transpose of `L⁻¹ Wᵀ`) for a lower-triangular `L` with a nonzero diagonal
-/// (a Cholesky factor), by forward substitution on W's 14-long columns: per entry the same
+/// (a Cholesky factor; its strict upper triangle is never read), by forward substitution on W's 14-long columns: per entry the same
 /// operations in the same order as nalgebra's `solve_lower_triangular` of `Wᵀ` (divide by
 /// the pivot, then subtract its multiples from the rows below), so the same bits, without
-/// the transposed copies and a loop the baseline target runs two lanes wide.
+/// the transposed copies. The pivot row is copied out before the rows below are updated, so
+/// those updates run two lanes wide on the baseline target (740 instructions a call against
+/// 1135 with both rows borrowed from the one array; callgrind, examples/wanding lab 1 8).
 fn solve_lower_right(l: &Matrix5<f64>, w: &CrossBlock) -> CrossFactor {
     let mut y: [[f64; CAM_PARAMS]; WAND_PARAMS] = (*w).into();
     for i in 0..WAND_PARAMS {
-        let (done, rest) = y.split_at_mut(i + 1);
-        let yi = &mut done[i];
         let pivot = l[(i, i)];
+        let mut yi = y[i];
         for x in yi.iter_mut() {
             *x /= pivot;
         }
-        for (k, yk) in rest.iter_mut().enumerate() {
-            let lki = l[(i + 1 + k, i)];
-            for (x, c) in yk.iter_mut().zip(yi.iter()) {
+        y[i] = yi;
+        for (k, yk) in y.iter_mut().enumerate().skip(i + 1) {
+            let lki = l[(k, i)];
+            for (x, c) in yk.iter_mut().zip(&yi) {
                 *x -= lki * c;
             }
         }
@@ -739,37 +833,77 @@ impl Problem<'_> {
             v: vec![Matrix5::zeros(); ns],
             g: Gradient::zeros(n_cam, ns),
         };
-        self.linearized(s, |o, l, jct| {
-            let gauge = o.camera == GAUGE_CAMERA;
-            add_outer(&mut n.u[o.camera], (jct, gauge), (jct, gauge), 1.0);
-            n.w.push(jct * l.js);
-            n.v[o.sample] += l.js.transpose() * l.js;
-            n.g.add(o, l, jct);
-        });
-        n
-    }
-
-    /// The gradient Jᵀr at `s` alone (camera blocks, wand-sample blocks): what a step on
-    /// an earlier state's factored normal equations needs ([`Problem::solve`]).
-    fn gradient(&self, s: &State) -> Gradient {
-        let mut g = Gradient::zeros(s.cams.len(), self.recording.samples);
-        self.linearized(s, |o, l, jct| g.add(o, l, jct));
-        g
-    }
-
-    /// Calls `f` with each observation, its [`linearize`]d residuals at `s` and their
-    /// camera Jacobian's transpose, in recording order.
-    fn linearized(
-        &self,
-        s: &State,
-        mut f: impl FnMut(&WandObservation, &Linearized, &SMatrix<f64, CAM_PARAMS, 6>),
-    ) {
         let models: Vec<CamModel> = s.cams.iter().map(CamModel::of).collect();
         for o in &self.recording.observations {
             let (x0, d) = &s.wands[o.sample];
             let l = linearize(&models[o.camera], &self.wand, x0, d, &o.px);
-            f(o, &l, &l.jc.transpose());
+            let gauge = o.camera == GAUGE_CAMERA;
+            add_gram_upper(&mut n.u[o.camera], (&l.jct, gauge), 1.0);
+            n.w.push(l.jct * l.js);
+            n.v[o.sample] += l.js.transpose() * l.js;
+            n.g.add(o, &l);
         }
+        n.u.iter_mut().for_each(mirror_upper);
+        n
+    }
+
+    /// The gradient Jᵀr at `s` alone (camera blocks, wand-sample blocks), what a step on
+    /// an earlier state's factored normal equations needs ([`Problem::solve`]), without
+    /// forming J: [`linearize`]'s chain rule applied transposed (reverse mode, as in the
+    /// adjoint of Griewank & Walther 2008, "Evaluating Derivatives", §3.2). Per sphere
+    /// `t = aᵀe` with `a = ∂px/∂q` (2×3); from it the translation's share `t`, the
+    /// rotation's `J_lᵀ (R x × t)` (`J_lᵀ` once per camera, on the sum), the wand position's
+    /// `Rᵀ t` and its direction's `(R eₖ)·t s`, each summed before the last product. The
+    /// same gradient as `linearize`'s `Jᵀr` but for rounding (a test bounds the difference).
+    fn gradient(&self, s: &State) -> Gradient {
+        let n_cam = s.cams.len();
+        let models: Vec<CamModel> = s.cams.iter().map(CamModel::of).collect();
+        let mut g = Gradient::zeros(n_cam, self.recording.samples);
+        // Σ R x × t per camera: the rotation vector's gradient is J_lᵀ of it.
+        let mut turn = vec![Vector3::zeros(); n_cam];
+        for o in &self.recording.observations {
+            let cam = &models[o.camera];
+            let (k, f) = (&cam.k, cam.k.f_px);
+            let (x0, d) = &s.wands[o.sample];
+            let gc = &mut g.gc[o.camera];
+            let (mut t_sum, mut st_sum) = (Vector3::zeros(), Vector3::zeros());
+            for (i, s) in self.wand.positions_mm.iter().enumerate() {
+                let p = project(cam, &(x0.coords + d * *s), &o.px[i]);
+                let (x, y, e) = (p.n.x, p.n.y, p.e);
+                // t = aᵀe = ∂n/∂qᵀ (f ∂distort/∂nᵀ e).
+                let h = k.distort_jacobian(p.n).tr_mul(&e) * f;
+                let t = Vector3::new(h.x, h.y, -(x * h.x + y * h.y) * p.dz) / p.z;
+                turn[o.camera] += p.rx.cross(&t);
+                t_sum += t;
+                st_sum += t * *s;
+                // The intrinsics' columns of `linearize`, each dotted with e.
+                let r2 = x * x + y * y;
+                let w = f * (x * e.x + y * e.y);
+                let xy2 = 2.0 * x * y;
+                gc[6] += p.dist.dot(&e);
+                gc[7] += e.x;
+                gc[8] += e.y;
+                gc[9] += w * r2;
+                gc[10] += w * r2 * r2;
+                gc[11] += w * r2 * r2 * r2;
+                gc[12] += f * (xy2 * e.x + (r2 + 2.0 * y * y) * e.y);
+                gc[13] += f * ((r2 + 2.0 * x * x) * e.x + xy2 * e.y);
+            }
+            for (c, v) in t_sum.iter().enumerate() {
+                gc[3 + c] += v;
+            }
+            let rot = cam.r.matrix();
+            let (along, tilt) = (rot.tr_mul(&t_sum), rot.tr_mul(&st_sum));
+            let (e1, e2) = tangent_basis(d);
+            g.gs[o.sample] += Vector5::new(along.x, along.y, along.z, e1.dot(&tilt), e2.dot(&tilt));
+        }
+        for ((gc, cam), turn) in g.gc.iter_mut().zip(&models).zip(&turn) {
+            let r = cam.jl.tr_mul(turn);
+            for (c, v) in r.iter().enumerate() {
+                gc[c] = *v;
+            }
+        }
+        g
     }
 
     /// The normal equations damped by `lambda` (Marquardt's diagonal scaling) and factored
@@ -786,8 +920,9 @@ impl Problem<'_> {
             schur[c * n_cam + c] = u;
         }
         // Per wand sample, with V = L Lᵀ and Yₐ = L⁻¹ Wₐᵀ: S_ab −= Yₐᵀ Y_b on the blocks
-        // with a ≤ b only (the ones below are their transposes, filled once afterwards, so S
-        // stays exactly symmetric).
+        // with a ≤ b only, the diagonal ones on and above their diagonal (the others are
+        // their transposes, filled once afterwards, so S stays exactly symmetric; a sample
+        // has one observation per camera, see `set_up`).
         let obs = &self.recording.observations;
         let mut v_chol = Vec::with_capacity(n.v.len());
         let mut y = Vec::with_capacity(obs.len());
@@ -797,19 +932,19 @@ impl Problem<'_> {
                 vi[(k, k)] += lambda * vi[(k, k)] + 1e-12;
             }
             let chol = vi.cholesky()?;
-            let l = chol.l();
+            let l = chol.l_dirty();
             let first = y.len();
-            y.extend(members.iter().map(|&a| solve_lower_right(&l, &n.w[a])));
+            y.extend(members.iter().map(|&a| solve_lower_right(l, &n.w[a])));
             for (ia, &a) in members.iter().enumerate() {
                 let (ca, ya) = (obs[a].camera, &y[first + ia]);
                 let ga = ca == GAUGE_CAMERA;
-                for (ib, &b) in members.iter().enumerate().skip(ia) {
+                add_gram_upper(&mut schur[ca * n_cam + ca], (ya, ga), -1.0);
+                for (ib, &b) in members.iter().enumerate().skip(ia + 1) {
                     let (cb, yb) = (obs[b].camera, &y[first + ib]);
                     let gb = cb == GAUGE_CAMERA;
-                    if ca <= cb {
+                    if ca < cb {
                         add_outer(&mut schur[ca * n_cam + cb], (ya, ga), (yb, gb), -1.0);
-                    }
-                    if ca >= cb && ia != ib {
+                    } else {
                         add_outer(&mut schur[cb * n_cam + ca], (yb, gb), (ya, ga), -1.0);
                     }
                 }
@@ -817,6 +952,7 @@ impl Problem<'_> {
             v_chol.push(chol);
         }
         for ca in 0..n_cam {
+            mirror_upper(&mut schur[ca * n_cam + ca]);
             for cb in 0..ca {
                 schur[ca * n_cam + cb] = schur[cb * n_cam + ca].transpose();
             }
@@ -853,7 +989,7 @@ impl Problem<'_> {
         let mut rhs: Vec<SVector<f64, CAM_PARAMS>> = g.gc.iter().map(|g| -g).collect();
         let mut members_y = f.y.iter();
         for ((chol, gi), members) in f.v_chol.iter().zip(&g.gs).zip(&self.by_sample) {
-            let lg = chol.l().solve_lower_triangular(gi)?;
+            let lg = chol.l_dirty().solve_lower_triangular(gi)?;
             for (&a, ya) in members.iter().zip(members_y.by_ref()) {
                 rhs[obs[a].camera] += ya * lg;
             }
@@ -1014,6 +1150,17 @@ fn set_up<'a>(
             name: "recording",
             reason: "an observation names a camera or sample that does not exist".into(),
         });
+    }
+    let mut seen = vec![false; n_cam * recording.samples];
+    for o in &recording.observations {
+        let slot = &mut seen[o.sample * n_cam + o.camera];
+        if *slot {
+            return Err(TrackingError::InvalidParameter {
+                name: "recording",
+                reason: "a camera observes one wand sample twice".into(),
+            });
+        }
+        *slot = true;
     }
     let mut n_free = 0;
     let free = (0..n_cam)
@@ -1226,6 +1373,106 @@ mod tests {
         }
     }
 
+    /// The Gram products on and above the diagonal, mirrored, equal the full products
+    /// ([`add_outer`], the oracle) bit for bit on every entry the adjustment reads, for the
+    /// normal equations' `U` (six rows a factor) and the Schur complement's diagonal (five).
+    #[test]
+    fn upper_gram_products_mirrored_equal_the_full_ones() {
+        fn check<const K: usize>(gauss: &mut impl FnMut() -> f64) {
+            let a = SMatrix::<f64, CAM_PARAMS, K>::from_fn(|_, _| gauss());
+            let half = CamBlock::from_fn(|_, _| gauss());
+            let start = half + half.transpose();
+            for (gauge, sign) in [(false, 1.0), (false, -1.0), (true, 1.0), (true, -1.0)] {
+                let mut full = start;
+                add_outer(&mut full, (&a, gauge), (&a, gauge), sign);
+                let mut upper = start;
+                add_gram_upper(&mut upper, (&a, gauge), sign);
+                mirror_upper(&mut upper);
+                for i in 0..CAM_PARAMS {
+                    for j in 0..CAM_PARAMS {
+                        if !gauge || (i >= GAUGE_PARAMS && j >= GAUGE_PARAMS) {
+                            assert_eq!(
+                                upper[(i, j)].to_bits(),
+                                full[(i, j)].to_bits(),
+                                "({i}, {j})"
+                            );
+                        }
+                    }
+                }
+            }
+        }
+        let mut rng = SeededRng::seed_from_u64(7);
+        let mut gauss = || -> f64 { StandardNormal.sample(&mut rng) };
+        for _ in 0..200 {
+            check::<6>(&mut gauss);
+            check::<WAND_PARAMS>(&mut gauss);
+        }
+    }
+
+    /// A recording in which one camera observes one sample twice is refused.
+    #[test]
+    fn a_camera_seeing_a_sample_twice_is_refused() {
+        let (mut recording, initial, wand) = lab_like_problem(1);
+        let twice = recording.observations[0];
+        recording.observations.insert(1, twice);
+        assert!(matches!(
+            set_up(&recording, &initial, &wand),
+            Err(TrackingError::InvalidParameter { .. })
+        ));
+    }
+
+    /// The reverse-mode gradient equals `linearize`'s `Jᵀr` (the oracle: the normal
+    /// equations' gradient) but for rounding, block by block, at the start and at states
+    /// stepped randomly from it, on a lab-like wanding (measured: camera entries within
+    /// 6.6·10⁻¹⁵ of their value, wand blocks within 1.2·10⁻¹⁵ of the largest block).
+    #[test]
+    fn gradient_without_the_jacobian_is_linearizes() {
+        let (recording, initial, wand) = lab_like_problem(3);
+        let (problem, start) = set_up(&recording, &initial, &wand).unwrap();
+        let mut rng = SeededRng::seed_from_u64(8);
+        let mut gauss = || -> f64 { StandardNormal.sample(&mut rng) };
+        let mut states = vec![start];
+        for _ in 0..3 {
+            let step = Step {
+                cams: (0..initial.cameras.len())
+                    .map(|_| {
+                        SVector::<f64, CAM_PARAMS>::from_fn(|k, _| {
+                            gauss()
+                                * [
+                                    1e-3, 1e-3, 1e-3, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1e-3, 1e-3,
+                                    1e-3, 1e-4, 1e-4,
+                                ][k]
+                        })
+                    })
+                    .collect(),
+                wands: (0..recording.samples)
+                    .map(|_| Vector5::from_fn(|k, _| gauss() * if k < 3 { 1.0 } else { 1e-3 }))
+                    .collect(),
+            };
+            let next = step.apply(&states[0], &problem);
+            states.push(next);
+        }
+        for s in &states {
+            let oracle = problem.normal(s).g;
+            let g = problem.gradient(s);
+            for (c, (a, b)) in g.gc.iter().zip(&oracle.gc).enumerate() {
+                let first = if c == GAUGE_CAMERA { GAUGE_PARAMS } else { 0 };
+                for k in first..CAM_PARAMS {
+                    assert!(
+                        (a[k] - b[k]).abs() <= 1e-11 * b[k].abs(),
+                        "camera {c} parameter {k}: {} vs {}",
+                        a[k],
+                        b[k]
+                    );
+                }
+            }
+            let scale = oracle.gs.iter().map(|b| b.norm()).fold(0.0, f64::max);
+            for (a, b) in g.gs.iter().zip(&oracle.gs) {
+                assert!((a - b).norm() <= 1e-12 * scale, "{a} vs {b}");
+            }
+        }
+    }
+
     /// A wanding like the thesis' (scenarios/params.toml: 600 samples; the lab's residual
     /// lens field on the true cameras), whose tail converges linearly.
     fn lab_like_problem(seed: u64) -> (WandRecording, Rig, Wand) {
@@ -1319,7 +1566,7 @@ mod tests {
             assert!((lin.r - residual(&p, &wand, &x0, &d, &obs)).norm() < 1e-9);
             let (jc, js) = central_differences(&p, &wand, &x0, &d, &obs);
             for (a, b) in [
-                (lin.jc.as_slice(), jc.as_slice()),
+                (lin.jct.transpose().as_slice(), jc.as_slice()),
                 (lin.js.as_slice(), js.as_slice()),
             ] {
                 for (x, y) in a.iter().zip(b) {
