@@ -65,7 +65,7 @@ const STOP_REL_DECREASE: f64 = 1e-10;
 /// Linear and Nonlinear Equations", §5.4, Shamanskii). In the tail Gauss–Newton itself
 /// converges only linearly (above), and near the minimum the frozen matrix contracts about
 /// as fast (0.3–0.6 an iteration in the cost's decrease) at about a sixth of the cost a
-/// step (2.9 M instructions: gradient 1.5 M, solve 0.85 M, cost 0.5 M; a full step 16.7 M).
+/// step (2.9 M instructions: gradient 1.5 M, solve 0.85 M, cost 0.5 M; a full step 15.6 M).
 /// Measured on eight thesis-like wandings (600 samples, the lab's lens field;
 /// examples/wanding.rs): 10⁻⁴ and 10⁻³ cost within 1 % of each other, 10⁻² three times as
 /// many failed chord steps (docs/performance.md, sixth round).
