@@ -785,12 +785,13 @@ fn mirror_upper(s: &mut CamBlock) {
 }
 
 /// `W L⁻ᵀ` (the transpose of `L⁻¹ Wᵀ`) for a lower-triangular `L` with a nonzero diagonal
-/// (a Cholesky factor; its strict upper triangle is never read), by forward substitution on W's 14-long columns: per entry the same
-/// operations in the same order as nalgebra's `solve_lower_triangular` of `Wᵀ` (divide by
-/// the pivot, then subtract its multiples from the rows below), so the same bits, without
-/// the transposed copies. The pivot row is copied out before the rows below are updated, so
-/// those updates run two lanes wide on the baseline target (740 instructions a call against
-/// 1135 with both rows borrowed from the one array; callgrind, examples/wanding lab 1 8).
+/// (a Cholesky factor; its strict upper triangle is never read), by forward substitution
+/// on W's 14-long columns: per entry the same operations in the same order as nalgebra's
+/// `solve_lower_triangular` of `Wᵀ` (divide by the pivot, then subtract its multiples from
+/// the rows below), so the same bits, without the transposed copies. The pivot row is
+/// copied out before the rows below are updated, so those updates run two lanes wide on the
+/// baseline target (740 instructions a call against 1135 with both rows borrowed from the
+/// one array; callgrind, examples/wanding lab 1 8).
 fn solve_lower_right(l: &Matrix5<f64>, w: &CrossBlock) -> CrossFactor {
     let mut y: [[f64; CAM_PARAMS]; WAND_PARAMS] = (*w).into();
     for i in 0..WAND_PARAMS {
