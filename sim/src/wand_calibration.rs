@@ -65,7 +65,7 @@ const STOP_REL_DECREASE: f64 = 1e-10;
 /// Linear and Nonlinear Equations", §5.4, Shamanskii). In the tail Gauss–Newton itself
 /// converges only linearly (above), and near the minimum the frozen matrix contracts about
 /// as fast (0.3–0.6 an iteration in the cost's decrease) at about a sixth of the cost a
-/// step (2.9 M instructions: gradient 1.5 M, solve 0.85 M, cost 0.5 M; a full step 16.7 M).
+/// step (2.9 M instructions: gradient 1.5 M, solve 0.85 M, cost 0.5 M; a full step 15.6 M).
 /// Measured on eight thesis-like wandings (600 samples, the lab's lens field;
 /// examples/wanding.rs): 10⁻⁴ and 10⁻³ cost within 1 % of each other, 10⁻² three times as
 /// many failed chord steps (docs/performance.md, sixth round).
@@ -785,12 +785,13 @@ fn mirror_upper(s: &mut CamBlock) {
 }
 
 /// `W L⁻ᵀ` (the transpose of `L⁻¹ Wᵀ`) for a lower-triangular `L` with a nonzero diagonal
-/// (a Cholesky factor; its strict upper triangle is never read), by forward substitution on W's 14-long columns: per entry the same
-/// operations in the same order as nalgebra's `solve_lower_triangular` of `Wᵀ` (divide by
-/// the pivot, then subtract its multiples from the rows below), so the same bits, without
-/// the transposed copies. The pivot row is copied out before the rows below are updated, so
-/// those updates run two lanes wide on the baseline target (740 instructions a call against
-/// 1135 with both rows borrowed from the one array; callgrind, examples/wanding lab 1 8).
+/// (a Cholesky factor; its strict upper triangle is never read), by forward substitution
+/// on W's 14-long columns: per entry the same operations in the same order as nalgebra's
+/// `solve_lower_triangular` of `Wᵀ` (divide by the pivot, then subtract its multiples from
+/// the rows below), so the same bits, without the transposed copies. The pivot row is
+/// copied out before the rows below are updated, so those updates run two lanes wide on the
+/// baseline target (740 instructions a call against 1135 with both rows borrowed from the
+/// one array; callgrind, examples/wanding lab 1 8).
 fn solve_lower_right(l: &Matrix5<f64>, w: &CrossBlock) -> CrossFactor {
     let mut y: [[f64; CAM_PARAMS]; WAND_PARAMS] = (*w).into();
     for i in 0..WAND_PARAMS {
