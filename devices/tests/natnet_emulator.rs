@@ -308,7 +308,13 @@ fn client_reports_timeout_goes_stale_and_reconnects() {
     emu.stop();
     std::thread::sleep(Duration::from_millis(150));
     assert!(tracker.is_stale(), "stale once frames stop");
-    assert!(matches!(tracker.next_frame(), Err(ref e) if e.kind() == DeviceErrorKind::Timeout));
+    // A frame the emulator sent after the one read and before it stopped (a loaded machine
+    // can hold the test that long) may still be queued: one read takes all that are.
+    let mut after = tracker.next_frame();
+    if after.is_ok() {
+        after = tracker.next_frame();
+    }
+    assert!(matches!(after, Err(ref e) if e.kind() == DeviceErrorKind::Timeout));
     assert!(
         !tracker.is_connected(),
         "silent server dropped for reconnection"

@@ -35,11 +35,14 @@ sleep 2
 "$bin/examples/live_probe" record "${probe[@]}" >"$out/probe.out" &
 probe_pid=$!
 sleep 0.5
-"$bin/navtwin" live "${CONFIG:-config/lab-in-a-box.toml}" --duration 110 >"$out/live.out" 2>"$out/live.err"
+# Its CPU time too: what polling the data socket (`poll_window_us`) costs.
+/usr/bin/time -f "navtwin live CPU: user %U s, system %S s over %e s" -o "$out/live.time" \
+  "$bin/navtwin" live "${CONFIG:-config/lab-in-a-box.toml}" --duration 110 >"$out/live.out" 2>"$out/live.err"
 wait "$probe_pid"
 wait "$emulator"
 echo "load after: $(uptime)" | tee -a "$out/load.txt"
 cat "$out/probe.out"
 grep -h "µs" "$out/live.out" "$out/live.err" || true
+cat "$out/live.time"
 "$bin/examples/live_probe" pair "$out/sends.log" "$out/receipts.log" "${commands[@]}" \
   | tee "$out/pairing.txt"
