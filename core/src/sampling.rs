@@ -31,11 +31,22 @@ impl PointSample {
 /// when exactly one unlabelled marker is seen (a stray reflection or a merged blob drops
 /// the frame); the kept positions are summarised. Needs ≥ 1 kept frame.
 pub fn single_marker(frames: &[TrackerFrame]) -> Result<PointSample> {
-    let kept: Vec<Point3<f64>> = frames
-        .iter()
-        .filter(|f| f.unlabelled.len() == 1)
-        .map(|f| f.unlabelled[0])
-        .collect();
+    let kept: Vec<Point3<f64>> = frames.iter().filter_map(lone_marker).collect();
+    summarize_kept(&kept)
+}
+
+/// The one-marker rule's pick from one frame ([`single_marker`]): its unlabelled marker
+/// when it sees exactly one.
+pub fn lone_marker(frame: &TrackerFrame) -> Option<Point3<f64>> {
+    match frame.unlabelled.as_slice() {
+        [p] => Some(*p),
+        _ => None,
+    }
+}
+
+/// [`single_marker`] of the positions [`lone_marker`] kept, frame by frame, for a caller
+/// that does not keep its frames: the same sample, the same refusal of none kept.
+pub fn summarize_kept(kept: &[Point3<f64>]) -> Result<PointSample> {
     if kept.is_empty() {
         return Err(CoreError::TooFew {
             what: "frames with exactly one unlabelled marker",
@@ -43,7 +54,7 @@ pub fn single_marker(frames: &[TrackerFrame]) -> Result<PointSample> {
             got: 0,
         });
     }
-    summarize(&kept)
+    summarize(kept)
 }
 
 /// Summarises the samples of one point: needs ≥ 1 finite sample.

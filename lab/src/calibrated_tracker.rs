@@ -6,7 +6,7 @@ pub use crate::params::CalibrationState;
 use crate::params::ErrorParams;
 use crate::seeds::stage_seed;
 use nalgebra::Point3;
-use navtwin_core::sampling::{PointSample, single_marker};
+use navtwin_core::sampling::{PointSample, lone_marker, summarize_kept};
 use navtwin_core::{Pose, TrackerFrame};
 use navtwin_sim::rig::{Rig, lab_lenses};
 use navtwin_sim::scene::{Sphere, SphereScene, StaticScene};
@@ -111,6 +111,64 @@ impl CalibratedTracker {
             }],
         };
         let mut tracker = self.tracker(scene, stage_seed(seed, label))?;
+        // One frame overwritten in place ([`SimTracker::frame_into`]) and only the kept
+        // positions stored: the frames and the sample of a `Vec` of [`SimTracker::frame`]s
+        // and `single_marker`, bit for bit, without a frame's allocations (callgrind,
+        // examples/still_marker.rs: see the commit).
+        let mut frame = TrackerFrame {
+            frame_number: 0,
+            timestamp_s: 0.0,
+            latency_ms: 0.0,
+            rigid_bodies: Vec::new(),
+            unlabelled: Vec::new(),
+        };
+        let mut kept = Vec::with_capacity(frames);
+        for i in 0..frames {
+            tracker.frame_into(&mut frame)?;
+            crate::observe::notify(|o| o.tracker_frame(&frame, i == 0));
+            kept.extend(lone_marker(&frame));
+        }
+        summarize_kept(&kept).map_err(|source| LabError::Measure {
+            step: label.to_owned(),
+            source,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::observe::{Observer, set_thread_observer};
+    use navtwin_core::CoreError;
+    use navtwin_core::sampling::summarize;
+    use std::sync::{Arc, Mutex};
+
+    /// Every frame the hooks are shown, as `Debug` text (the last bit of each number).
+    #[derive(Default)]
+    struct Frames(Mutex<Vec<String>>);
+
+    impl Observer for Frames {
+        fn tracker_frame(&self, frame: &TrackerFrame, first: bool) {
+            self.0.lock().unwrap().push(format!("{first} {frame:?}"));
+        }
+    }
+
+    /// The measurement as it was before frames were overwritten in place: a `Vec` of
+    /// [`SimTracker::frame`]s, then core's `single_marker` as it was (the oracle).
+    fn by_kept_frames(
+        lab: &CalibratedTracker,
+        center_w: Point3<f64>,
+        frames: usize,
+        seed: u64,
+        label: &str,
+    ) -> Result<PointSample> {
+        let scene = StaticScene {
+            spheres: vec![Sphere {
+                center: center_w,
+                radius_mm: 6.35,
+            }],
+        };
+        let mut tracker = lab.tracker(scene, stage_seed(seed, label))?;
         let recorded = (0..frames)
             .map(|i| {
                 let f: TrackerFrame = tracker.frame()?;
@@ -118,9 +176,65 @@ impl CalibratedTracker {
                 Ok(f)
             })
             .collect::<Result<Vec<_>>>()?;
-        single_marker(&recorded).map_err(|source| LabError::Measure {
+        let kept: Vec<Point3<f64>> = recorded
+            .iter()
+            .filter(|f| f.unlabelled.len() == 1)
+            .map(|f| f.unlabelled[0])
+            .collect();
+        if kept.is_empty() {
+            return Err(LabError::Measure {
+                step: label.to_owned(),
+                source: CoreError::TooFew {
+                    what: "frames with exactly one unlabelled marker",
+                    needed: 1,
+                    got: 0,
+                },
+            });
+        }
+        summarize(&kept).map_err(|source| LabError::Measure {
             step: label.to_owned(),
             source,
         })
+    }
+
+    /// What one way of measuring reports: the sample (or refusal) and every frame shown.
+    fn seen(measure: impl FnOnce() -> Result<PointSample>) -> String {
+        let frames = Arc::new(Frames::default());
+        set_thread_observer(Some(frames.clone()));
+        let sample = measure();
+        set_thread_observer(None);
+        let shown = frames.0.lock().unwrap().join("\n");
+        format!("{sample:?}\n{shown}")
+    }
+
+    #[test]
+    fn frames_overwritten_in_place_measure_as_a_vec_of_frames() {
+        let mut params = ErrorParams::builtin().unwrap();
+        let mut cases = 0;
+        let mut refused = 0;
+        // The shipped tracker; one that drops 30 % of its frames and keeps a point only
+        // within 0.02 mm of its rays (the centroid noise alone leaves some frames without
+        // one, so that some measurements keep some of their frames).
+        let shipped = params.tracker.reconstruction.max_residual_mm;
+        for (k, (drops, residual_mm)) in [(0.0, shipped), (0.3, 0.02)].into_iter().enumerate() {
+            params.tracker.drop_probability = drops;
+            params.tracker.reconstruction.max_residual_mm = residual_mm;
+            let lab = CalibratedTracker::new(&params, CalibrationState::Perfect, 5).unwrap();
+            // Points of a 1.2 m cube about the rig's target: most in view of all three
+            // cameras, some of one or two, some of none (refused), and 0 to 40 frames.
+            for i in 0..60usize {
+                let c = |j: usize| ((i * 7 + j * 13 + k) % 11) as f64 * 120.0 - 600.0;
+                let center = Point3::new(c(0), c(1), c(2));
+                let frames = (i * 3) % 41;
+                let label = format!("p/{i}");
+                let new = seen(|| lab.measure_single_marker(center, 6.35, frames, 9, &label));
+                let old = seen(|| by_kept_frames(&lab, center, frames, 9, &label));
+                assert_eq!(new, old, "point {i}, tracker {k}");
+                cases += 1;
+                refused += usize::from(new.starts_with("Err"));
+            }
+        }
+        assert_eq!(cases, 120);
+        assert!((10..110).contains(&refused), "{refused} refused");
     }
 }
