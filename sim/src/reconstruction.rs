@@ -392,11 +392,7 @@ impl Reconstructor {
                 if !self.free(&cand.blob) {
                     continue;
                 }
-                for c in 0..n {
-                    if cand.blob[c] != NONE {
-                        self.used[c][cand.blob[c] as usize] = true;
-                    }
-                }
+                self.mark_used(&cand.blob);
                 let position = self.refine(&cand.blob, cand.linear);
                 let residual_mm = self.mean_ray_distance(&cand.blob, &position);
                 if residual_mm <= tol {
@@ -412,9 +408,21 @@ impl Reconstructor {
         self.order = order;
     }
 
+    /// Gives the set's blobs to a point.
+    fn mark_used(&mut self, blob: &[u16; MAX_CAMERAS]) {
+        for (used, &k) in self.used.iter_mut().zip(blob) {
+            if k != NONE {
+                used[usize::from(k)] = true;
+            }
+        }
+    }
+
     /// True when no blob of the set has been given to a point yet.
     fn free(&self, blob: &[u16; MAX_CAMERAS]) -> bool {
-        (0..self.views.len()).all(|c| blob[c] == NONE || !self.used[c][blob[c] as usize])
+        self.used
+            .iter()
+            .zip(blob)
+            .all(|(used, &k)| k == NONE || !used[usize::from(k)])
     }
 
     /// Adds to a pair (cameras a, b) the nearest ray of every other camera within the
@@ -747,6 +755,45 @@ mod tests {
         }
         // Both outcomes were exercised.
         assert!(found > 40_000 && none > 100, "{found} {none}");
+    }
+
+    #[test]
+    fn the_free_test_and_the_marking_walk_the_cameras_as_indexing_did() {
+        let rig = Rig::lab_default().unwrap();
+        let mut rec = Reconstructor::new(&rig, ReconstructionParams::default()).unwrap();
+        let n = rec.views.len();
+        let mut rng = SeededRng::seed_from_u64(21);
+        let (mut free, mut taken) = (0, 0);
+        for trial in 0..20_000 {
+            // 0 to 5 blobs a camera, some given to points already.
+            for used in &mut rec.used {
+                used.clear();
+                used.extend((0..rng.random_range(0..6)).map(|_| rng.random::<f64>() < 0.2));
+            }
+            let mut blob = [NONE; MAX_CAMERAS];
+            for (c, used) in rec.used.iter().enumerate() {
+                if !used.is_empty() && rng.random::<f64>() < 0.8 {
+                    blob[c] = rng.random_range(0..used.len()) as u16;
+                }
+            }
+            // The indexing forms the loops replaced, as the reference.
+            let want = (0..n).all(|c| blob[c] == NONE || !rec.used[c][blob[c] as usize]);
+            assert_eq!(rec.free(&blob), want, "trial {trial}");
+            (free, taken) = if want {
+                (free + 1, taken)
+            } else {
+                (free, taken + 1)
+            };
+            let mut marked = rec.used.clone();
+            for c in 0..n {
+                if blob[c] != NONE {
+                    marked[c][blob[c] as usize] = true;
+                }
+            }
+            rec.mark_used(&blob);
+            assert_eq!(rec.used, marked, "trial {trial}");
+        }
+        assert!(free > 5000 && taken > 5000, "{free} free, {taken} taken");
     }
 
     #[test]
