@@ -263,10 +263,23 @@ fn render_error(r: f64, fu: f64, fv: f64, p: &PixelParams) -> Option<Vector2<f64
     // profile is exactly 0 there (a margin covers the rounding of the test): not evaluated,
     // unless a zero grey level reaches the threshold.
     let dark2 = (r + sigma * GH_NODES[8] + 1e-9).powi(2);
+    // A pixel more than √dark2 + 1 from the centre along either axis is dark (that axis'
+    // square alone exceeds dark2 by far more than a rounding): only the band of rows and
+    // columns within it is scanned, and the test decides inside.
+    let band = |f: f64| -> (i32, i32) {
+        if threshold > 0.0 {
+            let half = dark2.sqrt() + 1.0;
+            let lo = ((f - half).floor() as i32).max(-reach);
+            (lo, ((f + half).ceil() as i32).min(reach))
+        } else {
+            (-reach, reach)
+        }
+    };
+    let ((i0, i1), (j0, j1)) = (band(fu), band(fv));
     let mut level = vec![0.0; side * side];
     let mut above = Vec::new();
-    for j in -reach..reach + 1 {
-        for i in -reach..reach + 1 {
+    for j in j0..j1 + 1 {
+        for i in i0..i1 + 1 {
             let d2 = (i as f64 - fu).powi(2) + (j as f64 - fv).powi(2);
             if d2 > dark2 && threshold > 0.0 {
                 continue;
