@@ -22,7 +22,8 @@
 //! and RMS 0.1–0.8 px, at 10 000 points each, the largest difference was 5.9–7.4·10⁻⁵ px;
 //! the lab's 45 px, 0.29 px RMS lenses get cells of 10.7–13.3 px). A scene's spheres cover
 //! a small part of the image, so cells are computed in tiles of 8 × 8 on their first lookup
-//! (≈ 170 k instructions a tile). The grid covers −64…1344 × −64…1088 px (a 1280 × 1024
+//! (≈ 170 k instructions a tile), and draws of the same waves (a run's lens set, drawn anew
+//! from one seed for each tracker) share one grid while among the last 12 fields drawn. The grid covers −64…1344 × −64…1088 px (a 1280 × 1024
 //! sensor and a margin; the V100:R2's is 640 × 480); beyond it, and for a field so fine
 //! that its grid would need more than 8192 tiles (cells under 1.8 px: ℓ below 7–10 px),
 //! the lens is the plane-wave sum itself.
@@ -33,7 +34,7 @@ use rand::{Rng, RngExt};
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 use std::fmt;
-use std::sync::{Arc, OnceLock};
+use std::sync::{Arc, Mutex, OnceLock};
 
 /// Plane waves a field is synthesised from.
 pub const MODES: usize = 24;
@@ -88,6 +89,39 @@ struct Field {
     grid: Option<Grid>,
 }
 
+/// Fields drawn most recently, at most this many, shared by draws of the same waves.
+const RECENT_FIELDS: usize = 12;
+
+/// The last [`RECENT_FIELDS`] fields drawn, so that draws of the same waves share one
+/// field: a run draws its lab's lens set anew from one seed for each tracker (every trial,
+/// every wand calibration), and the same waves give the same grid, so its tiles are
+/// computed once. The wanding example's calibration (600 samples over the whole image)
+/// computes 91 tiles of its 3 lenses, 15.3 M instructions, against 5.5 M for all its
+/// 5 400 plane-wave sums before the grid.
+struct Recent(Mutex<Vec<Arc<Field>>>);
+
+/// The fields [`LensResidual::draw`] shares.
+static RECENT: Recent = Recent(Mutex::new(Vec::new()));
+
+impl Recent {
+    /// The field of `waves`: a recent one of the same waves, or a new one.
+    fn field(&self, waves: Waves) -> Arc<Field> {
+        let mut recent = navtwin_core::sync::lock(&self.0);
+        let field = match recent.iter().position(|f| f.waves == waves) {
+            Some(k) => recent.remove(k),
+            None => Arc::new(Field {
+                grid: Grid::new(&waves),
+                waves,
+            }),
+        };
+        if recent.len() == RECENT_FIELDS {
+            recent.remove(0);
+        }
+        recent.push(field.clone());
+        field
+    }
+}
+
 /// Plane waves `amplitude · cos(k · px + phase)`, stored per component so that the waves'
 /// cosines are evaluated side by side.
 #[derive(Clone, Copy, PartialEq)]
@@ -129,10 +163,7 @@ impl LensResidual {
             *phase = rng.random::<f64>() * std::f64::consts::TAU;
         }
         Ok(Self {
-            field: Some(Arc::new(Field {
-                grid: Grid::new(&waves),
-                waves,
-            })),
+            field: Some(RECENT.field(waves)),
         })
     }
 
@@ -614,7 +645,14 @@ mod tests {
 
     #[test]
     fn tiles_do_not_depend_on_the_order_they_are_computed_in() {
-        let (a, b) = (field(0.4, 15.0, 21), field(0.4, 15.0, 21));
+        // Two fields of the same waves, each with its own grid.
+        let fresh = || {
+            let w = waves(&field(0.4, 15.0, 21));
+            LensResidual {
+                field: Some(Recent(Mutex::new(Vec::new())).field(w)),
+            }
+        };
+        let (a, b) = (fresh(), fresh());
         let points: Vec<_> = (0..400)
             .map(|k| Point2::new((k * 37 % 640) as f64 + 0.3, (k * 53 % 480) as f64 - 0.2))
             .collect();
@@ -623,6 +661,32 @@ mod tests {
         assert!(forward.iter().eq(backward.iter().rev()));
         let clone = a.clone();
         assert_eq!(clone.displacement(points[7]), forward[7]);
+    }
+
+    /// The waves of a drawn field.
+    fn waves(f: &LensResidual) -> Waves {
+        f.field.as_ref().unwrap().waves
+    }
+
+    #[test]
+    fn draws_of_the_same_waves_share_one_field() {
+        let recent = Recent(Mutex::new(Vec::new()));
+        let w = waves(&field(0.29, 45.0, 31));
+        let first = recent.field(w);
+        assert!(Arc::ptr_eq(&first, &recent.field(w)));
+        assert!(!Arc::ptr_eq(
+            &first,
+            &recent.field(waves(&field(0.29, 45.0, 32)))
+        ));
+        // More distinct fields than are kept: the first is made anew, to the same values.
+        for seed in 0..RECENT_FIELDS as u64 {
+            recent.field(waves(&field(0.29, 45.0, 1000 + seed)));
+        }
+        let again = recent.field(w);
+        assert!(!Arc::ptr_eq(&first, &again));
+        let p = Point2::new(321.5, 123.25);
+        let d = |f: &Arc<Field>| f.grid.as_ref().unwrap().displacement(&f.waves, p);
+        assert_eq!(d(&first), d(&again));
     }
 
     #[test]
