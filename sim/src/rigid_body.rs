@@ -354,6 +354,11 @@ impl Labeller {
         bodies_out.truncate(self.bodies.len());
         unlabelled_out.clear();
         let n = markers.len();
+        if self.bodies.is_empty() {
+            // Nothing to label (a single-marker measurement): every marker is unlabelled.
+            unlabelled_out.extend(markers.iter().map(|m| m.position));
+            return;
+        }
         // Symmetric: ‖a − b‖ and ‖b − a‖ are the same number (x − y = −(y − x) exactly).
         self.dist.clear();
         self.dist.resize(n * n, 0.0);
@@ -458,7 +463,10 @@ impl Labeller {
             }
             let state = &mut bodies_out[b];
             state.id = def.id;
-            state.name.clone_from(&def.name);
+            // The names are kept from frame to frame: comparing is cheaper than copying.
+            if state.name != def.name {
+                state.name.clone_from(&def.name);
+            }
             state.pose = self.last_pose[b];
             state.markers.clear();
             if tracking_valid {
@@ -624,6 +632,42 @@ mod tests {
         }
         // Most bodies are found (each has at least three of four spheres in view).
         assert!(labelled > trials, "{labelled} of {}", 2 * trials);
+    }
+
+    #[test]
+    fn without_bodies_every_marker_is_unlabelled_in_order() {
+        // The single-marker measurements define no body: the frame's states are emptied and
+        // its markers are passed on, in order, as the search with no bodies left them.
+        let mut labeller = Labeller::new(LabelParams::default()).unwrap();
+        let seen: Vec<_> = design().into_iter().map(marker).collect();
+        let (def, _) = RigidBodyDef::from_markers(1, "x", &design()).unwrap();
+        let mut with_def = labeller.clone();
+        with_def.add(def).unwrap();
+        let (mut bodies, mut unlabelled) = (Vec::new(), vec![Point3::origin()]);
+        with_def.label(&seen[..2], &mut bodies, &mut unlabelled);
+        assert_eq!(bodies.len(), 1);
+        labeller.label(&seen, &mut bodies, &mut unlabelled);
+        assert!(bodies.is_empty());
+        assert_eq!(unlabelled, design());
+    }
+
+    #[test]
+    fn reused_states_take_the_bodies_names() {
+        // A frame's states are reused (frame_into): a name is copied only when it differs,
+        // so a state left by another labeller is renamed and a kept one stays as it is.
+        let seen: Vec<_> = design().into_iter().map(marker).collect();
+        let labelled_as = |name: &str, bodies: &mut Vec<RigidBodyState>| {
+            let mut labeller = Labeller::new(LabelParams::default()).unwrap();
+            labeller
+                .add(RigidBodyDef::from_markers(1, name, &design()).unwrap().0)
+                .unwrap();
+            labeller.label(&seen, bodies, &mut Vec::new());
+            bodies[0].name.clone()
+        };
+        let mut bodies = Vec::new();
+        assert_eq!(labelled_as("tool", &mut bodies), "tool");
+        assert_eq!(labelled_as("tool", &mut bodies), "tool");
+        assert_eq!(labelled_as("mock-up", &mut bodies), "mock-up");
     }
 
     #[test]
