@@ -90,7 +90,7 @@ pub struct Labeller {
     bodies: Vec<RigidBodyDef>,
     /// Per body, its defined inter-sphere distances ‖bₖ − bₗ‖ (row-major m × m).
     body_dist: Vec<Vec<f64>>,
-    /// Per body, its edges: (k·m + l, ‖bₖ − bₗ‖) for l < k.
+    /// Per body, its edges: (k·m + l, ‖bₖ − bₗ‖) for l < k, shortest first.
     body_edges: Vec<Vec<(usize, f64)>>,
     last_pose: Vec<Pose>,
     params: LabelParams,
@@ -157,11 +157,9 @@ fn fill_fits(
     fits: &mut [u64],
 ) -> u64 {
     let (tol, partners) = (params.distance_tolerance_mm, params.min_markers - 1);
-    let (mut shortest, mut longest) = (f64::INFINITY, f64::NEG_INFINITY);
-    for &(_, body_kl) in edges {
-        shortest = shortest.min(body_kl);
-        longest = longest.max(body_kl);
-    }
+    let (Some(&(_, shortest)), Some(&(_, longest))) = (edges.first(), edges.last()) else {
+        return 0;
+    };
     let below = (shortest - tol) * (1.0 - 1e-9) - 1e-9;
     let above = (longest + tol) * (1.0 + 1e-9) + 1e-9;
     let mut count = [0u8; 64];
@@ -177,9 +175,15 @@ fn fill_fits(
             if d_ij < below || d_ij > above {
                 continue;
             }
+            // The rounded difference grows with the edge's length: the edges that match,
+            // |‖bₖ − bₗ‖ − dᵢⱼ| ≤ tol, are a run of the sorted ones.
             let mut any = false;
             for &(edge, body_kl) in edges {
-                if (body_kl - d_ij).abs() <= tol {
+                let difference = body_kl - d_ij;
+                if difference > tol {
+                    break;
+                }
+                if difference >= -tol {
                     fits[edge * n + j] |= 1u64 << i;
                     fits[edge * n + i] |= 1u64 << j;
                     any = true;
@@ -324,12 +328,12 @@ impl Labeller {
             .flat_map(|p| b.iter().map(move |q| (p - q).norm()))
             .collect();
         let m = b.len();
-        self.body_edges.push(
-            (1..m)
-                .flat_map(|k| (0..k).map(move |l| k * m + l))
-                .map(|edge| (edge, body_dist[edge]))
-                .collect(),
-        );
+        let mut edges: Vec<(usize, f64)> = (1..m)
+            .flat_map(|k| (0..k).map(move |l| k * m + l))
+            .map(|edge| (edge, body_dist[edge]))
+            .collect();
+        edges.sort_by(|a, b| a.1.total_cmp(&b.1));
+        self.body_edges.push(edges);
         self.body_dist.push(body_dist);
         self.bodies.push(def);
         self.last_pose.push(Pose::identity());
@@ -668,6 +672,131 @@ mod tests {
         assert_eq!(labelled_as("tool", &mut bodies), "tool");
         assert_eq!(labelled_as("tool", &mut bodies), "tool");
         assert_eq!(labelled_as("mock-up", &mut bodies), "mock-up");
+    }
+
+    /// [`fill_fits`] as it was, testing every edge (in any order): its oracle.
+    fn fill_fits_every_edge(
+        edges: &[(usize, f64)],
+        dist: &[f64],
+        n: usize,
+        params: &LabelParams,
+        blocked: u64,
+        fits: &mut [u64],
+    ) -> u64 {
+        let (tol, partners) = (params.distance_tolerance_mm, params.min_markers - 1);
+        let (mut shortest, mut longest) = (f64::INFINITY, f64::NEG_INFINITY);
+        for &(_, body_kl) in edges {
+            shortest = shortest.min(body_kl);
+            longest = longest.max(body_kl);
+        }
+        let below = (shortest - tol) * (1.0 - 1e-9) - 1e-9;
+        let above = (longest + tol) * (1.0 + 1e-9) + 1e-9;
+        let mut count = [0u8; 64];
+        let mut rest = !blocked & low_bits(n);
+        while rest != 0 {
+            let j = rest.trailing_zeros() as usize;
+            rest &= rest - 1;
+            let mut others = rest;
+            while others != 0 {
+                let i = others.trailing_zeros() as usize;
+                others &= others - 1;
+                let d_ij = dist[j * n + i];
+                if d_ij < below || d_ij > above {
+                    continue;
+                }
+                let mut any = false;
+                for &(edge, body_kl) in edges {
+                    if (body_kl - d_ij).abs() <= tol {
+                        fits[edge * n + j] |= 1u64 << i;
+                        fits[edge * n + i] |= 1u64 << j;
+                        any = true;
+                    }
+                }
+                if any {
+                    count[i] += 1;
+                    count[j] += 1;
+                }
+            }
+        }
+        (0..n)
+            .filter(|&i| usize::from(count[i]) >= partners)
+            .fold(0u64, |bits, i| bits | (1u64 << i))
+    }
+
+    #[test]
+    fn bit_sets_from_sorted_edges_are_those_of_every_edge() {
+        // Random bodies (some edges of equal length, some within the tolerance of another)
+        // and distance matrices whose entries sit at an edge's length ± the tolerance, one
+        // rounding either side of it, or anywhere near: the same bit sets, the same points.
+        use navtwin_core::seeded::SeededRng;
+        use rand::{RngExt, SeedableRng};
+        let mut rng = SeededRng::seed_from_u64(31);
+        for trial in 0..3000 {
+            let params = LabelParams {
+                distance_tolerance_mm: [2.0, 0.5, 3.3][trial % 3],
+                min_markers: 3 + trial % 2,
+                ..LabelParams::default()
+            };
+            let tol = params.distance_tolerance_mm;
+            let m = 3 + trial % 4;
+            let mut body_dist = vec![0.0; m * m];
+            for k in 1..m {
+                for l in 0..k {
+                    let d = match rng.random_range(0..4) {
+                        0 if k * m + l > m => body_dist[m],
+                        1 => 50.0 + tol * rng.random::<f64>(),
+                        _ => 30.0 + 90.0 * rng.random::<f64>(),
+                    };
+                    body_dist[k * m + l] = d;
+                    body_dist[l * m + k] = d;
+                }
+            }
+            let mut labeller = Labeller::new(params).unwrap();
+            let markers_b = (0..m).map(|_| Point3::origin()).collect();
+            let def = RigidBodyDef {
+                id: 1,
+                name: "x".into(),
+                markers_b,
+            };
+            labeller.add(def).unwrap();
+            // Replaces the definition's (all zero) lengths by the random ones, sorted as add
+            // sorts them, and keeps them unsorted for the oracle.
+            let unsorted: Vec<(usize, f64)> = (1..m)
+                .flat_map(|k| (0..k).map(move |l| k * m + l))
+                .map(|edge| (edge, body_dist[edge]))
+                .collect();
+            let mut sorted = unsorted.clone();
+            sorted.sort_by(|a, b| a.1.total_cmp(&b.1));
+            labeller.body_edges[0] = sorted;
+            let n = 2 + trial % 63;
+            let mut dist = vec![0.0; n * n];
+            for j in 1..n {
+                for i in 0..j {
+                    let edge = unsorted[rng.random_range(0..unsorted.len())].1;
+                    let d = match rng.random_range(0..5) {
+                        0 => edge + tol,
+                        1 => edge - tol,
+                        2 => (edge + tol) * (1.0 + f64::EPSILON),
+                        3 => (edge - tol) * (1.0 - f64::EPSILON),
+                        _ => edge + 3.0 * tol * (2.0 * rng.random::<f64>() - 1.0),
+                    };
+                    dist[j * n + i] = d;
+                    dist[i * n + j] = d;
+                }
+            }
+            let blocked = rng.random::<u64>() & rng.random::<u64>();
+            let (mut fits, mut want) = (vec![0; m * m * n], vec![0; m * m * n]);
+            let got = fill_fits(
+                &labeller.body_edges[0],
+                &dist,
+                n,
+                &params,
+                blocked,
+                &mut fits,
+            );
+            let oracle = fill_fits_every_edge(&unsorted, &dist, n, &params, blocked, &mut want);
+            assert_eq!((got, &fits), (oracle, &want), "trial {trial}");
+        }
     }
 
     #[test]
