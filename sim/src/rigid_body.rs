@@ -90,7 +90,7 @@ pub struct Labeller {
     bodies: Vec<RigidBodyDef>,
     /// Per body, its defined inter-sphere distances ‖bₖ − bₗ‖ (row-major m × m).
     body_dist: Vec<Vec<f64>>,
-    /// Per body, its edges: (k·m + l, ‖bₖ − bₗ‖) for l < k.
+    /// Per body, its edges: (k·m + l, ‖bₖ − bₗ‖) for l < k, shortest first.
     body_edges: Vec<Vec<(usize, f64)>>,
     last_pose: Vec<Pose>,
     params: LabelParams,
@@ -157,11 +157,9 @@ fn fill_fits(
     fits: &mut [u64],
 ) -> u64 {
     let (tol, partners) = (params.distance_tolerance_mm, params.min_markers - 1);
-    let (mut shortest, mut longest) = (f64::INFINITY, f64::NEG_INFINITY);
-    for &(_, body_kl) in edges {
-        shortest = shortest.min(body_kl);
-        longest = longest.max(body_kl);
-    }
+    let (Some(&(_, shortest)), Some(&(_, longest))) = (edges.first(), edges.last()) else {
+        return 0;
+    };
     let below = (shortest - tol) * (1.0 - 1e-9) - 1e-9;
     let above = (longest + tol) * (1.0 + 1e-9) + 1e-9;
     let mut count = [0u8; 64];
@@ -177,9 +175,15 @@ fn fill_fits(
             if d_ij < below || d_ij > above {
                 continue;
             }
+            // The rounded difference grows with the edge's length: the edges that match,
+            // |‖bₖ − bₗ‖ − dᵢⱼ| ≤ tol, are a run of the sorted ones.
             let mut any = false;
             for &(edge, body_kl) in edges {
-                if (body_kl - d_ij).abs() <= tol {
+                let difference = body_kl - d_ij;
+                if difference > tol {
+                    break;
+                }
+                if difference >= -tol {
                     fits[edge * n + j] |= 1u64 << i;
                     fits[edge * n + i] |= 1u64 << j;
                     any = true;
@@ -324,12 +328,12 @@ impl Labeller {
             .flat_map(|p| b.iter().map(move |q| (p - q).norm()))
             .collect();
         let m = b.len();
-        self.body_edges.push(
-            (1..m)
-                .flat_map(|k| (0..k).map(move |l| k * m + l))
-                .map(|edge| (edge, body_dist[edge]))
-                .collect(),
-        );
+        let mut edges: Vec<(usize, f64)> = (1..m)
+            .flat_map(|k| (0..k).map(move |l| k * m + l))
+            .map(|edge| (edge, body_dist[edge]))
+            .collect();
+        edges.sort_by(|a, b| a.1.total_cmp(&b.1));
+        self.body_edges.push(edges);
         self.body_dist.push(body_dist);
         self.bodies.push(def);
         self.last_pose.push(Pose::identity());
@@ -354,6 +358,11 @@ impl Labeller {
         bodies_out.truncate(self.bodies.len());
         unlabelled_out.clear();
         let n = markers.len();
+        if self.bodies.is_empty() {
+            // Nothing to label (a single-marker measurement): every marker is unlabelled.
+            unlabelled_out.extend(markers.iter().map(|m| m.position));
+            return;
+        }
         // Symmetric: ‖a − b‖ and ‖b − a‖ are the same number (x − y = −(y − x) exactly).
         self.dist.clear();
         self.dist.resize(n * n, 0.0);
@@ -458,7 +467,10 @@ impl Labeller {
             }
             let state = &mut bodies_out[b];
             state.id = def.id;
-            state.name.clone_from(&def.name);
+            // The names are kept from frame to frame: comparing is cheaper than copying.
+            if state.name != def.name {
+                state.name.clone_from(&def.name);
+            }
             state.pose = self.last_pose[b];
             state.markers.clear();
             if tracking_valid {
@@ -624,6 +636,167 @@ mod tests {
         }
         // Most bodies are found (each has at least three of four spheres in view).
         assert!(labelled > trials, "{labelled} of {}", 2 * trials);
+    }
+
+    #[test]
+    fn without_bodies_every_marker_is_unlabelled_in_order() {
+        // The single-marker measurements define no body: the frame's states are emptied and
+        // its markers are passed on, in order, as the search with no bodies left them.
+        let mut labeller = Labeller::new(LabelParams::default()).unwrap();
+        let seen: Vec<_> = design().into_iter().map(marker).collect();
+        let (def, _) = RigidBodyDef::from_markers(1, "x", &design()).unwrap();
+        let mut with_def = labeller.clone();
+        with_def.add(def).unwrap();
+        let (mut bodies, mut unlabelled) = (Vec::new(), vec![Point3::origin()]);
+        with_def.label(&seen[..2], &mut bodies, &mut unlabelled);
+        assert_eq!(bodies.len(), 1);
+        labeller.label(&seen, &mut bodies, &mut unlabelled);
+        assert!(bodies.is_empty());
+        assert_eq!(unlabelled, design());
+    }
+
+    #[test]
+    fn reused_states_take_the_bodies_names() {
+        // A frame's states are reused (frame_into): a name is copied only when it differs,
+        // so a state left by another labeller is renamed and a kept one stays as it is.
+        let seen: Vec<_> = design().into_iter().map(marker).collect();
+        let labelled_as = |name: &str, bodies: &mut Vec<RigidBodyState>| {
+            let mut labeller = Labeller::new(LabelParams::default()).unwrap();
+            labeller
+                .add(RigidBodyDef::from_markers(1, name, &design()).unwrap().0)
+                .unwrap();
+            labeller.label(&seen, bodies, &mut Vec::new());
+            bodies[0].name.clone()
+        };
+        let mut bodies = Vec::new();
+        assert_eq!(labelled_as("tool", &mut bodies), "tool");
+        assert_eq!(labelled_as("tool", &mut bodies), "tool");
+        assert_eq!(labelled_as("mock-up", &mut bodies), "mock-up");
+    }
+
+    /// [`fill_fits`] as it was, testing every edge (in any order): its oracle.
+    fn fill_fits_every_edge(
+        edges: &[(usize, f64)],
+        dist: &[f64],
+        n: usize,
+        params: &LabelParams,
+        blocked: u64,
+        fits: &mut [u64],
+    ) -> u64 {
+        let (tol, partners) = (params.distance_tolerance_mm, params.min_markers - 1);
+        let (mut shortest, mut longest) = (f64::INFINITY, f64::NEG_INFINITY);
+        for &(_, body_kl) in edges {
+            shortest = shortest.min(body_kl);
+            longest = longest.max(body_kl);
+        }
+        let below = (shortest - tol) * (1.0 - 1e-9) - 1e-9;
+        let above = (longest + tol) * (1.0 + 1e-9) + 1e-9;
+        let mut count = [0u8; 64];
+        let mut rest = !blocked & low_bits(n);
+        while rest != 0 {
+            let j = rest.trailing_zeros() as usize;
+            rest &= rest - 1;
+            let mut others = rest;
+            while others != 0 {
+                let i = others.trailing_zeros() as usize;
+                others &= others - 1;
+                let d_ij = dist[j * n + i];
+                if d_ij < below || d_ij > above {
+                    continue;
+                }
+                let mut any = false;
+                for &(edge, body_kl) in edges {
+                    if (body_kl - d_ij).abs() <= tol {
+                        fits[edge * n + j] |= 1u64 << i;
+                        fits[edge * n + i] |= 1u64 << j;
+                        any = true;
+                    }
+                }
+                if any {
+                    count[i] += 1;
+                    count[j] += 1;
+                }
+            }
+        }
+        (0..n)
+            .filter(|&i| usize::from(count[i]) >= partners)
+            .fold(0u64, |bits, i| bits | (1u64 << i))
+    }
+
+    #[test]
+    fn bit_sets_from_sorted_edges_are_those_of_every_edge() {
+        // Random bodies (some edges of equal length, some within the tolerance of another)
+        // and distance matrices whose entries sit at an edge's length ± the tolerance, one
+        // rounding either side of it, or anywhere near: the same bit sets, the same points.
+        use navtwin_core::seeded::SeededRng;
+        use rand::{RngExt, SeedableRng};
+        let mut rng = SeededRng::seed_from_u64(31);
+        for trial in 0..3000 {
+            let params = LabelParams {
+                distance_tolerance_mm: [2.0, 0.5, 3.3][trial % 3],
+                min_markers: 3 + trial % 2,
+                ..LabelParams::default()
+            };
+            let tol = params.distance_tolerance_mm;
+            let m = 3 + trial % 4;
+            let mut body_dist = vec![0.0; m * m];
+            for k in 1..m {
+                for l in 0..k {
+                    let d = match rng.random_range(0..4) {
+                        0 if k * m + l > m => body_dist[m],
+                        1 => 50.0 + tol * rng.random::<f64>(),
+                        _ => 30.0 + 90.0 * rng.random::<f64>(),
+                    };
+                    body_dist[k * m + l] = d;
+                    body_dist[l * m + k] = d;
+                }
+            }
+            let mut labeller = Labeller::new(params).unwrap();
+            let markers_b = (0..m).map(|_| Point3::origin()).collect();
+            let def = RigidBodyDef {
+                id: 1,
+                name: "x".into(),
+                markers_b,
+            };
+            labeller.add(def).unwrap();
+            // Replaces the definition's (all zero) lengths by the random ones, sorted as add
+            // sorts them, and keeps them unsorted for the oracle.
+            let unsorted: Vec<(usize, f64)> = (1..m)
+                .flat_map(|k| (0..k).map(move |l| k * m + l))
+                .map(|edge| (edge, body_dist[edge]))
+                .collect();
+            let mut sorted = unsorted.clone();
+            sorted.sort_by(|a, b| a.1.total_cmp(&b.1));
+            labeller.body_edges[0] = sorted;
+            let n = 2 + trial % 63;
+            let mut dist = vec![0.0; n * n];
+            for j in 1..n {
+                for i in 0..j {
+                    let edge = unsorted[rng.random_range(0..unsorted.len())].1;
+                    let d = match rng.random_range(0..5) {
+                        0 => edge + tol,
+                        1 => edge - tol,
+                        2 => (edge + tol) * (1.0 + f64::EPSILON),
+                        3 => (edge - tol) * (1.0 - f64::EPSILON),
+                        _ => edge + 3.0 * tol * (2.0 * rng.random::<f64>() - 1.0),
+                    };
+                    dist[j * n + i] = d;
+                    dist[i * n + j] = d;
+                }
+            }
+            let blocked = rng.random::<u64>() & rng.random::<u64>();
+            let (mut fits, mut want) = (vec![0; m * m * n], vec![0; m * m * n]);
+            let got = fill_fits(
+                &labeller.body_edges[0],
+                &dist,
+                n,
+                &params,
+                blocked,
+                &mut fits,
+            );
+            let oracle = fill_fits_every_edge(&unsorted, &dist, n, &params, blocked, &mut want);
+            assert_eq!((got, &fits), (oracle, &want), "trial {trial}");
+        }
     }
 
     #[test]
