@@ -2,7 +2,9 @@
 //! `SO_TIMESTAMPNS`, socket(7)), read with the datagram from `recvmsg`'s control messages.
 //! A latency that starts there includes the wait for the receiving thread to wake, which an
 //! instant read after `recv` returns leaves out (docs/latency.md). Where the kernel gives no
-//! stamp (another OS, a socket that refuses the option) datagrams come without one.
+//! stamp (another OS, a socket that refuses the option) datagrams come without one. Linux
+//! switches the stamps on in a deferred work item when the first socket asks for them:
+//! the datagrams read before it has run are stamped when read, not when they arrived.
 
 use std::io;
 use std::net::{SocketAddr, UdpSocket};
@@ -134,16 +136,19 @@ mod tests {
         // Nothing queued: a read that must not wait says so.
         let e = r.recv_from(&rx, &mut buf, false).unwrap_err();
         assert_eq!(e.kind(), io::ErrorKind::WouldBlock);
+        // The kernel switches its receive stamps on in a deferred work item when a socket
+        // first asks for them; until that has run, a datagram is stamped when it is read.
+        std::thread::sleep(Duration::from_millis(200));
         let before = SystemTime::now();
         tx.send_to(b"frame", rx.local_addr().unwrap()).unwrap();
-        std::thread::sleep(Duration::from_millis(20));
+        std::thread::sleep(Duration::from_millis(50));
+        let reading = SystemTime::now();
         let got = r.recv_from(&rx, &mut buf, true).unwrap();
-        let after = SystemTime::now();
         assert_eq!(&buf[..got.n], b"frame");
         assert_eq!(got.from, tx.local_addr().unwrap());
         let arrived = got.arrived.expect("Linux stamps every datagram");
-        assert!(before <= arrived && arrived <= after);
-        // It arrived when it was sent, not when it was read 20 ms later.
-        assert!(after.duration_since(arrived).unwrap() >= Duration::from_millis(15));
+        // It arrived after the send and before the read began, 50 ms later: the stamp is the
+        // kernel's delivery (on a loaded machine a few ms after the send), not the read.
+        assert!(before <= arrived && arrived <= reading);
     }
 }
