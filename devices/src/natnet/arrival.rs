@@ -121,13 +121,13 @@ impl StampedReceiver {
     }
 }
 
-#[cfg(all(test, target_os = "linux"))]
+#[cfg(test)]
 mod tests {
-    use super::*;
-    use std::time::Duration;
-
+    #[cfg(target_os = "linux")]
     #[test]
     fn a_datagram_comes_with_its_source_and_an_arrival_between_send_and_read() {
+        use super::*;
+        use std::time::Duration;
         let rx = UdpSocket::bind("127.0.0.1:0").unwrap();
         let tx = UdpSocket::bind("127.0.0.1:0").unwrap();
         rx.set_read_timeout(Some(Duration::from_secs(2))).unwrap();
