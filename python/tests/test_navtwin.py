@@ -465,7 +465,7 @@ def longest_stall(fn):
 
 def test_run_releases_the_gil():
     scenario = ROOT / "scenarios" / "fixed_mockup.toml"
-    stall, length = longest_stall(lambda: navtwin.run(scenario, trials=8, size="ci"))
+    stall, length = longest_stall(lambda: navtwin.run(scenario, trials=24, size="ci"))
     # With the GIL held for the native run this thread could not tick at all during the
     # call (stall ≈ length: 93-97 % measured for register on 2e6 points, which holds it);
     # released, it ticks throughout (longest stall measured 0.11 s of a 1.6 s run on the
