@@ -246,8 +246,9 @@ impl NatNetClient {
     ) -> Result<std::io::Result<Received>, NatNetError> {
         let window = self.poll_window;
         if let Some(due) = self.due.filter(|_| !window.is_zero()) {
+            // Neither sleeps nor polls past the deadline: a silent tracker is told in time.
             let (open, close) = (
-                due.checked_sub(window).unwrap_or(due),
+                due.checked_sub(window).unwrap_or(due).min(deadline),
                 (due + window).min(deadline),
             );
             let now = Instant::now();
