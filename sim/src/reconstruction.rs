@@ -116,14 +116,28 @@ fn closest_approach(a: &Ray, b: &Ray, w: &Vector3<f64>) -> Option<(f64, Point3<f
 /// nearer to parallel, pairs are never skipped.
 const MIN_CROSS2: f64 = 1e-4;
 
-/// `(limit + margin)²` for [`lines_surely_apart`] on a camera pair whose baseline is
-/// `w_norm` long: the margin 10⁻¹²·(|w| + 1)/MIN_CROSS2² + 10⁻⁹ mm is over a thousand times
-/// the rounding of either distance for every pair the test takes (1 − (da·db)² ≥
-/// MIN_CROSS2; the rounding grows as 1/(1 − (da·db)²)²), and at most ~0.15 mm at the
-/// rig's 1.5 m baselines, so the test still skips nearly every pair farther than `limit`.
-fn apart_bound(limit: f64, w_norm: f64) -> f64 {
+/// The bounds [`lines_surely_apart`] tests a camera pair's ray pairs against.
+#[derive(Debug, Clone, Copy)]
+struct ApartBound {
+    /// `(limit + margin)²`: the margin 10⁻¹²·(|w| + 1)/MIN_CROSS2² + 10⁻⁹ mm is over a
+    /// thousand times the rounding of either distance for every pair the test takes
+    /// (1 − (da·db)² ≥ MIN_CROSS2; the rounding grows as 1/(1 − (da·db)²)²), and at most
+    /// ~0.15 mm at the rig's 1.5 m baselines, so the test still skips nearly every pair
+    /// farther than `limit`.
+    near: f64,
+    /// `max(near·(1 + 10⁻¹²), 2·MIN_CROSS2·|w|²)`: a pair whose |e·db|² exceeds it is apart
+    /// by the full test without 1 − (da·db)² being computed (see [`lines_surely_apart`]).
+    far: f64,
+}
+
+/// [`ApartBound`] for a camera pair whose baseline is `w_norm` long.
+fn apart_bound(limit: f64, w_norm: f64) -> ApartBound {
     let lim = limit + 1e-12 * (w_norm + 1.0) / (MIN_CROSS2 * MIN_CROSS2) + 1e-9;
-    lim * lim
+    let near = lim * lim;
+    ApartBound {
+        near,
+        far: (near * (1.0 + 1e-12)).max(2.0 * MIN_CROSS2 * w_norm * w_norm),
+    }
 }
 
 /// True when the lines of two rays (unit directions; `e` = w × a.dir with w the baseline
@@ -133,14 +147,25 @@ fn apart_bound(limit: f64, w_norm: f64) -> f64 {
 /// [`closest_approach`] distance exceeds the limit too (or that it refuses), so skipping
 /// them changes nothing. |da × db|² is bounded above by 1 − (da·db)² + 10⁻¹²; nearly
 /// parallel pairs (below [`MIN_CROSS2`]) are never skipped.
-fn lines_surely_apart(e: &Vector3<f64>, a: &Ray, b: &Ray, bound: f64) -> bool {
+///
+/// Most pairs are decided by |e·db|² alone, the same decision as the full test's: when it
+/// exceeds `bound.far`, (1) it exceeds `near`·(1 − (da·db)² + 10⁻¹²) as computed, which is
+/// at most `near`·(1 + 10⁻¹²) (a rounded 1 − x² with x² ≥ 0 is at most 1, and rounding is
+/// monotone); (2) the pair is not nearly parallel: e·db is w·(da × db) to within ~10⁻¹⁵·|w|,
+/// so |da × db|² ≥ |e·db|²/|w|² − 10⁻¹⁵ > 2·MIN_CROSS2 − 10⁻¹⁵, and 1 − (da·db)² is |da × db|²
+/// to a few 10⁻¹⁶ (unit vectors to 2 ulp); (3) it is not NaN, so neither direction is.
+fn lines_surely_apart(e: &Vector3<f64>, a: &Ray, b: &Ray, bound: &ApartBound) -> bool {
+    let num = e.dot(&b.dir);
+    let num2 = num * num;
+    if num2 > bound.far {
+        return true;
+    }
     let ab = a.dir.dot(&b.dir);
     let cross2 = 1.0 - ab * ab + 1e-12;
     if cross2.is_nan() || cross2 < MIN_CROSS2 {
         return false;
     }
-    let num = e.dot(&b.dir);
-    num * num > bound * cross2
+    num2 > bound.near * cross2
 }
 
 /// Distance of a point from a ray (infinite if the point is behind its camera).
@@ -325,7 +350,7 @@ impl Reconstructor {
                     // |(w × da)·db| / |da × db| from ray i's line.
                     let e = w.cross(&ra.dir);
                     for (j, rb) in self.rays[b].iter().enumerate() {
-                        if lines_surely_apart(&e, ra, rb, bound) {
+                        if lines_surely_apart(&e, ra, rb, &bound) {
                             continue;
                         }
                         let Some((d, mid)) = closest_approach(ra, rb, &w) else {
@@ -622,6 +647,74 @@ mod tests {
         assert!(within > 1000 && beyond > 1000, "{within} {beyond}");
     }
 
+    /// [`lines_surely_apart`] before the |e·db|² pre-test (its oracle).
+    fn lines_surely_apart_full(e: &Vector3<f64>, a: &Ray, b: &Ray, bound: f64) -> bool {
+        let ab = a.dir.dot(&b.dir);
+        let cross2 = 1.0 - ab * ab + 1e-12;
+        if cross2.is_nan() || cross2 < MIN_CROSS2 {
+            return false;
+        }
+        let num = e.dot(&b.dir);
+        num * num > bound * cross2
+    }
+
+    #[test]
+    fn the_pre_tested_pair_test_decides_as_the_full_one() {
+        // Pairs far apart, near the limit, and nearly parallel ones (0.05°–1°, where
+        // |e·db| reaches 15–26 mm over the 1.5 m baseline, beyond the limit, and the
+        // full test refuses to skip below MIN_CROSS2): the same decision for each.
+        let mut rng = SeededRng::seed_from_u64(9);
+        let (a_origin, b_origin) = (
+            Point3::new(-800.0, 100.0, 0.0),
+            Point3::new(700.0, -50.0, 30.0),
+        );
+        let w = a_origin - b_origin;
+        let limit = 10.0;
+        let bound = apart_bound(limit, w.norm());
+        let mut unit =
+            || Vector3::new(rng.random::<f64>(), rng.random(), rng.random()) - Vector3::repeat(0.5);
+        let (mut parallel_far, mut skipped, mut kept) = (0, 0, 0);
+        for trial in 0..200_000 {
+            let p = Point3::from(unit() * 600.0 + Vector3::new(0.0, 0.0, 1500.0));
+            let ray = |o: Point3<f64>, dir: Vector3<f64>| Ray {
+                origin: o,
+                dir,
+                n: Vector2::zeros(),
+            };
+            let ra = ray(a_origin, (p - a_origin).normalize());
+            let db = match trial % 4 {
+                0 => (p + unit() * 4.0 * limit - b_origin).normalize(),
+                1 => (p + unit() * 400.0 - b_origin).normalize(),
+                _ => {
+                    let angle = (0.05 + 0.95 * (trial % 1000) as f64 / 1000.0).to_radians();
+                    let axis = unit().cross(&ra.dir).normalize();
+                    nalgebra::Rotation3::new(axis * angle) * ra.dir
+                }
+            };
+            let rb = ray(b_origin, db);
+            let e = w.cross(&ra.dir);
+            let want = lines_surely_apart_full(&e, &ra, &rb, bound.near);
+            assert_eq!(
+                lines_surely_apart(&e, &ra, &rb, &bound),
+                want,
+                "trial {trial}"
+            );
+            let cross2 = 1.0 - ra.dir.dot(&rb.dir).powi(2) + 1e-12;
+            if cross2 < MIN_CROSS2 && e.dot(&rb.dir).powi(2) > bound.near {
+                parallel_far += 1;
+            }
+            (skipped, kept) = if want {
+                (skipped + 1, kept)
+            } else {
+                (skipped, kept + 1)
+            };
+        }
+        assert!(
+            parallel_far > 1000 && skipped > 50_000 && kept > 50_000,
+            "{parallel_far} {skipped} {kept}"
+        );
+    }
+
     #[test]
     fn a_pair_surely_apart_is_one_closest_approach_refuses_or_finds_apart() {
         let mut rng = SeededRng::seed_from_u64(6);
@@ -658,7 +751,7 @@ mod tests {
             if found.is_some_and(|(d, _)| (d - limit).abs() < 2e-3 * limit) {
                 near += 1;
             }
-            if lines_surely_apart(&w.cross(&ra.dir), &ra, &rb, bound) {
+            if lines_surely_apart(&w.cross(&ra.dir), &ra, &rb, &bound) {
                 skipped += 1;
                 assert!(found.is_none_or(|(d, _)| d > limit), "trial {trial}");
             }
