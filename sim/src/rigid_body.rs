@@ -127,7 +127,9 @@ struct Search<'a> {
     buf: &'a mut SearchBuffers,
     /// Whether `buf.fits` holds this body's bit sets (n ≤ 64).
     masked: bool,
-    /// With the bit sets: the points taken by earlier bodies or by this assignment.
+    /// With the bit sets: the points taken by earlier bodies or by this assignment, and
+    /// every bit from n on (the points in no labelling, [`fill_fits`]'s complement, hold
+    /// them), so that the points free are `!blocked`.
     blocked: u64,
     best_score: (usize, f64),
 }
@@ -231,7 +233,7 @@ impl Search<'_> {
         if self.masked {
             // With the bit sets, only the points that fit every assigned sphere are
             // visited, in the same ascending order as the plain loop.
-            let mut candidates = !self.blocked & low_bits(self.n);
+            let mut candidates = !self.blocked;
             for l in 0..k {
                 if let Some(j) = self.buf.current[l] {
                     candidates &= self.fits(k, l, j);
@@ -273,16 +275,19 @@ impl Search<'_> {
                     }
                 });
         if fits {
+            // The bit sets' search marks its points in `blocked`, the plain one in `in_use`.
             self.buf.current[k] = Some(i);
-            self.buf.in_use[i] = true;
             if self.masked {
                 self.blocked |= 1u64 << i;
+            } else {
+                self.buf.in_use[i] = true;
             }
             self.run(k + 1, matched + 1, err + e);
             if self.masked {
                 self.blocked &= !(1u64 << i);
+            } else {
+                self.buf.in_use[i] = false;
             }
-            self.buf.in_use[i] = false;
             self.buf.current[k] = None;
         }
     }
