@@ -8,7 +8,7 @@
 
 use std::io;
 use std::net::{SocketAddr, UdpSocket};
-use std::time::SystemTime;
+use std::time::{Duration, SystemTime};
 
 /// One datagram read: its length, its source and, if the kernel stamped it, its arrival
 /// (`CLOCK_REALTIME`, the clock of [`SystemTime`]).
@@ -39,6 +39,19 @@ impl StampedReceiver {
         Ok(Self {
             control: nix::cmsg_space!(nix::sys::time::TimeSpec),
         })
+    }
+
+    /// Waits up to `timeout` for a datagram to be queued on `socket` and says whether one
+    /// is, without reading it: `ppoll`, whose timeout is a high-resolution timer. (A read
+    /// timeout, `SO_RCVTIMEO`, counts in the kernel's ticks and is rounded up to them: with
+    /// this host's 250 Hz, to the next 4 ms, so it cannot end a sleep just before a frame.)
+    /// `Interrupted` when a signal came first.
+    pub(crate) fn wait_readable(&self, socket: &UdpSocket, timeout: Duration) -> io::Result<bool> {
+        use nix::poll::{PollFd, PollFlags, ppoll};
+        use std::os::fd::AsFd;
+        let mut fds = [PollFd::new(socket.as_fd(), PollFlags::POLLIN)];
+        let ready = ppoll(&mut fds, Some(timeout.into()), None)?;
+        Ok(ready > 0)
     }
 
     /// The next datagram into `buf`: waiting (up to the socket's read timeout) when `wait`,
@@ -101,6 +114,27 @@ impl StampedReceiver {
         Ok(Self {})
     }
 
+    /// Waits up to `timeout` (the socket's read timeout, in whatever steps the OS counts
+    /// it) for a datagram to be queued on `socket` and says whether one is, without reading
+    /// it. `Interrupted` when a signal came first.
+    pub(crate) fn wait_readable(&self, socket: &UdpSocket, timeout: Duration) -> io::Result<bool> {
+        socket.set_read_timeout(Some(timeout.max(Duration::from_micros(1))))?;
+        // Any other error (a datagram longer than the byte peeked, on some systems) says
+        // a datagram is there: the read that follows gets it, or the real error.
+        match socket.peek_from(&mut [0u8; 1]) {
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut
+                ) =>
+            {
+                Ok(false)
+            }
+            Err(e) if e.kind() == io::ErrorKind::Interrupted => Err(e),
+            _ => Ok(true),
+        }
+    }
+
     /// The next datagram into `buf`: waiting (up to the socket's read timeout) when `wait`,
     /// else only what is queued already (`WouldBlock` when nothing is).
     pub(crate) fn recv_from(
@@ -123,6 +157,25 @@ impl StampedReceiver {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn waiting_for_a_datagram_says_whether_one_came_and_reads_nothing() {
+        use super::*;
+        use std::time::Instant;
+        let rx = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let tx = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let mut r = StampedReceiver::new(&rx).unwrap();
+        // Nothing queued: it waits the whole timeout, then says no.
+        let start = Instant::now();
+        assert!(!r.wait_readable(&rx, Duration::from_millis(20)).unwrap());
+        assert!(start.elapsed() >= Duration::from_millis(20));
+        // A datagram queued: yes, and it is still there to be read.
+        tx.send_to(b"frame", rx.local_addr().unwrap()).unwrap();
+        assert!(r.wait_readable(&rx, Duration::from_secs(2)).unwrap());
+        let mut buf = [0u8; 64];
+        let got = r.recv_from(&rx, &mut buf, false).unwrap();
+        assert_eq!(&buf[..got.n], b"frame");
+    }
+
     #[cfg(target_os = "linux")]
     #[test]
     fn a_datagram_comes_with_its_source_and_an_arrival_between_send_and_read() {

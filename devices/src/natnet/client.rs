@@ -93,7 +93,8 @@ pub struct NatNetClient {
     stamps: StampedReceiver,
     /// When the datagram of the frame last returned reached this host (kernel stamp).
     arrived: Option<SystemTime>,
-    /// When the next frame's datagram is due: the last one's read plus a frame period.
+    /// When the next frame's datagram is due: the last one's arrival (its kernel stamp, or
+    /// its read where there is none) plus a frame period.
     due: Option<Instant>,
     /// A frame period.
     period: Duration,
@@ -238,8 +239,9 @@ impl NatNetClient {
     }
 
     /// The next datagram on the data socket, waiting up to `deadline`. Inside the poll window
-    /// about the frame due next the socket is polled without sleeping; before it, and after
-    /// it when nothing came, the thread sleeps in the socket.
+    /// about the frame due next the socket is polled without sleeping; before it the thread
+    /// sleeps until the window opens or a datagram comes (a high-resolution timer: see
+    /// `StampedReceiver::wait_readable`), and after it, when nothing came, in the socket.
     fn wait_for_datagram(
         &mut self,
         deadline: Instant,
@@ -253,10 +255,10 @@ impl NatNetClient {
             );
             let now = Instant::now();
             if now < open {
-                self.data.set_read_timeout(Some(open - now))?;
-                match self.stamps.recv_from(&self.data, &mut self.buf, true) {
-                    Err(e) if is_timeout(&e) => {}
-                    got => return Ok(got),
+                match self.stamps.wait_readable(&self.data, open - now) {
+                    Ok(false) => {}
+                    Ok(true) => return Ok(self.stamps.recv_from(&self.data, &mut self.buf, false)),
+                    Err(e) => return Ok(Err(e)),
                 }
             }
             while Instant::now() < close {
@@ -422,7 +424,7 @@ impl NatNetClient {
             return Err(NatNetError::Timeout("no NatNet frame".into()));
         };
         self.arrived = arrived;
-        self.due = Some(at + self.period);
+        self.due = Some(arrival_instant(arrived).unwrap_or(at) + self.period);
         if skipped > 0 {
             tracing::debug!(
                 skipped,
@@ -435,6 +437,14 @@ impl NatNetClient {
         }
         Ok(frame)
     }
+}
+
+/// The instant on [`Instant`]'s clock of a kernel stamp on [`SystemTime`]'s: now less the
+/// stamp's age. `None` without a stamp, or for one in the future (the wall clock stepped
+/// back).
+fn arrival_instant(arrived: Option<SystemTime>) -> Option<Instant> {
+    let age = SystemTime::now().duration_since(arrived?).ok()?;
+    Instant::now().checked_sub(age)
 }
 
 /// The newest frame of a [`NatNetClient::receive_frame`] so far.
