@@ -785,30 +785,32 @@ fn mirror_upper(s: &mut CamBlock) {
 }
 
 /// `W L⁻ᵀ` (the transpose of `L⁻¹ Wᵀ`) for a lower-triangular `L` with a nonzero diagonal
-/// (a Cholesky factor; its strict upper triangle is never read), by forward substitution
-/// on W's 14-long columns: per entry the same operations in the same order as nalgebra's
-/// `solve_lower_triangular` of `Wᵀ` (divide by the pivot, then subtract its multiples from
-/// the rows below), so the same bits, without the transposed copies. The pivot row is
-/// copied out before the rows below are updated, so those updates run two lanes wide on the
-/// baseline target (740 instructions a call against 1135 with both rows borrowed from the
-/// one array; callgrind, examples/wanding lab 1 8).
-fn solve_lower_right(l: &Matrix5<f64>, w: &CrossBlock) -> CrossFactor {
-    let mut y: [[f64; CAM_PARAMS]; WAND_PARAMS] = (*w).into();
+/// (a Cholesky factor; its strict upper triangle is never read), in place of `W`, by forward
+/// substitution on W's 14-long columns: per entry the same operations in the same order as
+/// nalgebra's `solve_lower_triangular` of `Wᵀ` (divide by the pivot, then subtract its
+/// multiples from the rows below), so the same bits, without the transposed copies. The
+/// pivot column is copied out before the columns after it are updated, so those updates run
+/// two lanes wide on the baseline target (740 instructions a call against 1135 with both
+/// borrowed from the one array; callgrind, examples/wanding lab 1 8); in place, the block
+/// is not copied in, out and into the factor's `Vec` (three 560-byte `memcpy`s a call).
+fn solve_lower_right(l: &Matrix5<f64>, y: &mut CrossFactor) {
+    let cols = y.as_mut_slice();
     for i in 0..WAND_PARAMS {
         let pivot = l[(i, i)];
-        let mut yi = y[i];
+        let (done, rest) = cols.split_at_mut((i + 1) * CAM_PARAMS);
+        let mut yi = [0.0; CAM_PARAMS];
+        yi.copy_from_slice(&done[i * CAM_PARAMS..]);
         for x in yi.iter_mut() {
             *x /= pivot;
         }
-        y[i] = yi;
-        for (k, yk) in y.iter_mut().enumerate().skip(i + 1) {
-            let lki = l[(k, i)];
+        done[i * CAM_PARAMS..].copy_from_slice(&yi);
+        for (k, yk) in rest.chunks_exact_mut(CAM_PARAMS).enumerate() {
+            let lki = l[(i + 1 + k, i)];
             for (x, c) in yk.iter_mut().zip(&yi) {
                 *x -= lki * c;
             }
         }
     }
-    y.into()
 }
 
 impl Problem<'_> {
@@ -935,7 +937,12 @@ impl Problem<'_> {
             let chol = vi.cholesky()?;
             let l = chol.l_dirty();
             let first = y.len();
-            y.extend(members.iter().map(|&a| solve_lower_right(l, &n.w[a])));
+            for &a in members {
+                y.push(n.w[a]);
+                if let Some(ya) = y.last_mut() {
+                    solve_lower_right(l, ya);
+                }
+            }
             for (ia, &a) in members.iter().enumerate() {
                 let (ca, ya) = (obs[a].camera, &y[first + ia]);
                 let ga = ca == GAUGE_CAMERA;
@@ -1344,7 +1351,9 @@ mod tests {
                 .solve_lower_triangular(&w.transpose())
                 .unwrap()
                 .transpose();
-            assert_eq!(solve_lower_right(&l, &w), reference);
+            let mut y = w;
+            solve_lower_right(&l, &mut y);
+            assert_eq!(y, reference);
         }
     }
 
