@@ -55,7 +55,13 @@ const WAND_PARAMS: usize = 5;
 /// the iterations and moves the cameras by ~10⁻⁴ of their seed-to-seed spread (camera
 /// translations ~5·10⁻⁴ mm against 2–3 mm, measured on eight wandings); 10⁻⁸ moved one
 /// trial's pivot figure by 0.08 of its Monte Carlo error and was not taken
-/// (docs/performance.md, fourth round).
+/// (docs/performance.md, fourth round). Measured against the adjustment run on to 10⁻¹⁶ on
+/// the thesis run's wandings (examples/lab_wanding 0 2, 16 calibrations) and on
+/// examples/wanding lab 1 12: it stops 2–3 (lab-like 2–4) chord steps after every camera
+/// parameter, the reprojection RMS and the wand errors are within 10⁻³ of their
+/// seed-to-seed SD of the minimum, at ≤ 1.7·10⁻⁴ (lab-like ≤ 4·10⁻⁴) of it; 10⁻⁹ would save
+/// 1.4 chord steps a thesis calibration (≈ 0.45 % of the run) for ≤ 4.7·10⁻⁴ of the SD
+/// (docs/performance.md, eighth round).
 const STOP_REL_DECREASE: f64 = 1e-10;
 /// A full step that lowers the cost by less than this fraction starts the tail: the
 /// following steps reuse its factored normal equations (the Schur complement and both
@@ -68,7 +74,10 @@ const STOP_REL_DECREASE: f64 = 1e-10;
 /// step (2.9 M instructions: gradient 1.5 M, solve 0.85 M, cost 0.5 M; a full step 15.6 M).
 /// Measured on eight thesis-like wandings (600 samples, the lab's lens field;
 /// examples/wanding.rs): 10⁻⁴ and 10⁻³ cost within 1 % of each other, 10⁻² three times as
-/// many failed chord steps (docs/performance.md, sixth round).
+/// many failed chord steps (docs/performance.md, sixth round). On the thesis run's
+/// wandings (examples/lab_wanding 0 2) every pair of 10⁻⁴, 10⁻³, 10⁻² and `REFRESH_RATIO`
+/// 0.7, 0.4, 0.25 costs −0.7 to +2.2 % of this one (estimated from the counts of full steps,
+/// damped tries and chord steps; docs/performance.md, eighth round).
 const FREEZE_BELOW: f64 = 1e-4;
 /// A chord step whose relative decrease exceeds this fraction of the previous step's
 /// (contracting slower than 0.7 an iteration) sends the next iteration back to a full step
