@@ -433,6 +433,7 @@ fn residual(
 }
 
 /// [`residual`] for a camera already in projection form.
+#[inline(always)]
 fn residual_of(
     cam: &CamModel,
     wand: &Wand,
@@ -467,6 +468,7 @@ struct Projection {
 }
 
 /// The sphere centre `x` (K) projected by `cam` and its residual against the blob `obs`.
+#[inline(always)]
 fn project(cam: &CamModel, x: &Vector3<f64>, obs: &Point2<f64>) -> Projection {
     let k = &cam.k;
     let rx = cam.r.matrix() * x;
@@ -526,6 +528,7 @@ struct Linearized {
     js: SMatrix<f64, 6, WAND_PARAMS>,
 }
 
+#[inline(always)]
 fn linearize(
     cam: &CamModel,
     wand: &Wand,
@@ -680,6 +683,7 @@ impl Gradient {
     }
 
     /// Adds one observation's `Jᵀr`.
+    #[inline(always)]
     fn add(&mut self, o: &WandObservation, l: &Linearized) {
         self.gc[o.camera] += l.jct * l.r;
         self.gs[o.sample] += l.js.transpose() * l.r;
@@ -700,6 +704,7 @@ struct Factored {
 /// columns: in place, and a loop of fixed length the baseline target runs two lanes wide.
 /// Each entry adds the same K products in the same order as its transposed twin of `b aᵀ`,
 /// so a Gram block (`a` = `b`) comes out exactly symmetric.
+#[inline(always)]
 fn add_outer_column<const K: usize, const R0: usize, const N: usize>(
     s: &mut CamBlock,
     a: &SMatrix<f64, CAM_PARAMS, K>,
@@ -719,6 +724,7 @@ fn add_outer_column<const K: usize, const R0: usize, const N: usize>(
 }
 
 /// [`add_outer_column`] on all rows from R0 of every column from C0.
+#[inline(always)]
 fn add_outer_from<const K: usize, const R0: usize, const C0: usize>(
     s: &mut CamBlock,
     a: &SMatrix<f64, CAM_PARAMS, K>,
@@ -732,6 +738,7 @@ fn add_outer_from<const K: usize, const R0: usize, const C0: usize>(
 
 /// [`add_outer_from`] on the entries the adjustment solves for: a block's rows (columns)
 /// of the gauge camera's pose, held fixed, are skipped when `a` (`b`) is that camera's.
+#[inline(always)]
 fn add_outer<const K: usize>(
     s: &mut CamBlock,
     (a, a_gauge): (&SMatrix<f64, CAM_PARAMS, K>, bool),
@@ -752,12 +759,14 @@ fn add_outer<const K: usize>(
 /// whose pose rows and columns are skipped as in [`add_outer`], 40 of 64); the others are
 /// left as they are, for [`mirror_upper`] to fill. Each entry computed is the one
 /// [`add_outer`] computes, to the bit.
+#[inline(always)]
 fn add_gram_upper<const K: usize>(
     s: &mut CamBlock,
     (a, gauge): (&SMatrix<f64, CAM_PARAMS, K>, bool),
     sign: f64,
 ) {
     /// Columns `j` and `j + 1`, rows `R0..N`.
+    #[inline(always)]
     fn pair<const K: usize, const R0: usize, const N: usize>(
         s: &mut CamBlock,
         a: &SMatrix<f64, CAM_PARAMS, K>,
@@ -785,6 +794,7 @@ fn add_gram_upper<const K: usize>(
 }
 
 /// Fills the entries below the diagonal of `s` with their transposed twins above it.
+#[inline(always)]
 fn mirror_upper(s: &mut CamBlock) {
     for j in 0..CAM_PARAMS {
         for i in j + 1..CAM_PARAMS {
@@ -802,6 +812,7 @@ fn mirror_upper(s: &mut CamBlock) {
 /// two lanes wide on the baseline target (740 instructions a call against 1135 with both
 /// borrowed from the one array; callgrind, examples/wanding lab 1 8); in place, the block
 /// is not copied in, out and into the factor's `Vec` (three 560-byte `memcpy`s a call).
+#[inline(always)]
 fn solve_lower_right(l: &Matrix5<f64>, y: &mut CrossFactor) {
     let cols = y.as_mut_slice();
     for i in 0..WAND_PARAMS {
@@ -822,8 +833,50 @@ fn solve_lower_right(l: &Matrix5<f64>, y: &mut CrossFactor) {
     }
 }
 
+/// `fn $name(&self, args) -> T` that runs `$with` (an `#[inline(always)]` method holding the
+/// body) compiled for AVX2 when the CPU has it, and as built otherwise (run-time detection,
+/// then a `#[target_feature]` function: the pattern of `std::arch`'s module documentation,
+/// "Dynamic CPU feature detection"). The kernels it calls are
+/// `#[inline(always)]` so that they are compiled into that function: the block products then
+/// run four lanes wide in three-operand form. The same operations in the same order either
+/// way (AVX2 does not enable fused multiply–adds, and the compiler neither fuses nor reorders
+/// floating-point operations on its own), so the same bits (a test compares the two builds).
+/// Measured (callgrind, examples/lab_wanding 0 1, the thesis run's eight wandings):
+/// `wand_calibrate` 1.458 → 1.105 G instructions, user time 0.66–0.73 → 0.48–0.56 s for
+/// `lab_wanding 0 3`. Valgrind 3.19 does not decode every AVX encoding (the register form of
+/// `vmovq`, `c5 79 d6`, which a variant with `W = J_cᵀJ_s` written out emitted, stops it with
+/// SIGILL); this build runs under it.
+macro_rules! avx2_method {
+    (fn $name:ident = $with:ident(&self, $($arg:ident: $ty:ty),*) -> $out:ty) => {
+        fn $name(&self, $($arg: $ty),*) -> $out {
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx2") {
+                #[target_feature(enable = "avx2")]
+                fn avx2(p: &Problem, $($arg: $ty),*) -> $out {
+                    p.$with($($arg),*)
+                }
+                // SAFETY: the CPU has AVX2, detected just above.
+                return unsafe { avx2(self, $($arg),*) };
+            }
+            self.$with($($arg),*)
+        }
+    };
+}
+
 impl Problem<'_> {
-    fn cost(&self, s: &State) -> f64 {
+    // The adjustment's five kernels as it calls them: each `*_with` below, compiled for AVX2
+    // where the CPU has it (`avx2_method`).
+    avx2_method!(fn cost = cost_with(&self, s: &State) -> f64);
+    avx2_method!(fn normal = normal_with(&self, s: &State) -> Normal);
+    avx2_method!(fn gradient = gradient_with(&self, s: &State) -> Gradient);
+    avx2_method!(fn factor = factor_with(&self, n: &Normal, lambda: f64) -> Option<Factored>);
+    avx2_method!(
+        fn solve = solve_with(&self, w: &[CrossBlock], f: &Factored, g: &Gradient) -> Option<Step>
+    );
+
+    /// The cost: the sum of the squared reprojection residuals (px²).
+    #[inline(always)]
+    fn cost_with(&self, s: &State) -> f64 {
         let models: Vec<CamModel> = s.cams.iter().map(CamModel::of).collect();
         self.recording
             .observations
@@ -836,7 +889,8 @@ impl Problem<'_> {
     }
 
     /// The normal equations at `s` (analytic Jacobians, [`linearize`]).
-    fn normal(&self, s: &State) -> Normal {
+    #[inline(always)]
+    fn normal_with(&self, s: &State) -> Normal {
         let n_cam = s.cams.len();
         let ns = self.recording.samples;
         let mut n = Normal {
@@ -867,7 +921,8 @@ impl Problem<'_> {
     /// rotation's `J_lᵀ (R x × t)` (`J_lᵀ` once per camera, on the sum), the wand position's
     /// `Rᵀ t` and its direction's `(R eₖ)·t s`, each summed before the last product. The
     /// same gradient as `linearize`'s `Jᵀr` but for rounding (a test bounds the difference).
-    fn gradient(&self, s: &State) -> Gradient {
+    #[inline(always)]
+    fn gradient_with(&self, s: &State) -> Gradient {
         let n_cam = s.cams.len();
         let models: Vec<CamModel> = s.cams.iter().map(CamModel::of).collect();
         let mut g = Gradient::zeros(n_cam, self.recording.samples);
@@ -920,7 +975,8 @@ impl Problem<'_> {
 
     /// The normal equations damped by `lambda` (Marquardt's diagonal scaling) and factored
     /// for the Schur complement on the wand samples; `None` if singular.
-    fn factor(&self, n: &Normal, lambda: f64) -> Option<Factored> {
+    #[inline(always)]
+    fn factor_with(&self, n: &Normal, lambda: f64) -> Option<Factored> {
         let n_cam = n.u.len();
         // The reduced camera system in full camera blocks (fixed parameters dropped below).
         let mut schur = vec![CamBlock::zeros(); n_cam * n_cam];
@@ -999,7 +1055,8 @@ impl Problem<'_> {
     /// The step on factored normal equations `f` (whose cross blocks are `w`) for the
     /// gradient `g`: the reduced camera system, then each wand sample by back-substitution;
     /// `None` if singular.
-    fn solve(&self, w: &[CrossBlock], f: &Factored, g: &Gradient) -> Option<Step> {
+    #[inline(always)]
+    fn solve_with(&self, w: &[CrossBlock], f: &Factored, g: &Gradient) -> Option<Step> {
         let n_cam = g.gc.len();
         let obs = &self.recording.observations;
         // rhsₐ = −gₐ + Yₐᵀ L⁻¹ g_s over the samples camera a saw.
@@ -1347,6 +1404,68 @@ mod tests {
     }
 
     /// Nalgebra's triangular solve of `Wᵀ`, transposed: what [`solve_lower_right`] replaces.
+    /// Every f64 of a sequence of matrices, as bits.
+    fn bits<'a, const R: usize, const C: usize>(
+        ms: impl IntoIterator<Item = &'a SMatrix<f64, R, C>>,
+    ) -> Vec<u64> {
+        ms.into_iter()
+            .flat_map(|m| m.iter().map(|x| x.to_bits()))
+            .collect()
+    }
+
+    #[test]
+    fn avx2_builds_compute_the_baselines_bits() {
+        // The `*_with` methods called here are inlined into this test, compiled for the
+        // baseline target: the computation as it was before the AVX2 builds, the oracle.
+        #[cfg(target_arch = "x86_64")]
+        assert!(
+            std::arch::is_x86_feature_detected!("avx2"),
+            "this machine runs the baseline build only: the test compares nothing"
+        );
+        for seed in 1..=3 {
+            let (recording, initial, wand) = lab_like_problem(seed);
+            let (problem, mut state) = set_up(&recording, &initial, &wand).unwrap();
+            for _ in 0..4 {
+                assert_eq!(
+                    problem.cost(&state).to_bits(),
+                    problem.cost_with(&state).to_bits()
+                );
+                let (n, oracle) = (problem.normal(&state), problem.normal_with(&state));
+                assert_eq!(bits(&n.u), bits(&oracle.u));
+                assert_eq!(bits(&n.w), bits(&oracle.w));
+                assert_eq!(bits(&n.v), bits(&oracle.v));
+                assert_eq!(bits(&n.g.gc), bits(&oracle.g.gc));
+                assert_eq!(bits(&n.g.gs), bits(&oracle.g.gs));
+                let (g, oracle) = (problem.gradient(&state), problem.gradient_with(&state));
+                assert_eq!(bits(&g.gc), bits(&oracle.gc));
+                assert_eq!(bits(&g.gs), bits(&oracle.gs));
+                let mut next = None;
+                for lambda in [1e-3, 1e-9] {
+                    let f = problem.factor(&n, lambda).unwrap();
+                    let oracle = problem.factor_with(&n, lambda).unwrap();
+                    let l =
+                        |f: &Factored| f.v_chol.iter().map(|c| *c.l_dirty()).collect::<Vec<_>>();
+                    assert_eq!(bits(&l(&f)), bits(&l(&oracle)));
+                    assert_eq!(bits(&f.y), bits(&oracle.y));
+                    let reduced = |f: &Factored| {
+                        f.reduced
+                            .l_dirty()
+                            .iter()
+                            .map(|x| x.to_bits())
+                            .collect::<Vec<_>>()
+                    };
+                    assert_eq!(reduced(&f), reduced(&oracle));
+                    let step = problem.solve(&n.w, &f, &g).unwrap();
+                    let oracle = problem.solve_with(&n.w, &f, &g).unwrap();
+                    assert_eq!(bits(&step.cams), bits(&oracle.cams));
+                    assert_eq!(bits(&step.wands), bits(&oracle.wands));
+                    next = Some(step.apply(&state, &problem));
+                }
+                state = next.unwrap();
+            }
+        }
+    }
+
     #[test]
     fn solve_lower_right_is_nalgebras_solve_bit_for_bit() {
         let mut rng = SeededRng::seed_from_u64(5);
