@@ -68,9 +68,18 @@ struct Ray {
     n: Vector2<f64>,
 }
 
+/// [`Candidate::rays`] of a re-find whose pair test is left until it can matter
+/// ([`defer_refind`]).
+const PENDING: usize = 0;
+/// [`Candidate::rays`] of a pending re-find whose pair test found its triple again (a
+/// copy, which the eager search never kept) or no point.
+const DROPPED: usize = 1;
+
 #[derive(Debug, Clone, Copy)]
 struct Candidate {
     blob: [u16; MAX_CAMERAS],
+    /// How many rays the set has; [`PENDING`] or [`DROPPED`] (below any level) for a
+    /// re-find left pending.
     rays: usize,
     /// Mean ray distance of `linear` (set when the candidate is triangulated).
     residual_mm: f64,
@@ -84,11 +93,25 @@ struct Candidate {
 #[derive(Debug, Clone)]
 pub struct Reconstructor {
     views: Vec<CameraView>,
+    /// Every camera pair (a < b, in the search's order) with its baseline
+    /// `centre_a − centre_b` and [`apart_bound`] at twice the residual limit.
+    pairs: Vec<CameraPair>,
     params: ReconstructionParams,
     rays: Vec<Vec<Ray>>,
     used: Vec<Vec<bool>>,
     candidates: Vec<Candidate>,
     order: Vec<u32>,
+}
+
+/// A camera pair of the pair search and what its tests need of the two cameras alone.
+#[derive(Debug, Clone, Copy)]
+struct CameraPair {
+    a: usize,
+    b: usize,
+    /// `centre_a − centre_b` (mm).
+    w: Vector3<f64>,
+    /// [`apart_bound`] of twice the residual limit for this baseline.
+    bound: f64,
 }
 
 /// The closest approach of two rays: (distance, midpoint), or `None` if they are parallel
@@ -141,6 +164,49 @@ fn lines_surely_apart(e: &Vector3<f64>, a: &Ray, b: &Ray, bound: f64) -> bool {
     }
     let num = e.dot(&b.dir);
     num * num > bound * cross2
+}
+
+/// Leaves the pair of rays of cameras a and b (a < b; one ray each, ray 0) [`PENDING`]
+/// among the candidates, or skips it, when the two are rays of a three-ray candidate found
+/// before whose other cameras have no ray but its third; true when it did. With at most
+/// one ray in each camera (the caller's test), the pair's set is then that triple again (a
+/// copy, never kept), the pair alone (its point beyond the limit from the third ray) or
+/// nothing. The pair alone matters only at the two-ray level and only while both its blobs
+/// are free, that is when the triple was not taken; so it is tested in its place among the
+/// candidates only then ([`Reconstructor::resolve_pending`]), which gives the candidates,
+/// their order and so the points of testing it now (with `min_rays` above 2 the pair alone
+/// is never a set, and the pair is skipped). §7's single-marker frames test one camera
+/// pair of three. Tested once a camera pair, not a ray pair: in the ray-pair loop the test
+/// cost dense frames ~0.4 k instructions a frame (callgrind, `tracker_frames frame`).
+fn defer_refind(
+    candidates: &mut Vec<Candidate>,
+    rays: &[Vec<Ray>],
+    min_rays: usize,
+    a: usize,
+    b: usize,
+) -> bool {
+    let refind = candidates.iter().any(|x| {
+        x.rays == 3
+            && x.blob[a] == 0
+            && x.blob[b] == 0
+            && x.blob
+                .iter()
+                .zip(rays)
+                .enumerate()
+                .all(|(c, (&k, r))| c == a || c == b || k != NONE || r.is_empty())
+    });
+    if refind && min_rays <= 2 {
+        let mut blob = [NONE; MAX_CAMERAS];
+        blob[a] = 0;
+        blob[b] = 0;
+        candidates.push(Candidate {
+            blob,
+            rays: PENDING,
+            residual_mm: f64::NAN,
+            linear: Point3::origin(),
+        });
+    }
+    refind
 }
 
 /// Distance of a point from a ray (infinite if the point is behind its camera).
@@ -279,8 +345,22 @@ impl Reconstructor {
         for cam in &rig.cameras {
             cam.intrinsics.validate()?;
         }
+        let views = rig.views();
+        let pairs = (0..n)
+            .flat_map(|a| (a + 1..n).map(move |b| (a, b)))
+            .map(|(a, b)| {
+                let w = views[a].centre - views[b].centre;
+                CameraPair {
+                    a,
+                    b,
+                    w,
+                    bound: apart_bound(2.0 * params.max_residual_mm, w.norm()),
+                }
+            })
+            .collect();
         Ok(Self {
-            views: rig.views(),
+            views,
+            pairs,
             params,
             rays: vec![Vec::new(); n],
             used: vec![Vec::new(); n],
@@ -316,48 +396,48 @@ impl Reconstructor {
             self.used[c].resize(rays.len(), false);
         }
         let tol = self.params.max_residual_mm;
-        for a in 0..n {
-            for b in a + 1..n {
-                let w = self.views[a].centre - self.views[b].centre;
-                let bound = apart_bound(2.0 * tol, w.norm());
-                for (i, ra) in self.rays[a].iter().enumerate() {
-                    // The epipolar plane of ray i: ray j's line passes at distance
-                    // |(w × da)·db| / |da × db| from ray i's line.
-                    let e = w.cross(&ra.dir);
-                    for (j, rb) in self.rays[b].iter().enumerate() {
-                        if lines_surely_apart(&e, ra, rb, bound) {
-                            continue;
-                        }
-                        let Some((d, mid)) = closest_approach(ra, rb, &w) else {
-                            continue;
-                        };
-                        if d > 2.0 * tol {
-                            continue;
-                        }
-                        let mut blob = [NONE; MAX_CAMERAS];
-                        blob[a] = i as u16;
-                        blob[b] = j as u16;
-                        if let Some(rays) = self.extend(&mut blob, a, b, &mid) {
-                            // A set found again from another pair: the same rays give the
-                            // same point and residual, and the unique-blob rule would
-                            // reject the copy, so it is kept once. Only a pair of its
-                            // cameras visited before (a, b) can have found it: none when a
-                            // and b are its two lowest cameras.
-                            let seen_before = (0..b).any(|c| c != a && blob[c] != NONE);
-                            if !seen_before
-                                || !self
-                                    .candidates
-                                    .iter()
-                                    .any(|x| x.blob[a] == blob[a] && x.blob == blob)
-                            {
-                                self.candidates.push(Candidate {
-                                    blob,
-                                    rays,
-                                    residual_mm: f64::NAN,
-                                    linear: Point3::origin(),
-                                });
-                            }
-                        }
+        // At most one ray a camera (§7's single-marker frames): a pair of rays of a triple
+        // found before can only find it again or no third ray ([`defer_refind`]).
+        let single = self.rays.iter().all(|r| r.len() <= 1);
+        let limit = 2.0 * tol;
+        for pair in &self.pairs {
+            let (a, b) = (pair.a, pair.b);
+            if single
+                && !self.rays[a].is_empty()
+                && !self.rays[b].is_empty()
+                && defer_refind(&mut self.candidates, &self.rays, self.params.min_rays, a, b)
+            {
+                continue;
+            }
+            for (i, ra) in self.rays[a].iter().enumerate() {
+                // The epipolar plane of ray i: ray j's line passes at distance
+                // |(w × da)·db| / |da × db| from ray i's line.
+                let e = pair.w.cross(&ra.dir);
+                for (j, rb) in self.rays[b].iter().enumerate() {
+                    if lines_surely_apart(&e, ra, rb, pair.bound) {
+                        continue;
+                    }
+                    let Some((blob, rays)) = self.pair_set((a, i, ra), (b, j, rb), &pair.w, limit)
+                    else {
+                        continue;
+                    };
+                    // A set found again from another pair: the same rays give the same
+                    // point and residual, and the unique-blob rule would reject the copy,
+                    // so it is kept once. Only a pair of its cameras visited before (a, b)
+                    // can have found it: none when a and b are its two lowest cameras.
+                    let seen_before = (0..b).any(|c| c != a && blob[c] != NONE);
+                    if !seen_before
+                        || !self
+                            .candidates
+                            .iter()
+                            .any(|x| x.blob[a] == blob[a] && x.blob == blob)
+                    {
+                        self.candidates.push(Candidate {
+                            blob,
+                            rays,
+                            residual_mm: f64::NAN,
+                            linear: Point3::origin(),
+                        });
                     }
                 }
             }
@@ -371,6 +451,15 @@ impl Reconstructor {
         let mut candidates = std::mem::take(&mut self.candidates);
         for level in (self.params.min_rays..=n).rev() {
             order.clear();
+            if level == 2 && single {
+                // Before this level's first pass, with the blobs taken as that pass sees
+                // them.
+                for cand in candidates.iter_mut().filter(|c| c.rays == PENDING) {
+                    if self.free(&cand.blob) {
+                        cand.rays = self.resolve_pending(&cand.blob);
+                    }
+                }
+            }
             for (i, cand) in candidates.iter_mut().enumerate() {
                 if cand.rays != level || !self.free(&cand.blob) {
                     continue;
@@ -408,6 +497,58 @@ impl Reconstructor {
         self.order = order;
     }
 
+    /// The set a pair of rays not [`lines_surely_apart`] starts (ray i of camera a, ray j
+    /// of camera b, `w` the baseline, `limit` twice the residual limit): its blobs and ray
+    /// count, `None` when the rays pass farther apart than `limit` (or meet behind a
+    /// camera) or the set has fewer rays than required. Inlined into the pair loop (its
+    /// arguments as the loop holds them: taken from a [`CameraPair`] it cost that loop
+    /// ~0.2 k instructions a dense frame).
+    #[inline(always)]
+    fn pair_set(
+        &self,
+        (a, i, ra): (usize, usize, &Ray),
+        (b, j, rb): (usize, usize, &Ray),
+        w: &Vector3<f64>,
+        limit: f64,
+    ) -> Option<([u16; MAX_CAMERAS], usize)> {
+        let (d, mid) = closest_approach(ra, rb, w)?;
+        if d > limit {
+            return None;
+        }
+        let mut blob = [NONE; MAX_CAMERAS];
+        blob[a] = i as u16;
+        blob[b] = j as u16;
+        let rays = self.extend(&mut blob, a, b, &mid)?;
+        Some((blob, rays))
+    }
+
+    /// The pair test of a [`PENDING`] re-find (its two blobs the only ones set): 2 when the
+    /// pair alone is a set, [`DROPPED`] when it finds its triple again or no point.
+    fn resolve_pending(&self, blob: &[u16; MAX_CAMERAS]) -> usize {
+        let mut set = blob
+            .iter()
+            .enumerate()
+            .filter(|&(_, &k)| k != NONE)
+            .map(|(c, &k)| (c, usize::from(k)));
+        let (Some((a, i)), Some((b, j))) = (set.next(), set.next()) else {
+            return DROPPED;
+        };
+        let Some(pair) = self.pairs.iter().find(|p| p.a == a && p.b == b) else {
+            return DROPPED;
+        };
+        let (Some(ra), Some(rb)) = (self.rays[a].get(i), self.rays[b].get(j)) else {
+            return DROPPED;
+        };
+        if lines_surely_apart(&pair.w.cross(&ra.dir), ra, rb, pair.bound) {
+            return DROPPED;
+        }
+        let limit = 2.0 * self.params.max_residual_mm;
+        match self.pair_set((a, i, ra), (b, j, rb), &pair.w, limit) {
+            Some((_, 2)) => 2,
+            _ => DROPPED,
+        }
+    }
+
     /// Gives the set's blobs to a point.
     fn mark_used(&mut self, blob: &[u16; MAX_CAMERAS]) {
         for (used, &k) in self.used.iter_mut().zip(blob) {
@@ -427,7 +568,10 @@ impl Reconstructor {
 
     /// Adds to a pair (cameras a, b) the nearest ray of every other camera within the
     /// tolerance; `None` if the set has fewer rays than required. A set found again from
-    /// another pair is a duplicate that the unique-blob rule rejects later.
+    /// another pair is a duplicate that the unique-blob rule rejects later. Inlined: called
+    /// from [`Reconstructor::pair_set`]'s two places, out of line it cost the pair loop
+    /// ~1.4 k instructions a dense frame (callgrind, `tracker_frames frame`).
+    #[inline(always)]
     fn extend(
         &self,
         blob: &mut [u16; MAX_CAMERAS],
@@ -527,6 +671,8 @@ impl Reconstructor {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nalgebra::Point2;
+    use navtwin_core::Pose;
     use navtwin_core::seeded::SeededRng;
     use rand::{RngExt, SeedableRng};
 
@@ -794,6 +940,265 @@ mod tests {
             assert_eq!(rec.used, marked, "trial {trial}");
         }
         assert!(free > 5000 && taken > 5000, "{free} free, {taken} taken");
+    }
+
+    /// [`Reconstructor::reconstruct`] as it was before re-finds were left pending: every
+    /// pair tested where it is met (the oracle).
+    fn reconstruct_eagerly(rec: &mut Reconstructor, blobs: &[Vec<Blob>], out: &mut Vec<Marker3>) {
+        out.clear();
+        rec.candidates.clear();
+        let n = rec.views.len();
+        for (c, view) in rec.views.iter().enumerate() {
+            let rays = &mut rec.rays[c];
+            rays.clear();
+            for b in blobs.get(c).map_or(&[][..], Vec::as_slice) {
+                let n = view.normalized_of(b.centroid);
+                let dir = (view.r_fc * Vector3::new(n.x, n.y, 1.0)).normalize();
+                rays.push(Ray {
+                    origin: view.centre,
+                    dir,
+                    n,
+                });
+            }
+            rec.used[c].clear();
+            rec.used[c].resize(rays.len(), false);
+        }
+        let tol = rec.params.max_residual_mm;
+        for a in 0..n {
+            for b in a + 1..n {
+                let w = rec.views[a].centre - rec.views[b].centre;
+                let bound = apart_bound(2.0 * tol, w.norm());
+                for (i, ra) in rec.rays[a].iter().enumerate() {
+                    let e = w.cross(&ra.dir);
+                    for (j, rb) in rec.rays[b].iter().enumerate() {
+                        if lines_surely_apart(&e, ra, rb, bound) {
+                            continue;
+                        }
+                        let Some((d, mid)) = closest_approach(ra, rb, &w) else {
+                            continue;
+                        };
+                        if d > 2.0 * tol {
+                            continue;
+                        }
+                        let mut blob = [NONE; MAX_CAMERAS];
+                        blob[a] = i as u16;
+                        blob[b] = j as u16;
+                        if let Some(rays) = rec.extend(&mut blob, a, b, &mid) {
+                            let seen_before = (0..b).any(|c| c != a && blob[c] != NONE);
+                            if !seen_before
+                                || !rec
+                                    .candidates
+                                    .iter()
+                                    .any(|x| x.blob[a] == blob[a] && x.blob == blob)
+                            {
+                                rec.candidates.push(Candidate {
+                                    blob,
+                                    rays,
+                                    residual_mm: f64::NAN,
+                                    linear: Point3::origin(),
+                                });
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        let mut order = std::mem::take(&mut rec.order);
+        let mut candidates = std::mem::take(&mut rec.candidates);
+        for level in (rec.params.min_rays..=n).rev() {
+            order.clear();
+            for (i, cand) in candidates.iter_mut().enumerate() {
+                if cand.rays != level || !rec.free(&cand.blob) {
+                    continue;
+                }
+                let p = rec.triangulate_linear(&cand.blob);
+                let residual_mm = rec.mean_ray_distance(&cand.blob, &p);
+                if residual_mm <= tol {
+                    cand.residual_mm = residual_mm;
+                    cand.linear = p;
+                    order.push(i as u32);
+                }
+            }
+            order.sort_by(|&i, &j| {
+                candidates[i as usize]
+                    .residual_mm
+                    .total_cmp(&candidates[j as usize].residual_mm)
+            });
+            for cand in order.iter().map(|&i| &candidates[i as usize]) {
+                if !rec.free(&cand.blob) {
+                    continue;
+                }
+                rec.mark_used(&cand.blob);
+                let position = rec.refine(&cand.blob, cand.linear);
+                let residual_mm = rec.mean_ray_distance(&cand.blob, &position);
+                if residual_mm <= tol {
+                    out.push(Marker3 {
+                        position,
+                        residual_mm,
+                        rays: cand.rays,
+                    });
+                }
+            }
+        }
+        rec.candidates = candidates;
+        rec.order = order;
+    }
+
+    #[test]
+    fn pending_refinds_give_the_points_of_the_eager_pair_search() {
+        // The lab's three cameras, and the same with a fourth beside camera 0.
+        let three = Rig::lab_default().unwrap();
+        let mut four = three.clone();
+        let mut extra = three.cameras[0].clone();
+        extra.pose = Pose::from_translation(Vector3::new(400.0, -150.0, 100.0)) * extra.pose;
+        four.cameras.push(extra);
+        let views = three.views();
+        let axes = views
+            .iter()
+            .map(|v| (v.centre, v.r_fc * Vector3::new(0.0, 0.0, 1.0)));
+        let middle = triangulate_rays(axes).unwrap();
+        let mut rng = SeededRng::seed_from_u64(32);
+        let (mut frames, mut single, mut deferred) = (0, 0, 0);
+        for (r, rig) in [&three, &four].into_iter().enumerate() {
+            for (tol, min_rays) in [(5.0, 2), (1.0, 2), (5.0, 3)] {
+                let params = ReconstructionParams {
+                    max_residual_mm: tol,
+                    min_rays,
+                    ..ReconstructionParams::default()
+                };
+                let mut rec = Reconstructor::new(rig, params).unwrap();
+                let mut old = rec.clone();
+                let views = rig.views();
+                for trial in 0..4000 {
+                    // One sphere, or two a few mm apart (seen as one blob by one camera:
+                    // two triples share that ray, and the one not taken leaves its pair
+                    // free), in view of each camera with a chance; centroids off by up to a
+                    // few pixels (1 px is ~2 mm at 1.5 m), sometimes a stray blob.
+                    let u = Vector3::new(rng.random(), rng.random(), rng.random());
+                    let mut points = vec![middle + (u - Vector3::repeat(0.5)) * 500.0];
+                    if trial % 3 == 0 {
+                        let v = Vector3::new(rng.random(), rng.random(), rng.random());
+                        points.push(points[0] + (v - Vector3::repeat(0.5)) * 12.0);
+                    }
+                    let merged = rng.random_range(0..views.len());
+                    let sigma = [0.05, 0.5, 2.0, 6.0][trial % 4];
+                    let blob = |centroid| Blob {
+                        centroid,
+                        radius_px: 3.0,
+                        roundness: 1.0,
+                    };
+                    let mut blobs: Vec<Vec<Blob>> = Vec::new();
+                    for (c, view) in views.iter().enumerate() {
+                        let mut b = Vec::new();
+                        for (k, p) in points.iter().enumerate() {
+                            let seen = rng.random::<f64>() < 0.85 && !(k == 1 && c == merged);
+                            if let Some(px) = view.project(p).filter(|_| seen) {
+                                let off =
+                                    Vector2::new(rng.random(), rng.random()) - Vector2::repeat(0.5);
+                                b.push(blob(px + off * sigma));
+                            }
+                        }
+                        if rng.random::<f64>() < 0.05 {
+                            let (u, v): (f64, f64) = (rng.random(), rng.random());
+                            b.push(blob(Point2::new(u * 640.0, v * 480.0)));
+                        }
+                        if trial % 7 == 0 {
+                            b.reverse();
+                        }
+                        blobs.push(b);
+                    }
+                    let (mut got, mut want) = (Vec::new(), Vec::new());
+                    rec.reconstruct(&blobs, &mut got);
+                    reconstruct_eagerly(&mut old, &blobs, &mut want);
+                    assert_eq!(
+                        format!("{got:?}"),
+                        format!("{want:?}"),
+                        "rig {r}, tol {tol}, min_rays {min_rays}, trial {trial}"
+                    );
+                    frames += 1;
+                    single += usize::from(blobs.iter().all(|b| b.len() == 1));
+                    deferred += rec
+                        .candidates
+                        .iter()
+                        .filter(|c| c.rays == PENDING || c.rays == DROPPED)
+                        .count();
+                }
+            }
+        }
+        assert_eq!(frames, 24_000);
+        assert!(
+            single > 5000 && deferred > 5000,
+            "{single} single, {deferred} deferred"
+        );
+    }
+
+    #[test]
+    fn a_pending_pair_tested_late_is_the_pair_test_of_the_search() {
+        // Three cameras, one ray each, about a point: the pair test of cameras a and b and
+        // the third ray's extension as the eager search runs them, against
+        // `resolve_pending` on the pair left pending.
+        let rig = Rig::lab_default().unwrap();
+        let mut rec = Reconstructor::new(&rig, ReconstructionParams::default()).unwrap();
+        let views = rig.views();
+        let axes = views
+            .iter()
+            .map(|v| (v.centre, v.r_fc * Vector3::new(0.0, 0.0, 1.0)));
+        let middle = triangulate_rays(axes).unwrap();
+        let mut rng = SeededRng::seed_from_u64(33);
+        let tol = rec.params.max_residual_mm;
+        let mut outcomes = [0; 3];
+        for trial in 0..30_000 {
+            let u = Vector3::new(rng.random(), rng.random(), rng.random());
+            let p = middle + (u - Vector3::repeat(0.5)) * 500.0;
+            // Normalised coordinates off by up to ~6 mm at the point, some rays reversed.
+            let noise = [1e-4, 3e-3, 8e-3][trial % 3];
+            for (c, view) in views.iter().enumerate() {
+                let q = view.to_camera(&p);
+                let n = Vector2::new(q.x / q.z, q.y / q.z)
+                    + (Vector2::new(rng.random(), rng.random()) - Vector2::repeat(0.5)) * noise;
+                let sign = if trial % 97 == c { -1.0 } else { 1.0 };
+                rec.rays[c].clear();
+                rec.rays[c].push(Ray {
+                    origin: view.centre,
+                    dir: (view.r_fc * Vector3::new(n.x, n.y, 1.0)).normalize() * sign,
+                    n,
+                });
+            }
+            let (a, b) = [(0, 1), (0, 2), (1, 2)][trial % 3];
+            let w = views[a].centre - views[b].centre;
+            let (ra, rb) = (&rec.rays[a][0], &rec.rays[b][0]);
+            let want = if lines_surely_apart(
+                &w.cross(&ra.dir),
+                ra,
+                rb,
+                apart_bound(2.0 * tol, w.norm()),
+            ) {
+                DROPPED
+            } else {
+                match closest_approach(ra, rb, &w).filter(|&(d, _)| d <= 2.0 * tol) {
+                    None => DROPPED,
+                    Some((_, mid)) => {
+                        let mut blob = [NONE; MAX_CAMERAS];
+                        blob[a] = 0;
+                        blob[b] = 0;
+                        match rec.extend(&mut blob, a, b, &mid) {
+                            Some(2) => 2,
+                            _ => DROPPED,
+                        }
+                    }
+                }
+            };
+            let mut pending = [NONE; MAX_CAMERAS];
+            pending[a] = 0;
+            pending[b] = 0;
+            let got = rec.resolve_pending(&pending);
+            assert_eq!(got, want, "trial {trial}");
+            let found_third = want == DROPPED
+                && closest_approach(ra, rb, &w).is_some_and(|(d, _)| d <= 2.0 * tol);
+            outcomes[usize::from(want == 2) + 2 * usize::from(found_third)] += 1;
+        }
+        // The pair alone, its triple again and no point, each many times.
+        assert!(outcomes.iter().all(|&k| k > 500), "{outcomes:?}");
     }
 
     #[test]
