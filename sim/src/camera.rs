@@ -373,7 +373,10 @@ impl BlobDetector {
         }
     }
 
-    /// `blob` moved by the grid's `error` and Gaussian noise (two draws).
+    /// `blob` moved by the grid's `error` and Gaussian noise (two draws). Inlined into
+    /// [`BlobDetector::measure_grid`]'s loop: out of line, its call and returned blob cost
+    /// 19–24 instructions a blob (callgrind, `tracker_frames` and `still_marker`).
+    #[inline]
     fn noisy<R: Rng>(&self, blob: &Blob, error: Vector2<f64>, rng: &mut R) -> Blob {
         let nu: f64 = StandardNormal.sample(rng);
         let nv: f64 = StandardNormal.sample(rng);
