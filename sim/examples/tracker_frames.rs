@@ -4,7 +4,7 @@
 //! ```text
 //! cargo build --release -p navtwin-sim --example tracker_frames
 //! valgrind --tool=callgrind --toggle-collect='*tracker_frames::measure*' \
-//!     target/release/examples/tracker_frames [frame|frame_into|lens] WARMUP N [T0_S]
+//!     target/release/examples/tracker_frames [frame|frame_into|lens|touch] WARMUP N [T0_S]
 //! ```
 //!
 //! `WARMUP` frames first (the centroid table renders its radius steps as blobs of new sizes
@@ -13,7 +13,9 @@
 //! per-frame count. Prints a digest of the measured frames' `Debug` text (frame and
 //! markers, hashed outside `measure`), so that two builds can be compared to the last bit.
 //! `T0_S` starts the scene that many seconds on (criterion's ~650 000 frames reach
-//! ~6 500 s of scene time); the rigid bodies are defined at time 0 either way.
+//! ~6 500 s of scene time); the rigid bodies are defined at time 0 either way. `touch`
+//! holds body B and the stray sphere where they stand at `T0_S` while A moves (a fiducial
+//! touch: the pointer moves, the mock-up's marker is still), `frame`'s rig.
 
 // An example: its setup unwraps (clippy.toml covers #[test] only); it prints its digest.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::print_stdout)]
@@ -37,11 +39,20 @@ use common::TwoMarkers;
 struct Later {
     scene: TwoMarkers,
     t0_s: f64,
+    /// `touch`: A's sphere count and the spheres after them (body B, the stray sphere)
+    /// as they stand at `t0_s`, held there while A moves: a fiducial touch's still
+    /// mock-up marker beside the trembling pointer.
+    still: Option<(usize, Vec<Sphere>)>,
 }
 
 impl SphereScene for Later {
     fn spheres_at(&self, t_s: f64, out: &mut Vec<Sphere>) {
+        let n = out.len();
         self.scene.spheres_at(self.t0_s + t_s, out);
+        if let Some((a, still)) = &self.still {
+            out.truncate(n + a);
+            out.extend_from_slice(still);
+        }
     }
 }
 
@@ -75,12 +86,20 @@ fn main() {
     } else {
         model.clone()
     };
+    let two = TwoMarkers {
+        hidden_b: Vec::new(),
+        stray: true,
+    };
+    let still = (mode == "touch").then(|| {
+        let a = TwoMarkers::truth(t0_s).0.len();
+        let mut all = Vec::new();
+        two.spheres_at(t0_s, &mut all);
+        (a, all.split_off(a))
+    });
     let scene = Later {
-        scene: TwoMarkers {
-            hidden_b: Vec::new(),
-            stray: true,
-        },
+        scene: two,
         t0_s,
+        still,
     };
     let mut tracker =
         SimTracker::new(scene, &truth, &model, TrackerParams::default(), 7).expect("valid setup");
