@@ -503,10 +503,22 @@ pub(crate) fn sphere_bits(s: &Sphere) -> [u64; 4] {
     [s.center.x, s.center.y, s.center.z, s.radius_mm].map(f64::to_bits)
 }
 
-/// Merges `blob` into the first blob it overlaps; returns that blob's index, if any.
+/// 1 − 2⁻⁵⁰: a gap along one axis at least the two radii once scaled by this is a distance
+/// of at least the two radii as [`merge_into`] computes it. With u = 2⁻⁵³ the computed
+/// distance sqrt(fl(fl(dx²) + fl(dy²))) is at least |dx|·(1 − 2u), and fl(|dx|·GAP_SCALE)
+/// ≤ |dx|·(1 − 8u)(1 + u) is below that, so the axis test never skips a pair the distance
+/// test would merge.
+const GAP_SCALE: f64 = 1.0 - 1.0 / (1u64 << 50) as f64;
+
+/// Merges `blob` into the first blob it overlaps (centroids closer than the two radii);
+/// returns that blob's index, if any. A pair whose x or y gap alone exceeds the radii
+/// ([`GAP_SCALE`]) is passed over before the distance: the same pairs merge (callgrind,
+/// `tracker_frames touch`: 15 instructions a pair, 102 pairs a frame, before).
 fn merge_into(blobs: &mut [GridBlob], blob: Blob) -> Option<usize> {
     let i = blobs.iter().position(|g| {
-        (g.blob.centroid - blob.centroid).norm() < g.blob.radius_px + blob.radius_px
+        let reach = g.blob.radius_px + blob.radius_px;
+        let d = g.blob.centroid - blob.centroid;
+        d.x.abs() * GAP_SCALE < reach && d.y.abs() * GAP_SCALE < reach && d.norm() < reach
     })?;
     let b = &mut blobs[i].blob;
     let d = (b.centroid - blob.centroid).norm();
@@ -619,6 +631,89 @@ mod tests {
         };
         assert!(bias(6.0) > 0.0);
         assert!((bias(12.0) / bias(6.0) - 4.0).abs() < 0.01);
+    }
+
+    /// The merge test before the axis prefilter: the oracle of
+    /// [`merge_into_merges_the_pairs_of_the_distance_test`].
+    fn merge_into_by_distance(blobs: &mut [GridBlob], blob: Blob) -> Option<usize> {
+        let i = blobs.iter().position(|g| {
+            (g.blob.centroid - blob.centroid).norm() < g.blob.radius_px + blob.radius_px
+        })?;
+        let b = &mut blobs[i].blob;
+        let d = (b.centroid - blob.centroid).norm();
+        let widest = d + b.radius_px + blob.radius_px;
+        let narrowest = 2.0 * b.radius_px.max(blob.radius_px);
+        b.roundness = b.roundness.min(blob.roundness).min(narrowest / widest);
+        let (a1, a2) = (b.radius_px * b.radius_px, blob.radius_px * blob.radius_px);
+        b.centroid = Point2::from((b.centroid.coords * a1 + blob.centroid.coords * a2) / (a1 + a2));
+        b.radius_px = (a1 + a2).sqrt();
+        Some(i)
+    }
+
+    #[test]
+    fn merge_into_merges_the_pairs_of_the_distance_test() {
+        use rand::RngExt;
+        let mut rng = SeededRng::seed_from_u64(32);
+        let (mut near_misses, mut merges) = (0, 0);
+        for round in 0..20_000 {
+            let r = |rng: &mut SeededRng| rng.random_range(0.5..8.0);
+            let blob = |rng: &mut SeededRng| Blob {
+                centroid: Point2::new(rng.random_range(0.0..640.0), rng.random_range(0.0..480.0)),
+                radius_px: r(rng),
+                roundness: 1.0,
+            };
+            let new = blob(&mut rng);
+            let mut blobs: Vec<GridBlob> = (0..rng.random_range(0..12))
+                .map(|_| {
+                    let mut b = blob(&mut rng);
+                    if round % 2 == 0 {
+                        // Half the rounds put the blobs a hair from touching `new` along
+                        // one axis or the other (within a few ulps of the two radii), where
+                        // a prefilter without its margin would part them.
+                        let reach = b.radius_px + new.radius_px;
+                        let ulps = rng.random_range(-4i64..=4);
+                        let gap = f64::from_bits((reach.to_bits() as i64 + ulps) as u64);
+                        let side = if rng.random::<bool>() { 1.0 } else { -1.0 };
+                        let off = rng.random_range(-1e-7..1e-7);
+                        b.centroid = if rng.random::<bool>() {
+                            Point2::new(new.centroid.x + side * gap, new.centroid.y + off)
+                        } else {
+                            Point2::new(new.centroid.x + off, new.centroid.y + side * gap)
+                        };
+                    }
+                    GridBlob {
+                        blob: b,
+                        error: Vector2::zeros(),
+                    }
+                })
+                .collect();
+            near_misses += usize::from(round % 2 == 0 && !blobs.is_empty());
+            let mut oracle = blobs.clone();
+            let (got, want) = (
+                merge_into(&mut blobs, new),
+                merge_into_by_distance(&mut oracle, new),
+            );
+            assert_eq!(got, want, "round {round}");
+            merges += usize::from(got.is_some());
+            let bits = |v: &[GridBlob]| {
+                v.iter()
+                    .map(|g| {
+                        [
+                            g.blob.centroid.x,
+                            g.blob.centroid.y,
+                            g.blob.radius_px,
+                            g.blob.roundness,
+                        ]
+                        .map(f64::to_bits)
+                    })
+                    .collect::<Vec<_>>()
+            };
+            assert_eq!(bits(&blobs), bits(&oracle), "round {round}");
+        }
+        assert!(
+            near_misses > 9_000 && merges > 2_000,
+            "{near_misses} {merges}"
+        );
     }
 
     #[test]
