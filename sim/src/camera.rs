@@ -412,16 +412,14 @@ impl BlobDetector {
     ) {
         let start = out.len();
         kept.images.resize(spheres.len(), SphereImage::default());
-        kept.source.clear();
-        for (i, sphere) in spheres.iter().enumerate() {
-            let image = &mut kept.images[i];
+        let source = &mut kept.source;
+        source.clear();
+        for (i, (sphere, image)) in spheres.iter().zip(&mut kept.images).enumerate() {
             let bits = sphere_bits(sphere);
             if image.bits != Some(bits) {
-                *image = SphereImage {
-                    bits: Some(bits),
-                    blob: sphere_image(view, sphere, &self.sensor),
-                    error: None,
-                };
+                image.bits = Some(bits);
+                image.blob = sphere_image(view, sphere, &self.sensor);
+                image.error = None;
             }
             let Some(blob) = image.blob else {
                 continue;
@@ -431,32 +429,33 @@ impl BlobDetector {
             }
             match merge_into(&mut out[start..], blob) {
                 // A merged blob is no longer one sphere's image.
-                Some(j) => kept.source[j] = usize::MAX,
+                Some(j) => source[j] = usize::MAX,
                 None => {
                     out.push(GridBlob {
                         blob,
                         error: Vector2::zeros(),
                     });
-                    kept.source.push(i);
+                    source.push(i);
                 }
             }
         }
-        let mut n = start;
-        for i in start..out.len() {
-            let blob = out[i].blob;
+        let grid = &mut out[start..];
+        let mut n = 0;
+        for (k, &i) in source.iter().enumerate() {
+            let blob = grid[k].blob;
             if blob.roundness < self.sensor.min_roundness {
                 continue;
             }
-            let error = match kept.images.get_mut(kept.source[i - start]) {
+            let error = match kept.images.get_mut(i) {
                 Some(image) => *image.error.get_or_insert_with(|| self.grid_error(&blob)),
                 None => self.grid_error(&blob),
             };
             if let Some(error) = error {
-                out[n] = GridBlob { blob, error };
+                grid[n] = GridBlob { blob, error };
                 n += 1;
             }
         }
-        out.truncate(n);
+        out.truncate(start + n);
     }
 
     /// The noisy half of detection: the blobs the camera reports for `grid` (from
@@ -714,6 +713,145 @@ mod tests {
             near_misses > 9_000 && merges > 2_000,
             "{near_misses} {merges}"
         );
+    }
+
+    /// [`BlobDetector::grid_blobs`] as it was before its loops wrote the kept images in
+    /// place and the merge test took the axis prefilter: the oracle of
+    /// [`grid_blobs_gives_the_blobs_of_the_old_loops`].
+    fn grid_blobs_before(
+        detector: &BlobDetector,
+        view: &CameraView,
+        spheres: &[Sphere],
+        occluders: &[Sphere],
+        kept: &mut SphereImages,
+        out: &mut Vec<GridBlob>,
+    ) {
+        let start = out.len();
+        kept.images.resize(spheres.len(), SphereImage::default());
+        kept.source.clear();
+        for (i, sphere) in spheres.iter().enumerate() {
+            let image = &mut kept.images[i];
+            let bits = sphere_bits(sphere);
+            if image.bits != Some(bits) {
+                *image = SphereImage {
+                    bits: Some(bits),
+                    blob: sphere_image(view, sphere, &detector.sensor),
+                    error: None,
+                };
+            }
+            let Some(blob) = image.blob else {
+                continue;
+            };
+            if !occluders.is_empty() && blocked(&view.centre, &sphere.center, occluders) {
+                continue;
+            }
+            match merge_into_by_distance(&mut out[start..], blob) {
+                Some(j) => kept.source[j] = usize::MAX,
+                None => {
+                    out.push(GridBlob {
+                        blob,
+                        error: Vector2::zeros(),
+                    });
+                    kept.source.push(i);
+                }
+            }
+        }
+        let mut n = start;
+        for i in start..out.len() {
+            let blob = out[i].blob;
+            if blob.roundness < detector.sensor.min_roundness {
+                continue;
+            }
+            let error = match kept.images.get_mut(kept.source[i - start]) {
+                Some(image) => *image
+                    .error
+                    .get_or_insert_with(|| detector.grid_error(&blob)),
+                None => detector.grid_error(&blob),
+            };
+            if let Some(error) = error {
+                out[n] = GridBlob { blob, error };
+                n += 1;
+            }
+        }
+        out.truncate(n);
+    }
+
+    #[test]
+    fn grid_blobs_gives_the_blobs_of_the_old_loops() {
+        use rand::RngExt;
+        let view = Camera {
+            intrinsics: Intrinsics::v100r2(),
+            pose: Pose::identity(),
+            lens_residual: LensResidual::NONE,
+        }
+        .view();
+        let detector = BlobDetector::new(&SensorParams::default()).unwrap();
+        let mut rng = SeededRng::seed_from_u64(14);
+        let (mut merged, mut blobs) = (0, 0);
+        for scene in 0..40 {
+            // Spheres in a cluster a few radii wide (merges), some behind the camera's range
+            // or outside the image, an occluder in every other scene.
+            let n = rng.random_range(1..14);
+            let mut spheres: Vec<Sphere> = (0..n)
+                .map(|_| Sphere {
+                    center: Point3::new(
+                        rng.random_range(-60.0..60.0),
+                        rng.random_range(-40.0..40.0),
+                        rng.random_range(200.0..1500.0),
+                    ),
+                    radius_mm: rng.random_range(3.0..8.0),
+                })
+                .collect();
+            let occluders = if scene % 2 == 0 {
+                vec![Sphere {
+                    center: Point3::new(0.0, 0.0, 120.0),
+                    radius_mm: 6.0,
+                }]
+            } else {
+                Vec::new()
+            };
+            let (mut kept, mut kept_before) = (SphereImages::default(), SphereImages::default());
+            for _ in 0..30 {
+                // Some spheres move (by a little or by one ulp), the others stand still.
+                for s in &mut spheres {
+                    match rng.random_range(0..4) {
+                        0 => s.center.x += rng.random_range(-3.0..3.0),
+                        1 => s.center.y = f64::from_bits(s.center.y.to_bits() + 1),
+                        _ => {}
+                    }
+                }
+                let (mut got, mut want) = (Vec::new(), Vec::new());
+                detector.grid_blobs(&view, &spheres, &occluders, &mut kept, &mut got);
+                grid_blobs_before(
+                    &detector,
+                    &view,
+                    &spheres,
+                    &occluders,
+                    &mut kept_before,
+                    &mut want,
+                );
+                let bits = |v: &[GridBlob]| {
+                    v.iter()
+                        .map(|g| {
+                            [
+                                g.blob.centroid.x,
+                                g.blob.centroid.y,
+                                g.blob.radius_px,
+                                g.blob.roundness,
+                                g.error.x,
+                                g.error.y,
+                            ]
+                            .map(f64::to_bits)
+                        })
+                        .collect::<Vec<_>>()
+                };
+                assert_eq!(bits(&got), bits(&want), "scene {scene}");
+                assert_eq!(kept.source, kept_before.source, "scene {scene}");
+                merged += kept.source.iter().filter(|&&i| i == usize::MAX).count();
+                blobs += got.len();
+            }
+        }
+        assert!(merged > 50 && blobs > 2_000, "{merged} merged of {blobs}");
     }
 
     #[test]
