@@ -416,7 +416,7 @@ impl BlobDetector {
         source.clear();
         for (i, (sphere, image)) in spheres.iter().zip(&mut kept.images).enumerate() {
             let bits = sphere_bits(sphere);
-            if image.bits != Some(bits) {
+            if image.bits.is_none_or(|b| b != bits) {
                 image.bits = Some(bits);
                 image.blob = sphere_image(view, sphere, &self.sensor);
                 image.error = None;
