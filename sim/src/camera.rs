@@ -412,16 +412,14 @@ impl BlobDetector {
     ) {
         let start = out.len();
         kept.images.resize(spheres.len(), SphereImage::default());
-        kept.source.clear();
-        for (i, sphere) in spheres.iter().enumerate() {
-            let image = &mut kept.images[i];
+        let source = &mut kept.source;
+        source.clear();
+        for (i, (sphere, image)) in spheres.iter().zip(&mut kept.images).enumerate() {
             let bits = sphere_bits(sphere);
-            if image.bits != Some(bits) {
-                *image = SphereImage {
-                    bits: Some(bits),
-                    blob: sphere_image(view, sphere, &self.sensor),
-                    error: None,
-                };
+            if image.bits.is_none_or(|b| b != bits) {
+                image.bits = Some(bits);
+                image.blob = sphere_image(view, sphere, &self.sensor);
+                image.error = None;
             }
             let Some(blob) = image.blob else {
                 continue;
@@ -431,32 +429,33 @@ impl BlobDetector {
             }
             match merge_into(&mut out[start..], blob) {
                 // A merged blob is no longer one sphere's image.
-                Some(j) => kept.source[j] = usize::MAX,
+                Some(j) => source[j] = usize::MAX,
                 None => {
                     out.push(GridBlob {
                         blob,
                         error: Vector2::zeros(),
                     });
-                    kept.source.push(i);
+                    source.push(i);
                 }
             }
         }
-        let mut n = start;
-        for i in start..out.len() {
-            let blob = out[i].blob;
+        let grid = &mut out[start..];
+        let mut n = 0;
+        for (k, &i) in source.iter().enumerate() {
+            let blob = grid[k].blob;
             if blob.roundness < self.sensor.min_roundness {
                 continue;
             }
-            let error = match kept.images.get_mut(kept.source[i - start]) {
+            let error = match kept.images.get_mut(i) {
                 Some(image) => *image.error.get_or_insert_with(|| self.grid_error(&blob)),
                 None => self.grid_error(&blob),
             };
             if let Some(error) = error {
-                out[n] = GridBlob { blob, error };
+                grid[n] = GridBlob { blob, error };
                 n += 1;
             }
         }
-        out.truncate(n);
+        out.truncate(start + n);
     }
 
     /// The noisy half of detection: the blobs the camera reports for `grid` (from
@@ -503,10 +502,22 @@ pub(crate) fn sphere_bits(s: &Sphere) -> [u64; 4] {
     [s.center.x, s.center.y, s.center.z, s.radius_mm].map(f64::to_bits)
 }
 
-/// Merges `blob` into the first blob it overlaps; returns that blob's index, if any.
+/// 1 − 2⁻⁵⁰: a gap along one axis at least the two radii once scaled by this is a distance
+/// of at least the two radii as [`merge_into`] computes it. With u = 2⁻⁵³ the computed
+/// distance sqrt(fl(fl(dx²) + fl(dy²))) is at least |dx|·(1 − 2u), and fl(|dx|·GAP_SCALE)
+/// ≤ |dx|·(1 − 8u)(1 + u) is below that, so the axis test never skips a pair the distance
+/// test would merge.
+const GAP_SCALE: f64 = 1.0 - 1.0 / (1u64 << 50) as f64;
+
+/// Merges `blob` into the first blob it overlaps (centroids closer than the two radii);
+/// returns that blob's index, if any. A pair whose x or y gap alone exceeds the radii
+/// ([`GAP_SCALE`]) is passed over before the distance: the same pairs merge (callgrind,
+/// `tracker_frames touch`: 15 instructions a pair, 102 pairs a frame, before).
 fn merge_into(blobs: &mut [GridBlob], blob: Blob) -> Option<usize> {
     let i = blobs.iter().position(|g| {
-        (g.blob.centroid - blob.centroid).norm() < g.blob.radius_px + blob.radius_px
+        let reach = g.blob.radius_px + blob.radius_px;
+        let d = g.blob.centroid - blob.centroid;
+        d.x.abs() * GAP_SCALE < reach && d.y.abs() * GAP_SCALE < reach && d.norm() < reach
     })?;
     let b = &mut blobs[i].blob;
     let d = (b.centroid - blob.centroid).norm();
@@ -619,6 +630,228 @@ mod tests {
         };
         assert!(bias(6.0) > 0.0);
         assert!((bias(12.0) / bias(6.0) - 4.0).abs() < 0.01);
+    }
+
+    /// The merge test before the axis prefilter: the oracle of
+    /// [`merge_into_merges_the_pairs_of_the_distance_test`].
+    fn merge_into_by_distance(blobs: &mut [GridBlob], blob: Blob) -> Option<usize> {
+        let i = blobs.iter().position(|g| {
+            (g.blob.centroid - blob.centroid).norm() < g.blob.radius_px + blob.radius_px
+        })?;
+        let b = &mut blobs[i].blob;
+        let d = (b.centroid - blob.centroid).norm();
+        let widest = d + b.radius_px + blob.radius_px;
+        let narrowest = 2.0 * b.radius_px.max(blob.radius_px);
+        b.roundness = b.roundness.min(blob.roundness).min(narrowest / widest);
+        let (a1, a2) = (b.radius_px * b.radius_px, blob.radius_px * blob.radius_px);
+        b.centroid = Point2::from((b.centroid.coords * a1 + blob.centroid.coords * a2) / (a1 + a2));
+        b.radius_px = (a1 + a2).sqrt();
+        Some(i)
+    }
+
+    #[test]
+    fn merge_into_merges_the_pairs_of_the_distance_test() {
+        use rand::RngExt;
+        let mut rng = SeededRng::seed_from_u64(32);
+        let (mut near_misses, mut merges) = (0, 0);
+        for round in 0..20_000 {
+            let r = |rng: &mut SeededRng| rng.random_range(0.5..8.0);
+            let blob = |rng: &mut SeededRng| Blob {
+                centroid: Point2::new(rng.random_range(0.0..640.0), rng.random_range(0.0..480.0)),
+                radius_px: r(rng),
+                roundness: 1.0,
+            };
+            let new = blob(&mut rng);
+            let mut blobs: Vec<GridBlob> = (0..rng.random_range(0..12))
+                .map(|_| {
+                    let mut b = blob(&mut rng);
+                    if round % 2 == 0 {
+                        // Half the rounds put the blobs a hair from touching `new` along
+                        // one axis or the other (within a few ulps of the two radii), where
+                        // a prefilter without its margin would part them.
+                        let reach = b.radius_px + new.radius_px;
+                        let ulps = rng.random_range(-4i64..=4);
+                        let gap = f64::from_bits((reach.to_bits() as i64 + ulps) as u64);
+                        let side = if rng.random::<bool>() { 1.0 } else { -1.0 };
+                        let off = rng.random_range(-1e-7..1e-7);
+                        b.centroid = if rng.random::<bool>() {
+                            Point2::new(new.centroid.x + side * gap, new.centroid.y + off)
+                        } else {
+                            Point2::new(new.centroid.x + off, new.centroid.y + side * gap)
+                        };
+                    }
+                    GridBlob {
+                        blob: b,
+                        error: Vector2::zeros(),
+                    }
+                })
+                .collect();
+            near_misses += usize::from(round % 2 == 0 && !blobs.is_empty());
+            let mut oracle = blobs.clone();
+            let (got, want) = (
+                merge_into(&mut blobs, new),
+                merge_into_by_distance(&mut oracle, new),
+            );
+            assert_eq!(got, want, "round {round}");
+            merges += usize::from(got.is_some());
+            let bits = |v: &[GridBlob]| {
+                v.iter()
+                    .map(|g| {
+                        [
+                            g.blob.centroid.x,
+                            g.blob.centroid.y,
+                            g.blob.radius_px,
+                            g.blob.roundness,
+                        ]
+                        .map(f64::to_bits)
+                    })
+                    .collect::<Vec<_>>()
+            };
+            assert_eq!(bits(&blobs), bits(&oracle), "round {round}");
+        }
+        assert!(
+            near_misses > 9_000 && merges > 2_000,
+            "{near_misses} {merges}"
+        );
+    }
+
+    /// [`BlobDetector::grid_blobs`] as it was before its loops wrote the kept images in
+    /// place and the merge test took the axis prefilter: the oracle of
+    /// [`grid_blobs_gives_the_blobs_of_the_old_loops`].
+    fn grid_blobs_before(
+        detector: &BlobDetector,
+        view: &CameraView,
+        spheres: &[Sphere],
+        occluders: &[Sphere],
+        kept: &mut SphereImages,
+        out: &mut Vec<GridBlob>,
+    ) {
+        let start = out.len();
+        kept.images.resize(spheres.len(), SphereImage::default());
+        kept.source.clear();
+        for (i, sphere) in spheres.iter().enumerate() {
+            let image = &mut kept.images[i];
+            let bits = sphere_bits(sphere);
+            if image.bits != Some(bits) {
+                *image = SphereImage {
+                    bits: Some(bits),
+                    blob: sphere_image(view, sphere, &detector.sensor),
+                    error: None,
+                };
+            }
+            let Some(blob) = image.blob else {
+                continue;
+            };
+            if !occluders.is_empty() && blocked(&view.centre, &sphere.center, occluders) {
+                continue;
+            }
+            match merge_into_by_distance(&mut out[start..], blob) {
+                Some(j) => kept.source[j] = usize::MAX,
+                None => {
+                    out.push(GridBlob {
+                        blob,
+                        error: Vector2::zeros(),
+                    });
+                    kept.source.push(i);
+                }
+            }
+        }
+        let mut n = start;
+        for i in start..out.len() {
+            let blob = out[i].blob;
+            if blob.roundness < detector.sensor.min_roundness {
+                continue;
+            }
+            let error = match kept.images.get_mut(kept.source[i - start]) {
+                Some(image) => *image
+                    .error
+                    .get_or_insert_with(|| detector.grid_error(&blob)),
+                None => detector.grid_error(&blob),
+            };
+            if let Some(error) = error {
+                out[n] = GridBlob { blob, error };
+                n += 1;
+            }
+        }
+        out.truncate(n);
+    }
+
+    #[test]
+    fn grid_blobs_gives_the_blobs_of_the_old_loops() {
+        use rand::RngExt;
+        let view = Camera {
+            intrinsics: Intrinsics::v100r2(),
+            pose: Pose::identity(),
+            lens_residual: LensResidual::NONE,
+        }
+        .view();
+        let detector = BlobDetector::new(&SensorParams::default()).unwrap();
+        let mut rng = SeededRng::seed_from_u64(14);
+        let (mut merged, mut blobs) = (0, 0);
+        for scene in 0..40 {
+            // Spheres in a cluster a few radii wide (merges), some behind the camera's range
+            // or outside the image, an occluder in every other scene.
+            let n = rng.random_range(1..14);
+            let mut spheres: Vec<Sphere> = (0..n)
+                .map(|_| Sphere {
+                    center: Point3::new(
+                        rng.random_range(-60.0..60.0),
+                        rng.random_range(-40.0..40.0),
+                        rng.random_range(200.0..1500.0),
+                    ),
+                    radius_mm: rng.random_range(3.0..8.0),
+                })
+                .collect();
+            let occluders = if scene % 2 == 0 {
+                vec![Sphere {
+                    center: Point3::new(0.0, 0.0, 120.0),
+                    radius_mm: 6.0,
+                }]
+            } else {
+                Vec::new()
+            };
+            let (mut kept, mut kept_before) = (SphereImages::default(), SphereImages::default());
+            for _ in 0..30 {
+                // Some spheres move (by a little or by one ulp), the others stand still.
+                for s in &mut spheres {
+                    match rng.random_range(0..4) {
+                        0 => s.center.x += rng.random_range(-3.0..3.0),
+                        1 => s.center.y = f64::from_bits(s.center.y.to_bits() + 1),
+                        _ => {}
+                    }
+                }
+                let (mut got, mut want) = (Vec::new(), Vec::new());
+                detector.grid_blobs(&view, &spheres, &occluders, &mut kept, &mut got);
+                grid_blobs_before(
+                    &detector,
+                    &view,
+                    &spheres,
+                    &occluders,
+                    &mut kept_before,
+                    &mut want,
+                );
+                let bits = |v: &[GridBlob]| {
+                    v.iter()
+                        .map(|g| {
+                            [
+                                g.blob.centroid.x,
+                                g.blob.centroid.y,
+                                g.blob.radius_px,
+                                g.blob.roundness,
+                                g.error.x,
+                                g.error.y,
+                            ]
+                            .map(f64::to_bits)
+                        })
+                        .collect::<Vec<_>>()
+                };
+                assert_eq!(bits(&got), bits(&want), "scene {scene}");
+                assert_eq!(kept.source, kept_before.source, "scene {scene}");
+                merged += kept.source.iter().filter(|&&i| i == usize::MAX).count();
+                blobs += got.len();
+            }
+        }
+        assert!(merged > 50 && blobs > 2_000, "{merged} merged of {blobs}");
     }
 
     #[test]
