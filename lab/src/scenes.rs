@@ -11,6 +11,7 @@ use crate::params::HandParams;
 use crate::seeds::stage_rng;
 use nalgebra::{Point3, Rotation3, Unit, Vector3};
 use navtwin_core::Pose;
+use navtwin_core::sincos::sin_cos;
 use navtwin_sim::scene::{Sphere, SphereScene};
 use navtwin_sim::tracker::SimTracker;
 use rand::RngExt;
@@ -51,65 +52,19 @@ impl Tremor {
         Self { components }
     }
 
-    /// The displacement at time `t_s` (mm).
+    /// The displacement at time `t_s` (mm), each component's three sines by core's
+    /// [`sin_cos`] (2π f t + φ stays below its reduced range, 10⁶ rad, for 3.4 h of frames
+    /// near 13 Hz; beyond it the sines are libm's).
     pub fn at(&self, t_s: f64) -> Vector3<f64> {
         self.components
             .iter()
             .fold(Vector3::zeros(), |acc, (f, a, p)| {
-                acc + Vector3::from_fn(|i, _| a[i] * sin(TAU * f * t_s + p[i]))
+                let x = [0, 1, 2].map(|i| TAU * f * t_s + p[i]);
+                let (mut sin, mut cos) = ([0.0; 3], [0.0; 3]);
+                sin_cos(&x, &mut sin, &mut cos);
+                acc + Vector3::from_fn(|i, _| a[i] * sin[i])
             })
     }
-}
-
-/// Beyond this |x| (rad) [`sin`] is libm's: below it n·π/2's first part is exact (n < 2²⁰).
-const SIN_REDUCED_BELOW: f64 = 1e6;
-
-/// sin x for |x| < [`SIN_REDUCED_BELOW`] (libm's beyond): the reduction by π/2 in two
-/// parts and the kernels of fdlibm 5.3 (Sun Microsystems 1993: e_rem_pio2.c's medium case,
-/// k_sin.c, k_cos.c, without the reduction's tail), within 1.1·10⁻¹⁶ of libm's on 4·10⁵
-/// arguments from 10⁻⁸ to 3·10⁶ (the test below). [`Tremor::at`]'s 24 sines cost 1 213
-/// instructions a call with it, 2 528 with libm's (callgrind, 10⁵ calls over 10⁴ s).
-fn sin(x: f64) -> f64 {
-    // π/2 = PIO2_1 + PIO2_1T: PIO2_1 has 33 significant bits, so n·PIO2_1 is exact.
-    const PIO2_1: f64 = 1.5707963267341256;
-    const PIO2_1T: f64 = 6.077100506506192e-11;
-    // 1.5·2⁵²: adding it rounds to an integer, kept in the low bits of the sum.
-    const ROUND: f64 = 6755399441055744.0;
-    const S: [f64; 6] = [
-        -0.16666666666666632,
-        0.00833333333332249,
-        -0.0001984126982985795,
-        2.7557313707070068e-6,
-        -2.5050760253406863e-8,
-        1.58969099521155e-10,
-    ];
-    const C: [f64; 6] = [
-        0.0416666666666666,
-        -0.001388888888887411,
-        2.480158728947673e-5,
-        -2.7557314351390663e-7,
-        2.087572321298175e-9,
-        -1.1359647557788195e-11,
-    ];
-    if x.is_nan() || x.abs() >= SIN_REDUCED_BELOW {
-        return x.sin();
-    }
-    let shifted = x * std::f64::consts::FRAC_2_PI + ROUND;
-    let n = shifted - ROUND;
-    let quadrant = shifted.to_bits() & 3;
-    // |r| ≤ π/4 (+ a rounding).
-    let r = (x - n * PIO2_1) - n * PIO2_1T;
-    let z = r * r;
-    let value = if quadrant & 1 == 0 {
-        let tail = S[1] + z * (S[2] + z * (S[3] + z * (S[4] + z * S[5])));
-        r + z * r * (S[0] + z * tail)
-    } else {
-        let tail = z * (C[0] + z * (C[1] + z * (C[2] + z * (C[3] + z * (C[4] + z * C[5])))));
-        let half = 0.5 * z;
-        let w = 1.0 - half;
-        w + (((1.0 - w) - half) + z * tail)
-    };
-    if quadrant & 2 == 0 { value } else { -value }
 }
 
 /// How the tool moves.
@@ -363,21 +318,73 @@ mod tests {
             })
     }
 
+    /// The tremor's own sine before core's [`sin_cos`] served it and the lens: fdlibm's
+    /// reduction in two parts, one kernel chosen by the quadrant.
+    fn sin_before(x: f64) -> f64 {
+        const PIO2_1: f64 = 1.5707963267341256;
+        const PIO2_1T: f64 = 6.077100506506192e-11;
+        const ROUND: f64 = 6755399441055744.0;
+        const S: [f64; 6] = [
+            -0.16666666666666632,
+            0.00833333333332249,
+            -0.0001984126982985795,
+            2.7557313707070068e-6,
+            -2.5050760253406863e-8,
+            1.58969099521155e-10,
+        ];
+        const C: [f64; 6] = [
+            0.0416666666666666,
+            -0.001388888888887411,
+            2.480158728947673e-5,
+            -2.7557314351390663e-7,
+            2.087572321298175e-9,
+            -1.1359647557788195e-11,
+        ];
+        if x.is_nan() || x.abs() >= 1e6 {
+            return x.sin();
+        }
+        let shifted = x * std::f64::consts::FRAC_2_PI + ROUND;
+        let n = shifted - ROUND;
+        let quadrant = shifted.to_bits() & 3;
+        let r = (x - n * PIO2_1) - n * PIO2_1T;
+        let z = r * r;
+        let value = if quadrant & 1 == 0 {
+            let tail = S[1] + z * (S[2] + z * (S[3] + z * (S[4] + z * S[5])));
+            r + z * r * (S[0] + z * tail)
+        } else {
+            let tail = z * (C[0] + z * (C[1] + z * (C[2] + z * (C[3] + z * (C[4] + z * C[5])))));
+            let half = 0.5 * z;
+            let w = 1.0 - half;
+            w + (((1.0 - w) - half) + z * tail)
+        };
+        if quadrant & 2 == 0 { value } else { -value }
+    }
+
     #[test]
-    fn sine_is_libms_within_two_tenths_of_a_femto() {
-        let mut rng = SeededRng::seed_from_u64(5);
-        let mut worst: f64 = 0.0;
-        for k in 0..400_000 {
-            // Uniform over decades from 10⁻⁸ to past the reduction's limit, both signs.
-            let x =
-                10f64.powf(-8.0 + 14.5 * rng.random::<f64>()) * if k % 2 == 0 { 1.0 } else { -1.0 };
-            worst = worst.max((sin(x) - x.sin()).abs());
+    fn tremor_through_cores_sine_moves_from_its_own_by_under_1e_16_mm() {
+        // The shipped hand over 10⁴ s of frames: the tremor through core's sin_cos against
+        // the tremor's own sine before it (fdlibm's reduction in two parts, k_cos.c's
+        // compensated 1 − z/2), every axis.
+        let hand = crate::params::ErrorParams::builtin().unwrap().hand;
+        let tremor = Tremor::of_hand(&hand, 7, "test/tremor");
+        let before = |t_s: f64| {
+            tremor
+                .components
+                .iter()
+                .fold(Vector3::zeros(), |acc, (f, a, p)| {
+                    acc + Vector3::from_fn(|i, _| a[i] * sin_before(TAU * f * t_s + p[i]))
+                })
+        };
+        let mut rng = SeededRng::seed_from_u64(8);
+        let (mut worst, mut moved): (f64, usize) = (0.0, 0);
+        for _ in 0..100_000 {
+            let t_s = 1e4 * rng.random::<f64>();
+            let delta = (tremor.at(t_s) - before(t_s)).amax();
+            worst = worst.max(delta);
+            moved += usize::from(delta > 0.0);
         }
-        for x in [0.0, -0.0, 1e-300, std::f64::consts::FRAC_PI_4, 1e6, 1e7] {
-            worst = worst.max((sin(x) - x.sin()).abs());
-        }
-        assert!(worst <= 2e-16, "{worst:e}");
-        assert!(sin(f64::NAN).is_nan() && sin(f64::INFINITY).is_nan());
+        println!("moved at {moved} of 10⁵ times, by at most {worst:e} mm");
+        assert!(worst <= 1e-16, "{worst:e} mm");
     }
 
     #[test]

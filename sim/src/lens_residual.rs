@@ -30,6 +30,7 @@
 
 use crate::tracking_error::{TrackingError, check_positive};
 use nalgebra::{Point2, Vector2};
+use navtwin_core::sincos::sin_cos;
 use rand::{Rng, RngExt};
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
@@ -247,12 +248,16 @@ impl Waves {
         ay: [0.0; MODES],
     };
 
+    /// The waves' phases `k · (x, y) + phase` at (x, y) (rad).
+    #[inline(always)]
+    fn phases(&self, x: f64, y: f64) -> [f64; MODES] {
+        std::array::from_fn(|m| self.kx[m] * x + self.ky[m] * y + self.phase[m])
+    }
+
     /// The plane-wave sum at a pixel (px).
     fn sum(&self, px: Point2<f64>) -> Vector2<f64> {
-        let mut c = [0.0; MODES];
-        for (m, c) in c.iter_mut().enumerate() {
-            *c = cos_sin(self.kx[m] * px.x + self.ky[m] * px.y + self.phase[m]).0;
-        }
+        let (mut s, mut c) = ([0.0; MODES], [0.0; MODES]);
+        sin_cos(&self.phases(px.x, px.y), &mut s, &mut c);
         let mut d = Vector2::zeros();
         for (m, c) in c.iter().enumerate() {
             d += Vector2::new(self.ax[m], self.ay[m]) * *c;
@@ -262,10 +267,8 @@ impl Waves {
 
     /// The sum and its derivatives at (x, y), in closed form.
     fn jet(&self, x: f64, y: f64) -> Jet {
-        let (mut c, mut s) = ([0.0; MODES], [0.0; MODES]);
-        for m in 0..MODES {
-            (c[m], s[m]) = cos_sin(self.kx[m] * x + self.ky[m] * y + self.phase[m]);
-        }
+        let (mut s, mut c) = ([0.0; MODES], [0.0; MODES]);
+        sin_cos(&self.phases(x, y), &mut s, &mut c);
         let mut jet = [[0.0; 2]; 4];
         for m in 0..MODES {
             let (kx, ky) = (self.kx[m], self.ky[m]);
@@ -432,50 +435,6 @@ fn hermite_cubic([p0, p1, p2, p3]: [f64; 4]) -> [f64; 4] {
     ]
 }
 
-/// π/2 in three parts for Cody & Waite's argument reduction (fdlibm's `pio2_1`, `pio2_1t`
-/// split once more): the first two have 33 significant bits, so `j · part` is exact.
-const PIO2_1: f64 = 1.5707963267341256;
-const PIO2_2: f64 = 6.077100506303966e-11;
-const PIO2_3: f64 = 2.0222662487959506e-21;
-/// 1.5 · 2⁵²: adding and subtracting it rounds to the nearest integer.
-const ROUNDER: f64 = 6755399441055744.0;
-
-/// (cos x, sin x) for |x| < 10⁵ (a field's phases reach a few hundred rad) without the
-/// library calls, so that a field's 24 waves vectorise: Cody & Waite reduction by π/2, then
-/// fdlibm's minimax kernels for sin and cos on [−π/4, π/4] (Cody & Waite 1980, "Software
-/// Manual for the Elementary Functions"). Each within 2 ulp of the correctly rounded value.
-fn cos_sin(x: f64) -> (f64, f64) {
-    let t = x * std::f64::consts::FRAC_2_PI + ROUNDER;
-    let quadrant = t.to_bits();
-    let j = t - ROUNDER;
-    let r = ((x - j * PIO2_1) - j * PIO2_2) - j * PIO2_3;
-    let z = r * r;
-    let sin_r = r + r
-        * z
-        * (-0.16666666666666632
-            + z * (0.00833333333332249
-                + z * (-0.0001984126982985795
-                    + z * (2.7557313707070068e-06
-                        + z * (-2.5050760253406863e-08 + z * 1.58969099521155e-10)))));
-    let cos_r = 1.0 - 0.5 * z
-        + z * z
-            * (0.0416666666666666
-                + z * (-0.001388888888887411
-                    + z * (2.480158728947673e-05
-                        + z * (-2.7557314351390663e-07
-                            + z * (2.087572321298175e-09 + z * -1.1359647557788195e-11)))));
-    // cos(r + jπ/2) = cos r, −sin r, −cos r, sin r and sin(r + jπ/2) = sin r, cos r,
-    // −sin r, −cos r for j ≡ 0, 1, 2, 3 (mod 4), chosen and signed on the bits (no branch,
-    // so that a loop of them vectorises).
-    let odd = 0u64.wrapping_sub(quadrant & 1);
-    let c = (sin_r.to_bits() & odd) | (cos_r.to_bits() & !odd);
-    let s = (cos_r.to_bits() & odd) | (sin_r.to_bits() & !odd);
-    (
-        f64::from_bits(c ^ (((quadrant + 1) & 2) << 62)),
-        f64::from_bits(s ^ ((quadrant & 2) << 62)),
-    )
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -531,8 +490,13 @@ mod tests {
         assert_eq!(field(0.0, 20.0, 7), LensResidual::NONE);
     }
 
-    /// The cosine before it returned the sine as well, as the reference.
-    fn cos_alone(x: f64) -> f64 {
+    /// The lens' own (cos x, sin x) before core's [`sin_cos`] served it and the tremor: the
+    /// oracle of the waves' sums and jets.
+    fn cos_sin_before(x: f64) -> (f64, f64) {
+        const PIO2_1: f64 = 1.5707963267341256;
+        const PIO2_2: f64 = 6.077100506303966e-11;
+        const PIO2_3: f64 = 2.0222662487959506e-21;
+        const ROUNDER: f64 = 6755399441055744.0;
         let t = x * std::f64::consts::FRAC_2_PI + ROUNDER;
         let quadrant = t.to_bits();
         let j = t - ROUNDER;
@@ -552,35 +516,70 @@ mod tests {
                         + z * (2.480158728947673e-05
                             + z * (-2.7557314351390663e-07
                                 + z * (2.087572321298175e-09 + z * -1.1359647557788195e-11)))));
-        // cos(r + jπ/2) = cos r, −sin r, −cos r, sin r for j ≡ 0, 1, 2, 3 (mod 4), chosen
-        // and signed on the bits (no branch, so that a loop of them vectorises).
         let odd = 0u64.wrapping_sub(quadrant & 1);
-        let v = (sin_r.to_bits() & odd) | (cos_r.to_bits() & !odd);
-        f64::from_bits(v ^ (((quadrant + 1) & 2) << 62))
+        let c = (sin_r.to_bits() & odd) | (cos_r.to_bits() & !odd);
+        let s = (cos_r.to_bits() & odd) | (sin_r.to_bits() & !odd);
+        (
+            f64::from_bits(c ^ (((quadrant + 1) & 2) << 62)),
+            f64::from_bits(s ^ ((quadrant & 2) << 62)),
+        )
+    }
+
+    /// [`Waves::sum`] and [`Waves::jet`] as they were computed, wave by wave, with
+    /// [`cos_sin_before`].
+    fn sum_and_jet_before(w: &Waves, x: f64, y: f64) -> (Vector2<f64>, Jet) {
+        let (mut c, mut s) = ([0.0; MODES], [0.0; MODES]);
+        for m in 0..MODES {
+            (c[m], s[m]) = cos_sin_before(w.kx[m] * x + w.ky[m] * y + w.phase[m]);
+        }
+        let mut d = Vector2::zeros();
+        for (m, c) in c.iter().enumerate() {
+            d += Vector2::new(w.ax[m], w.ay[m]) * *c;
+        }
+        let mut jet = [[0.0; 2]; 4];
+        for m in 0..MODES {
+            let (kx, ky) = (w.kx[m], w.ky[m]);
+            for (k, a) in [w.ax[m], w.ay[m]].into_iter().enumerate() {
+                jet[0][k] += a * c[m];
+                jet[1][k] -= a * kx * s[m];
+                jet[2][k] -= a * ky * s[m];
+                jet[3][k] -= a * kx * ky * c[m];
+            }
+        }
+        (d, jet)
     }
 
     #[test]
-    fn cos_sin_is_the_library_pair_to_two_ulp_and_its_cosine_unchanged() {
-        let mut x = -700.0_f64;
-        while x < 700.0 {
-            let (c, s) = cos_sin(x);
-            assert_eq!(c.to_bits(), cos_alone(x).to_bits(), "{x}");
-            for (fast, exact) in [(c, x.cos()), (s, x.sin())] {
-                assert!(
-                    (fast - exact).abs() <= 2.0 * f64::EPSILON * exact.abs().max(0.5),
-                    "{x}"
-                );
+    fn the_waves_through_cores_sin_cos_are_the_lens_own_to_the_bit() {
+        // Every field the scenario files draw (ℓ 15–65 px, RMS 0.1–0.8 px), at pixels over
+        // the grid and far beyond it (the sum's phases to ≈ 10⁴ rad).
+        let mut rng = SeededRng::seed_from_u64(20_261_225);
+        let mut points = 0;
+        for (n, ell) in [15.0, 25.0, 45.0, 65.0].into_iter().enumerate() {
+            for (k, rms) in [0.1, 0.29, 0.8].into_iter().enumerate() {
+                let w = waves(&field(rms, ell, 6000 + 10 * n as u64 + k as u64));
+                for i in 0..20_000 {
+                    let span = if i % 10 == 0 { 2e5 } else { 1500.0 };
+                    let (x, y) = (
+                        span * rng.random::<f64>() - 100.0,
+                        span * rng.random::<f64>() - 100.0,
+                    );
+                    let (d, jet) = sum_and_jet_before(&w, x, y);
+                    let bits = |v: &[f64]| v.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+                    assert_eq!(
+                        bits(w.sum(Point2::new(x, y)).as_slice()),
+                        bits(d.as_slice())
+                    );
+                    assert_eq!(
+                        bits(w.jet(x, y).as_flattened()),
+                        bits(jet.as_flattened()),
+                        "{x}, {y}"
+                    );
+                    points += 1;
+                }
             }
-            x += 0.000_987_654_321;
         }
-        for k in -400..400 {
-            let x = k as f64 * std::f64::consts::FRAC_PI_4;
-            let (c, s) = cos_sin(x);
-            assert!(
-                (c - x.cos()).abs() < 1e-15 && (s - x.sin()).abs() < 1e-15,
-                "{x}"
-            );
-        }
+        assert_eq!(points, 240_000);
     }
 
     /// The plane-wave sum the grid tabulates.
