@@ -8,8 +8,8 @@
 # With TARGETS_EVERY=S the probe also sends a Target every S seconds and KukaVarProxy logs
 # each motion command's COM_ACTION as it arrives: the command path too.
 #
-# CONFIG=FILE runs `navtwin live` on another configuration of the same lab (e.g. one with
-# `[tracker] poll_window_us` set); the emulators keep config/lab-in-a-box.toml.
+# CONFIG=FILE runs `navtwin live` on another configuration of the same lab (e.g. a copy
+# with `[tracker] poll_window_us = 0`, no polling); the emulators keep config/lab-in-a-box.toml.
 #
 # Usage: [TARGETS_EVERY=2.4] [CONFIG=FILE] scripts/perf/live_path.sh [OUT_DIR]   (default target/live-path)
 set -euo pipefail
