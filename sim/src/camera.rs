@@ -519,7 +519,13 @@ fn merge_into(blobs: &mut [GridBlob], blob: Blob) -> Option<usize> {
         let d = g.blob.centroid - blob.centroid;
         d.x.abs() * GAP_SCALE < reach && d.y.abs() * GAP_SCALE < reach && d.norm() < reach
     })?;
-    let b = &mut blobs[i].blob;
+    absorb(&mut blobs[i].blob, &blob);
+    Some(i)
+}
+
+/// Makes `b` the one blob of `b` and `blob` overlapping: area-weighted centroid, the radius
+/// of the summed area, roundness the least of the two and of the pair's extent.
+fn absorb(b: &mut Blob, blob: &Blob) {
     let d = (b.centroid - blob.centroid).norm();
     let widest = d + b.radius_px + blob.radius_px;
     let narrowest = 2.0 * b.radius_px.max(blob.radius_px);
@@ -527,7 +533,6 @@ fn merge_into(blobs: &mut [GridBlob], blob: Blob) -> Option<usize> {
     let (a1, a2) = (b.radius_px * b.radius_px, blob.radius_px * blob.radius_px);
     b.centroid = Point2::from((b.centroid.coords * a1 + blob.centroid.coords * a2) / (a1 + a2));
     b.radius_px = (a1 + a2).sqrt();
-    Some(i)
 }
 
 #[cfg(test)]
@@ -632,20 +637,13 @@ mod tests {
         assert!((bias(12.0) / bias(6.0) - 4.0).abs() < 0.01);
     }
 
-    /// The merge test before the axis prefilter: the oracle of
-    /// [`merge_into_merges_the_pairs_of_the_distance_test`].
+    /// The merge test before the axis prefilter (the merge itself shared, [`absorb`]): the
+    /// oracle of [`merge_into_merges_the_pairs_of_the_distance_test`].
     fn merge_into_by_distance(blobs: &mut [GridBlob], blob: Blob) -> Option<usize> {
         let i = blobs.iter().position(|g| {
             (g.blob.centroid - blob.centroid).norm() < g.blob.radius_px + blob.radius_px
         })?;
-        let b = &mut blobs[i].blob;
-        let d = (b.centroid - blob.centroid).norm();
-        let widest = d + b.radius_px + blob.radius_px;
-        let narrowest = 2.0 * b.radius_px.max(blob.radius_px);
-        b.roundness = b.roundness.min(blob.roundness).min(narrowest / widest);
-        let (a1, a2) = (b.radius_px * b.radius_px, blob.radius_px * blob.radius_px);
-        b.centroid = Point2::from((b.centroid.coords * a1 + blob.centroid.coords * a2) / (a1 + a2));
-        b.radius_px = (a1 + a2).sqrt();
+        absorb(&mut blobs[i].blob, &blob);
         Some(i)
     }
 
