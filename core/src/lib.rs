@@ -26,6 +26,7 @@ pub mod pose;
 pub mod registration;
 pub mod sampling;
 pub mod seeded;
+pub mod simd;
 pub mod sincos;
 pub mod slicerigt_2021;
 pub mod spin;

@@ -397,9 +397,10 @@ pub fn residuals(fixed_t_moving: &Pose, fixed: &[Point3<f64>], moving: &[Point3<
 
 /// [`residuals`] into `out` (cleared first) in one pass over the rotated points, returning
 /// the sum of the squared distances as [`rms`] forms it (Σ d·d in input order). The
-/// points go four at a time so that the square roots are taken two to a vector
-/// instruction; each distance is bit for bit nalgebra's `(f − (R·m + t)).norm()`.
-fn residuals_into(
+/// points go four at a time so that the square roots are taken two (AVX2: four) to a
+/// vector instruction; each distance is bit for bit nalgebra's `(f − (R·m + t)).norm()`.
+#[inline(always)]
+fn residuals_into_with(
     fixed_t_moving: &Pose,
     fixed: &[Point3<f64>],
     moving: &[Point3<f64>],
@@ -440,6 +441,18 @@ fn residuals_into(
     }
     sum_sq
 }
+
+crate::avx2_kernel!(
+    /// [`residuals_into_with`] compiled for AVX2 where the CPU has it: the four points'
+    /// distances are then one vector each step (measured on `register`'s 36 points: 142–148
+    /// → 90–96 ns a call).
+    fn residuals_into = residuals_into_with(
+        fixed_t_moving: &Pose,
+        fixed: &[Point3<f64>],
+        moving: &[Point3<f64>],
+        out: &mut Vec<f64>,
+    ) -> f64
+);
 
 /// Root mean square of a list of distances (0 for an empty list).
 pub fn rms(distances: &[f64]) -> f64 {
@@ -621,8 +634,14 @@ mod tests {
     #[test]
     fn residuals_agree_bit_for_bit_with_nalgebra() {
         use rand::{RngExt, SeedableRng};
+        // The AVX2 build is compared with nalgebra and with the baseline build of the same
+        // body (`residuals_into_with`, inlined into this test).
+        assert!(
+            crate::simd::has_avx2(),
+            "this machine runs the baseline build only: the test compares nothing"
+        );
         let mut rng = crate::seeded::SeededRng::seed_from_u64(5);
-        for n in 1..40 {
+        for n in (1..40).chain((0..400).map(|k| 1 + k % 97)) {
             let t = Pose::from(Isometry3::new(
                 Vector3::new(rng.random(), rng.random(), rng.random()) * 2000.0,
                 Vector3::new(rng.random(), rng.random(), rng.random()) * 3.0,
@@ -641,6 +660,11 @@ mod tests {
             assert_eq!(got, expected);
             let rms_sq = expected.iter().map(|d| d * d).sum::<f64>();
             assert_eq!(sum_sq.to_bits(), rms_sq.to_bits());
+            let mut baseline = Vec::new();
+            let baseline_sq = residuals_into_with(&t, &fixed, &moving, &mut baseline);
+            let bits = |v: &[f64]| v.iter().map(|d| d.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&got), bits(&baseline));
+            assert_eq!(sum_sq.to_bits(), baseline_sq.to_bits());
         }
     }
 

@@ -833,45 +833,30 @@ fn solve_lower_right(l: &Matrix5<f64>, y: &mut CrossFactor) {
     }
 }
 
-/// `fn $name(&self, args) -> T` that runs `$with` (an `#[inline(always)]` method holding the
-/// body) compiled for AVX2 when the CPU has it, and as built otherwise (run-time detection,
-/// then a `#[target_feature]` function: the pattern of `std::arch`'s module documentation,
-/// "Dynamic CPU feature detection"). The kernels it calls are
-/// `#[inline(always)]` so that they are compiled into that function: the block products then
-/// run four lanes wide in three-operand form. The same operations in the same order either
-/// way (AVX2 does not enable fused multiply–adds, and the compiler neither fuses nor reorders
-/// floating-point operations on its own), so the same bits (a test compares the two builds).
-/// Measured (callgrind, examples/lab_wanding 0 1, the thesis run's eight wandings):
-/// `wand_calibrate` 1.458 → 1.105 G instructions, user time 0.66–0.73 → 0.48–0.56 s for
-/// `lab_wanding 0 3`. Valgrind 3.19 does not decode every AVX encoding (the register form of
-/// `vmovq`, `c5 79 d6`, which a variant with `W = J_cᵀJ_s` written out emitted, stops it with
-/// SIGILL); this build runs under it.
-macro_rules! avx2_method {
-    (fn $name:ident = $with:ident(&self, $($arg:ident: $ty:ty),*) -> $out:ty) => {
-        fn $name(&self, $($arg: $ty),*) -> $out {
-            #[cfg(target_arch = "x86_64")]
-            if std::arch::is_x86_feature_detected!("avx2") {
-                #[target_feature(enable = "avx2")]
-                fn avx2(p: &Problem, $($arg: $ty),*) -> $out {
-                    p.$with($($arg),*)
-                }
-                // SAFETY: the CPU has AVX2, detected just above.
-                return unsafe { avx2(self, $($arg),*) };
-            }
-            self.$with($($arg),*)
-        }
-    };
-}
-
 impl Problem<'_> {
     // The adjustment's five kernels as it calls them: each `*_with` below, compiled for AVX2
-    // where the CPU has it (`avx2_method`).
-    avx2_method!(fn cost = cost_with(&self, s: &State) -> f64);
-    avx2_method!(fn normal = normal_with(&self, s: &State) -> Normal);
-    avx2_method!(fn gradient = gradient_with(&self, s: &State) -> Gradient);
-    avx2_method!(fn factor = factor_with(&self, n: &Normal, lambda: f64) -> Option<Factored>);
-    avx2_method!(
-        fn solve = solve_with(&self, w: &[CrossBlock], f: &Factored, g: &Gradient) -> Option<Step>
+    // where the CPU has it (`navtwin_core::avx2_kernel`). The block kernels they call
+    // (`add_outer_column` and its callers, `solve_lower_right`, `linearize`, `project`,
+    // `residual_of`, `Gradient::add`) are `#[inline(always)]` so that they are compiled into
+    // the AVX2 copies: the block products then run four lanes wide in three-operand form.
+    // Measured (callgrind, examples/lab_wanding 0 1, the thesis run's eight wandings):
+    // `wand_calibrate` 1.458 → 1.105 G instructions, user time 0.66–0.73 → 0.48–0.56 s for
+    // `lab_wanding 0 3`. Valgrind 3.19 does not decode every AVX encoding (the register form
+    // of `vmovq`, `c5 79 d6`, which a variant with `W = J_cᵀJ_s` written out emitted, stops it
+    // with SIGILL); this build runs under it.
+    navtwin_core::avx2_kernel!(fn cost = cost_with(&self: Problem<'_>, s: &State) -> f64);
+    navtwin_core::avx2_kernel!(fn normal = normal_with(&self: Problem<'_>, s: &State) -> Normal);
+    navtwin_core::avx2_kernel!(fn gradient = gradient_with(&self: Problem<'_>, s: &State) -> Gradient);
+    navtwin_core::avx2_kernel!(
+        fn factor = factor_with(&self: Problem<'_>, n: &Normal, lambda: f64) -> Option<Factored>
+    );
+    navtwin_core::avx2_kernel!(
+        fn solve = solve_with(
+            &self: Problem<'_>,
+            w: &[CrossBlock],
+            f: &Factored,
+            g: &Gradient,
+        ) -> Option<Step>
     );
 
     /// The cost: the sum of the squared reprojection residuals (px²).
@@ -1417,9 +1402,8 @@ mod tests {
     fn avx2_builds_compute_the_baselines_bits() {
         // The `*_with` methods called here are inlined into this test, compiled for the
         // baseline target: the computation as it was before the AVX2 builds, the oracle.
-        #[cfg(target_arch = "x86_64")]
         assert!(
-            std::arch::is_x86_feature_detected!("avx2"),
+            navtwin_core::simd::has_avx2(),
             "this machine runs the baseline build only: the test compares nothing"
         );
         for seed in 1..=3 {
