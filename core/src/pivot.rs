@@ -108,6 +108,7 @@ impl Normal {
     }
 
     /// Adds one pose's rows.
+    #[inline(always)]
     fn add(&mut self, r: &Matrix3<f64>, t: &Vector3<f64>) {
         let t = t - self.t0;
         self.n += 1.0;
@@ -226,6 +227,7 @@ struct DistancePass {
 /// ‖Rᵢ·x + tᵢ − p‖ for every pose into `out` (cleared first), four poses at a time so that
 /// the square roots are taken two to a vector instruction; then, over the kept poses
 /// (`rejected`: ascending indices of the others), the worst one and the two sums.
+#[inline(always)]
 fn distance_pass(
     poses: &[(Matrix3<f64>, Vector3<f64>)],
     x: &Vector3<f64>,
@@ -267,20 +269,31 @@ fn distance_pass(
     pass
 }
 
-/// Pivot calibration from tracked marker poses K_T_I with the tip resting in one divot,
-/// solved from the accumulated 6×6 normal equations ((1), (2) at `Normal`; Yaniv 2015's
-/// algebraic one-step method). One pass over the poses builds the rotation matrices and the
-/// orientation spread, one over the matrices the normal equations (their sums' finiteness
-/// is the input check), one more the distances with the worst pose and the kept RMS and
-/// mean; a rejected pose is subtracted in O(1), the spread recomputed only then. Every
-/// result is bit for bit that of the solver with separate passes (kept in the tests).
-///
-/// Outliers: fit all poses, then repeatedly drop the single worst pose while its distance
-/// exceeds max(floor, factor × median distance) and refit (one at a time, so one gross
-/// outlier cannot mask the rest). Gates, in order: too few poses → `TooFew`; no rotation
-/// about two axes → `Degenerate`; too many outliers, too little spread or too large an
-/// RMS → `Refused` with the reason.
-pub fn calibrate_pivot(k_t_i: &[Pose], settings: &PivotSettings) -> Result<PivotCalibration> {
+crate::avx2_kernel!(
+    /// Pivot calibration from tracked marker poses K_T_I with the tip resting in one divot,
+    /// solved from the accumulated 6×6 normal equations ((1), (2) at `Normal`; Yaniv 2015's
+    /// algebraic one-step method). One pass over the poses forms the orientation spread, one
+    /// builds the rotation matrices, one over the matrices the normal equations (their sums'
+    /// finiteness is the input check), one more the distances with the worst pose and the kept RMS and
+    /// mean; a rejected pose is subtracted in O(1), the spread recomputed only then. Every
+    /// result is bit for bit that of the solver with separate passes (kept in the tests).
+    ///
+    /// Outliers: fit all poses, then repeatedly drop the single worst pose while its distance
+    /// exceeds max(floor, factor × median distance) and refit (one at a time, so one gross
+    /// outlier cannot mask the rest). Gates, in order: too few poses → `TooFew`; no rotation
+    /// about two axes → `Degenerate`; too many outliers, too little spread or too large an
+    /// RMS → `Refused` with the reason.
+    ///
+    /// The body ([`calibrate_pivot_with`]) runs compiled for AVX2 where the CPU has it.
+    pub fn calibrate_pivot = calibrate_pivot_with(
+        k_t_i: &[Pose],
+        settings: &PivotSettings,
+    ) -> Result<PivotCalibration>
+);
+
+/// [`calibrate_pivot`]'s body, as built for the target or (inlined into its AVX2 copy) for AVX2.
+#[inline(always)]
+fn calibrate_pivot_with(k_t_i: &[Pose], settings: &PivotSettings) -> Result<PivotCalibration> {
     let needed = settings.min_poses.max(2);
     let Some(first) = k_t_i.first().filter(|_| k_t_i.len() >= needed) else {
         return Err(CoreError::TooFew {
@@ -292,22 +305,28 @@ pub fn calibrate_pivot(k_t_i: &[Pose], settings: &PivotSettings) -> Result<Pivot
     let q0 = first.iso.rotation.coords;
     let mut normal = Normal::new(first.translation());
     // |q₀·qᵢ| for the spread of all poses, the minimum in four running lanes (min is
-    // exact, so the order does not matter), as in `orientation_spread`.
+    // exact, so the order does not matter), as in `orientation_spread`; four poses a step,
+    // in a loop of its own (beside the rotation matrices' construction it took 32
+    // instructions a pose, alone 9: callgrind, the bench's 1000 poses, AVX2 build).
     let mut lanes = [1.0f64; 4];
-    let mut poses = Vec::with_capacity(k_t_i.len());
-    for (i, pose) in k_t_i.iter().enumerate() {
-        if i > 0 {
+    let mut take_dots = |poses: &[Pose]| {
+        for (lane, pose) in lanes.iter_mut().zip(poses) {
             // As f64::min, which keeps the lane on NaN (the sums below catch a NaN).
-            let (lane, dot) = (
-                &mut lanes[(i - 1) % 4],
-                q0.dot(&pose.iso.rotation.coords).abs(),
-            );
+            let dot = q0.dot(&pose.iso.rotation.coords).abs();
             if dot < *lane {
                 *lane = dot;
             }
         }
-        poses.push((pose.rotation_matrix(), pose.translation()));
+    };
+    let (chunks, tail) = k_t_i[1..].as_chunks::<4>();
+    for chunk in chunks {
+        take_dots(chunk);
     }
+    take_dots(tail);
+    let poses: Vec<_> = k_t_i
+        .iter()
+        .map(|pose| (pose.rotation_matrix(), pose.translation()))
+        .collect();
     // The sums in a loop of their own: beside the rotation's construction they were kept
     // in memory (too few vector registers), a store-to-load chain per pose.
     for (r, t) in &poses {
@@ -617,6 +636,12 @@ mod tests {
     #[test]
     fn fused_passes_agree_bit_for_bit_with_the_reference() {
         use rand::{RngExt, SeedableRng};
+        // `calibrate_pivot` runs its AVX2 build here; it is compared with the reference and
+        // with the baseline build of its body.
+        assert!(
+            crate::simd::has_avx2(),
+            "this machine runs the baseline build only: the test compares nothing"
+        );
         let mut rng = crate::seeded::SeededRng::seed_from_u64(21);
         let mut sets = vec![bench_poses(), Vec::new()];
         for trial in 0..60 {
@@ -675,6 +700,9 @@ mod tests {
                 let a = format!("{:?}", calibrate_pivot(poses, &settings));
                 let b = format!("{:?}", reference_calibrate_pivot(poses, &settings));
                 assert_eq!(a, b, "set {k}");
+                // The baseline build of the same body (inlined into this test).
+                let c = format!("{:?}", calibrate_pivot_with(poses, &settings));
+                assert_eq!(a, c, "set {k}");
                 if a.starts_with("Ok") {
                     ok += 1;
                 } else {
