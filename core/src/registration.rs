@@ -160,13 +160,26 @@ fn may_be_degenerate(h: &[f64; 9], tm: f64, tf: f64) -> bool {
     m2.partial_cmp(&(4e-9 * scale * scale)) != Some(std::cmp::Ordering::Greater)
 }
 
-fn moments(fixed: &[Point3<f64>], moving: &[Point3<f64>]) -> Result<Moments> {
-    if fixed.len() != moving.len() || fixed.len() < 3 {
-        check_pairs(fixed, moving, 3)?;
-    }
-    let (cf, cm) = centroids(fixed, moving);
-    // One pass: H = Σ m̃ f̃ᵀ and the scatters' diagonals, 15 sums of products added lane by
-    // lane in pairs the vector units take whole ((m̃x, m̃y), (f̃x, f̃y), (m̃z, f̃z)).
+crate::avx2_kernel!(
+    /// The moments pass: H = Σ m̃ f̃ᵀ (row-major) and the scatters' diagonals (Σm̃ₓ², Σm̃ᵧ²,
+    /// Σm̃_z², Σf̃ₓ², Σf̃ᵧ², Σf̃_z²), each a sum of products in input order: with AVX2 by
+    /// [`moment_sums_avx2`], else by [`moment_sums_sse2`]; the same bits either way.
+    fn moment_sums = moment_sums_sse2 or moment_sums_avx2(
+        fixed: &[Point3<f64>],
+        moving: &[Point3<f64>],
+        cf: &Point3<f64>,
+        cm: &Point3<f64>,
+    ) -> ([f64; 9], [f64; 6])
+);
+
+/// [`moment_sums`] in 15 sums of products added lane by lane in pairs the SSE2 units take
+/// whole ((m̃x, m̃y), (f̃x, f̃y), (m̃z, f̃z)).
+fn moment_sums_sse2(
+    fixed: &[Point3<f64>],
+    moving: &[Point3<f64>],
+    cf: &Point3<f64>,
+    cm: &Point3<f64>,
+) -> ([f64; 9], [f64; 6]) {
     let mut acc = [0.0; 16];
     for (f, m) in fixed.iter().zip(moving) {
         let (mx, my, mz) = (m.x - cm.x, m.y - cm.y, m.z - cm.z);
@@ -181,14 +194,78 @@ fn moments(fixed: &[Point3<f64>], moving: &[Point3<f64>]) -> Result<Moments> {
             *s += x * y;
         }
     }
-    let h: [f64; 9] = [
-        acc[0], acc[1], acc[6], acc[2], acc[3], acc[7], acc[4], acc[5], acc[14],
-    ];
+    (
+        [
+            acc[0], acc[1], acc[6], acc[2], acc[3], acc[7], acc[4], acc[5], acc[14],
+        ],
+        [acc[8], acc[9], acc[12], acc[10], acc[11], acc[13]],
+    )
+}
+
+/// [`moment_sums`] in five 4-lane sums, m̃ and f̃ as (x, y, z, 0): m̃·f̃ⱼ (lane i the sum
+/// of m̃ᵢ f̃ⱼ, one vector per column j of H), m̃·m̃ and f̃·f̃. Each lane adds its products in
+/// input order, as [`moment_sums_sse2`] does; no fused multiply–add.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn moment_sums_avx2(
+    fixed: &[Point3<f64>],
+    moving: &[Point3<f64>],
+    cf: &Point3<f64>,
+    cm: &Point3<f64>,
+) -> ([f64; 9], [f64; 6]) {
+    use std::arch::x86_64::{
+        __m256d, _mm_cvtsd_f64, _mm_unpackhi_pd, _mm256_add_pd, _mm256_castpd256_pd128,
+        _mm256_extractf128_pd, _mm256_mul_pd, _mm256_set1_pd, _mm256_setr_pd, _mm256_setzero_pd,
+        _mm256_sub_pd,
+    };
+    let cmv = _mm256_setr_pd(cm.x, cm.y, cm.z, 0.0);
+    let cfv = _mm256_setr_pd(cf.x, cf.y, cf.z, 0.0);
+    let (cfx, cfy, cfz) = (
+        _mm256_set1_pd(cf.x),
+        _mm256_set1_pd(cf.y),
+        _mm256_set1_pd(cf.z),
+    );
+    let [mut h0, mut h1, mut h2, mut mm, mut ff] = [_mm256_setzero_pd(); 5];
+    for (f, m) in fixed.iter().zip(moving) {
+        let mv = _mm256_sub_pd(_mm256_setr_pd(m.x, m.y, m.z, 0.0), cmv);
+        let fv = _mm256_sub_pd(_mm256_setr_pd(f.x, f.y, f.z, 0.0), cfv);
+        let fx = _mm256_sub_pd(_mm256_set1_pd(f.x), cfx);
+        let fy = _mm256_sub_pd(_mm256_set1_pd(f.y), cfy);
+        let fz = _mm256_sub_pd(_mm256_set1_pd(f.z), cfz);
+        h0 = _mm256_add_pd(h0, _mm256_mul_pd(mv, fx));
+        h1 = _mm256_add_pd(h1, _mm256_mul_pd(mv, fy));
+        h2 = _mm256_add_pd(h2, _mm256_mul_pd(mv, fz));
+        mm = _mm256_add_pd(mm, _mm256_mul_pd(mv, mv));
+        ff = _mm256_add_pd(ff, _mm256_mul_pd(fv, fv));
+    }
+    let lanes = |v: __m256d| {
+        let (lo, hi) = (_mm256_castpd256_pd128(v), _mm256_extractf128_pd::<1>(v));
+        [
+            _mm_cvtsd_f64(lo),
+            _mm_cvtsd_f64(_mm_unpackhi_pd(lo, lo)),
+            _mm_cvtsd_f64(hi),
+        ]
+    };
+    let (h0, h1, h2, mm, ff) = (lanes(h0), lanes(h1), lanes(h2), lanes(mm), lanes(ff));
+    (
+        [
+            h0[0], h1[0], h2[0], h0[1], h1[1], h2[1], h0[2], h1[2], h2[2],
+        ],
+        [mm[0], mm[1], mm[2], ff[0], ff[1], ff[2]],
+    )
+}
+
+fn moments(fixed: &[Point3<f64>], moving: &[Point3<f64>]) -> Result<Moments> {
+    if fixed.len() != moving.len() || fixed.len() < 3 {
+        check_pairs(fixed, moving, 3)?;
+    }
+    let (cf, cm) = centroids(fixed, moving);
+    let (h, acc) = moment_sums(fixed, moving, &cf, &cm);
     // The traces as Matrix3::trace forms them: (xx + yy) + zz.
-    let tm = acc[8] + acc[9] + acc[12];
-    let tf = acc[10] + acc[11] + acc[13];
+    let tm = acc[0] + acc[1] + acc[2];
+    let tf = acc[3] + acc[4] + acc[5];
     // Every coordinate enters a sum of squares: a finite sum means finite input.
-    if !acc[8..14].iter().chain(&h).all(|v| v.is_finite()) {
+    if !acc.iter().chain(&h).all(|v| v.is_finite()) {
         check_pairs(fixed, moving, 3)?;
         return Err(CoreError::NonFinite {
             what: "point moments (values too large)",
@@ -588,6 +665,10 @@ mod tests {
     #[test]
     fn moments_agree_bit_for_bit_with_the_full_scatter_pass() {
         use rand::{RngExt, SeedableRng};
+        assert!(
+            crate::simd::has_avx2(),
+            "this machine runs the baseline build only: the test compares nothing"
+        );
         let mut rng = crate::seeded::SeededRng::seed_from_u64(21);
         let t = Isometry3::new(
             Vector3::new(300.0, -20.0, 1500.0),
@@ -615,6 +696,16 @@ mod tests {
             } else {
                 moving.iter().map(|p| t * p).collect()
             };
+            // The hand-written AVX2 sums against the SSE2 ones, bit for bit.
+            let (cf, cm) = centroids(&fixed, &moving);
+            let bits = |(h, d): ([f64; 9], [f64; 6])| {
+                h.iter().chain(&d).map(|v| v.to_bits()).collect::<Vec<_>>()
+            };
+            assert_eq!(
+                bits(moment_sums(&fixed, &moving, &cf, &cm)),
+                bits(moment_sums_sse2(&fixed, &moving, &cf, &cm)),
+                "trial {trial}"
+            );
             let (a, b) = (moments(&fixed, &moving), reference_moments(&fixed, &moving));
             match (a, b) {
                 (Ok(a), Ok(b)) => {

@@ -39,8 +39,25 @@ pub fn has_avx2() -> bool {
 /// navtwin_core::avx2_kernel!(fn sum = sum_with(v: &[f64]) -> f64);
 /// assert_eq!(sum(&[1.0, 2.0]).to_bits(), sum_with(&[1.0, 2.0]).to_bits());
 /// ```
+///
+/// Where the compiler's vectoriser does not find the layout a kernel needs, the AVX2 build
+/// can be written by hand: `fn $name = $body or $avx2(args) -> T` calls `$avx2`, a
+/// `#[target_feature(enable = "avx2")]` function (whose `std::arch` intrinsics are safe
+/// calls there), when the CPU has AVX2, and `$body` otherwise; a test must then compare the
+/// two bit for bit.
 #[macro_export]
 macro_rules! avx2_kernel {
+    ($(#[$attr:meta])* $vis:vis fn $name:ident = $body:ident or $avx2:ident($($arg:ident: $ty:ty),* $(,)?) -> $out:ty) => {
+        $(#[$attr])*
+        $vis fn $name($($arg: $ty),*) -> $out {
+            #[cfg(target_arch = "x86_64")]
+            if ::std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU has AVX2, detected just above.
+                return unsafe { $avx2($($arg),*) };
+            }
+            $body($($arg),*)
+        }
+    };
     ($(#[$attr:meta])* $vis:vis fn $name:ident = $body:ident(&self: $self_ty:ty $(, $arg:ident: $ty:ty)* $(,)?) -> $out:ty) => {
         $(#[$attr])*
         $vis fn $name(&self $(, $arg: $ty)*) -> $out {
