@@ -202,7 +202,7 @@ fn moment_sums_sse2(
     )
 }
 
-/// [`moment_sums`] in five 4-lane sums, m̃ and f̃ as (x, y, z, 0): m̃·f̃ⱼ (lane i the sum
+/// [`moment_sums`] in five 4-lane sums, m̃ and f̃ as (x, y, z, z): m̃·f̃ⱼ (lane i the sum
 /// of m̃ᵢ f̃ⱼ, one vector per column j of H), m̃·m̃ and f̃·f̃. Each lane adds its products in
 /// input order, as [`moment_sums_sse2`] does; no fused multiply–add.
 #[cfg(target_arch = "x86_64")]
@@ -218,8 +218,9 @@ fn moment_sums_avx2(
         _mm256_extractf128_pd, _mm256_mul_pd, _mm256_set1_pd, _mm256_setr_pd, _mm256_setzero_pd,
         _mm256_sub_pd,
     };
-    let cmv = _mm256_setr_pd(cm.x, cm.y, cm.z, 0.0);
-    let cfv = _mm256_setr_pd(cf.x, cf.y, cf.z, 0.0);
+    // Lane 3 repeats lane 2 (one blend fewer a load than a zero there); its sums are unused.
+    let cmv = _mm256_setr_pd(cm.x, cm.y, cm.z, cm.z);
+    let cfv = _mm256_setr_pd(cf.x, cf.y, cf.z, cf.z);
     let (cfx, cfy, cfz) = (
         _mm256_set1_pd(cf.x),
         _mm256_set1_pd(cf.y),
@@ -227,8 +228,8 @@ fn moment_sums_avx2(
     );
     let [mut h0, mut h1, mut h2, mut mm, mut ff] = [_mm256_setzero_pd(); 5];
     for (f, m) in fixed.iter().zip(moving) {
-        let mv = _mm256_sub_pd(_mm256_setr_pd(m.x, m.y, m.z, 0.0), cmv);
-        let fv = _mm256_sub_pd(_mm256_setr_pd(f.x, f.y, f.z, 0.0), cfv);
+        let mv = _mm256_sub_pd(_mm256_setr_pd(m.x, m.y, m.z, m.z), cmv);
+        let fv = _mm256_sub_pd(_mm256_setr_pd(f.x, f.y, f.z, f.z), cfv);
         let fx = _mm256_sub_pd(_mm256_set1_pd(f.x), cfx);
         let fy = _mm256_sub_pd(_mm256_set1_pd(f.y), cfy);
         let fz = _mm256_sub_pd(_mm256_set1_pd(f.z), cfz);
