@@ -7,7 +7,7 @@
 
 use crate::error::{CoreError, Result};
 use crate::pose::Pose;
-use nalgebra::{Matrix3, Point3, Vector3};
+use nalgebra::{Matrix3, Point3, Vector3, Vector4};
 
 /// Quality gates and outlier rejection of [`calibrate_pivot`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -108,13 +108,19 @@ impl Normal {
     }
 
     /// Adds one pose's rows.
-    #[inline(always)]
+    #[cfg(test)]
     fn add(&mut self, r: &Matrix3<f64>, t: &Vector3<f64>) {
         let t = t - self.t0;
+        self.add_terms(r, &t, &r.tr_mul(&t));
+    }
+
+    /// Adds one pose's rows from Rᵢ, tᵢ − t0 and Rᵢᵀ(tᵢ − t0).
+    #[inline(always)]
+    fn add_terms(&mut self, r: &Matrix3<f64>, t: &Vector3<f64>, rt_t: &Vector3<f64>) {
         self.n += 1.0;
         self.sum_r += r;
         self.sum_t += t;
-        self.sum_rt_t += r.tr_mul(&t);
+        self.sum_rt_t += rt_t;
     }
 
     /// Removes one pose's rows: the same roundings as adding them times −1 (negation is
@@ -215,6 +221,190 @@ pub(crate) fn check_pose_set(k_t_i: &[Pose], needed: usize) -> Result<()> {
     }
 }
 
+/// Four poses, one a lane (a last block of fewer poses padded with copies of its last):
+/// the rotation matrix's entries row by row, each as nalgebra's
+/// `UnitQuaternion::to_rotation_matrix` forms it, and the translation. The passes over the
+/// poses then compute four of them a step, one a vector lane.
+#[derive(Debug, Clone, Copy)]
+struct Block {
+    r: [[f64; 4]; 9],
+    t: [[f64; 4]; 3],
+}
+
+impl Block {
+    /// The block of four poses, and |q₀·qᵢ| of each as `Vector4::dot` forms it.
+    #[inline(always)]
+    fn new(poses: &[Pose; 4], q0: &Vector4<f64>) -> (Self, [f64; 4]) {
+        let q = |c: usize| {
+            let q = |l: usize| poses[l].iso.rotation.coords[c];
+            [q(0), q(1), q(2), q(3)]
+        };
+        let t = |c: usize| {
+            let t = |l: usize| poses[l].iso.translation.vector[c];
+            [t(0), t(1), t(2), t(3)]
+        };
+        let (qi, qj, qk, qw) = (q(0), q(1), q(2), q(3));
+        let (mut r, mut dots) = ([[0.0; 4]; 9], [0.0; 4]);
+        for l in 0..4 {
+            let (i, j, k, w) = (qi[l], qj[l], qk[l], qw[l]);
+            let (ww, ii, jj, kk) = (w * w, i * i, j * j, k * k);
+            let (ij, wk, wj) = (i * j * 2.0, w * k * 2.0, w * j * 2.0);
+            let (ik, jk, wi) = (i * k * 2.0, j * k * 2.0, w * i * 2.0);
+            r[0][l] = ww + ii - jj - kk;
+            r[1][l] = ij - wk;
+            r[2][l] = wj + ik;
+            r[3][l] = wk + ij;
+            r[4][l] = ww - ii + jj - kk;
+            r[5][l] = jk - wi;
+            r[6][l] = ik - wj;
+            r[7][l] = wi + jk;
+            r[8][l] = ww - ii - jj + kk;
+            dots[l] = ((q0[0] * i + q0[2] * k) + (q0[1] * j + q0[3] * w)).abs();
+        }
+        (
+            Self {
+                r,
+                t: [t(0), t(1), t(2)],
+            },
+            dots,
+        )
+    }
+
+    /// Lane `l`'s rotation matrix and translation.
+    #[inline(always)]
+    fn pose(&self, l: usize) -> (Matrix3<f64>, Vector3<f64>) {
+        let r = |e: usize| self.r[e][l];
+        (
+            Matrix3::new(r(0), r(1), r(2), r(3), r(4), r(5), r(6), r(7), r(8)),
+            Vector3::new(self.t[0][l], self.t[1][l], self.t[2][l]),
+        )
+    }
+
+    /// Each lane's tᵢ − t0 and Rᵢᵀ(tᵢ − t0), as `Normal::add` forms them (`tr_mul`: the
+    /// dot of column i with the vector, (a₀b₀ + a₁b₁) + a₂b₂).
+    #[inline(always)]
+    fn normal_terms(&self, t0: &Vector3<f64>) -> ([[f64; 4]; 3], [[f64; 4]; 3]) {
+        let (mut tt, mut rt) = ([[0.0; 4]; 3], [[0.0; 4]; 3]);
+        for l in 0..4 {
+            let d = [
+                self.t[0][l] - t0[0],
+                self.t[1][l] - t0[1],
+                self.t[2][l] - t0[2],
+            ];
+            for c in 0..3 {
+                tt[c][l] = d[c];
+                rt[c][l] = self.r[c][l] * d[0] + self.r[3 + c][l] * d[1] + self.r[6 + c][l] * d[2];
+            }
+        }
+        (tt, rt)
+    }
+
+    /// Each lane's squared distance ‖Rᵢ·x + tᵢ − p‖², as nalgebra forms
+    /// `(r * x + t - p).norm_squared()` (R·x column by column, as gemv does).
+    #[inline(always)]
+    fn squared_distances(&self, x: &Vector3<f64>, p: &Point3<f64>) -> [f64; 4] {
+        let mut d = [0.0; 4];
+        for (l, d) in d.iter_mut().enumerate() {
+            let v = |i: usize| {
+                let rx = self.r[3 * i][l] * x[0]
+                    + self.r[3 * i + 1][l] * x[1]
+                    + self.r[3 * i + 2][l] * x[2];
+                rx + self.t[i][l] - p[i]
+            };
+            let v = [v(0), v(1), v(2)];
+            *d = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
+        }
+        d
+    }
+}
+
+/// [`Block::new`] for AVX2 by hand: the four quaternions and translations loaded pose by
+/// pose and transposed (a lane a pose), then every entry and dot one vector operation in
+/// the order [`Block::new`] forms it for one pose; no fused multiply–add.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+fn block_avx2(poses: &[Pose; 4], q0: &Vector4<f64>) -> (Block, [f64; 4]) {
+    use std::arch::x86_64::{
+        __m256d, _mm_cvtsd_f64, _mm_unpackhi_pd, _mm256_add_pd, _mm256_andnot_pd,
+        _mm256_castpd256_pd128, _mm256_extractf128_pd, _mm256_mul_pd, _mm256_permute2f128_pd,
+        _mm256_set1_pd, _mm256_setr_pd, _mm256_sub_pd, _mm256_unpackhi_pd, _mm256_unpacklo_pd,
+    };
+    // Four rows (a pose each) into four columns (a coordinate each).
+    let transpose = |a: [__m256d; 4]| {
+        let (t0, t1) = (
+            _mm256_unpacklo_pd(a[0], a[1]),
+            _mm256_unpackhi_pd(a[0], a[1]),
+        );
+        let (t2, t3) = (
+            _mm256_unpacklo_pd(a[2], a[3]),
+            _mm256_unpackhi_pd(a[2], a[3]),
+        );
+        [
+            _mm256_permute2f128_pd::<0x20>(t0, t2),
+            _mm256_permute2f128_pd::<0x20>(t1, t3),
+            _mm256_permute2f128_pd::<0x31>(t0, t2),
+            _mm256_permute2f128_pd::<0x31>(t1, t3),
+        ]
+    };
+    let lanes = |v: __m256d| {
+        let (lo, hi) = (_mm256_castpd256_pd128(v), _mm256_extractf128_pd::<1>(v));
+        [
+            _mm_cvtsd_f64(lo),
+            _mm_cvtsd_f64(_mm_unpackhi_pd(lo, lo)),
+            _mm_cvtsd_f64(hi),
+            _mm_cvtsd_f64(_mm_unpackhi_pd(hi, hi)),
+        ]
+    };
+    let q = |l: usize| {
+        let c = &poses[l].iso.rotation.coords;
+        _mm256_setr_pd(c[0], c[1], c[2], c[3])
+    };
+    let t = |l: usize| {
+        let v = &poses[l].iso.translation.vector;
+        _mm256_setr_pd(v[0], v[1], v[2], v[2])
+    };
+    let [i, j, k, w] = transpose([q(0), q(1), q(2), q(3)]);
+    let [tx, ty, tz, _] = transpose([t(0), t(1), t(2), t(3)]);
+    let two = _mm256_set1_pd(2.0);
+    let (mul, add, sub) = (_mm256_mul_pd, _mm256_add_pd, _mm256_sub_pd);
+    let (ww, ii, jj, kk) = (mul(w, w), mul(i, i), mul(j, j), mul(k, k));
+    let (ij, wk, wj) = (
+        mul(mul(i, j), two),
+        mul(mul(w, k), two),
+        mul(mul(w, j), two),
+    );
+    let (ik, jk, wi) = (
+        mul(mul(i, k), two),
+        mul(mul(j, k), two),
+        mul(mul(w, i), two),
+    );
+    let r = [
+        sub(sub(add(ww, ii), jj), kk),
+        sub(ij, wk),
+        add(wj, ik),
+        add(wk, ij),
+        sub(add(sub(ww, ii), jj), kk),
+        sub(jk, wi),
+        sub(ik, wj),
+        add(wi, jk),
+        add(sub(sub(ww, ii), jj), kk),
+    ];
+    let b = |c: usize| _mm256_set1_pd(q0[c]);
+    let dot = add(
+        add(mul(b(0), i), mul(b(2), k)),
+        add(mul(b(1), j), mul(b(3), w)),
+    );
+    let dots = _mm256_andnot_pd(_mm256_set1_pd(-0.0), dot);
+    (
+        Block {
+            r: r.map(lanes),
+            t: [lanes(tx), lanes(ty), lanes(tz)],
+        },
+        lanes(dots),
+    )
+}
+
 /// What one pass over the distances finds: the worst kept pose, and the sums of the kept
 /// distances and of their squares (in input order).
 struct DistancePass {
@@ -224,32 +414,26 @@ struct DistancePass {
     sum_sq: f64,
 }
 
-/// ‖Rᵢ·x + tᵢ − p‖ for every pose into `out` (cleared first), four poses at a time so that
-/// the square roots are taken two to a vector instruction; then, over the kept poses
-/// (`rejected`: ascending indices of the others), the worst one and the two sums.
+/// ‖Rᵢ·x + tᵢ − p‖ for every pose into `out` (cleared first), a [`Block`] at a time so that
+/// the square roots are taken two (AVX2: four) to a vector instruction; then, over the kept
+/// poses (`rejected`: ascending indices of the others), the worst one and the two sums.
 #[inline(always)]
 fn distance_pass(
-    poses: &[(Matrix3<f64>, Vector3<f64>)],
+    blocks: &[Block],
+    count: usize,
     x: &Vector3<f64>,
     p: &Point3<f64>,
     rejected: &[usize],
     out: &mut Vec<f64>,
 ) -> DistancePass {
     out.clear();
-    let squared = |(r, t): &(Matrix3<f64>, Vector3<f64>)| (r * x + t - p.coords).norm_squared();
-    let chunks = poses.chunks_exact(4);
-    let rest = chunks.remainder();
-    for chunk in chunks {
-        let mut d = [0.0; 4];
-        for (d, pose) in d.iter_mut().zip(chunk) {
-            *d = squared(pose);
-        }
+    for (b, block) in blocks.iter().enumerate() {
+        let mut d = block.squared_distances(x, p);
         for d in &mut d {
             *d = d.sqrt();
         }
-        out.extend_from_slice(&d);
+        out.extend_from_slice(&d[..(count - 4 * b).min(4)]);
     }
-    out.extend(rest.iter().map(|pose| squared(pose).sqrt()));
     let mut pass = DistancePass {
         worst: None,
         sum: 0.0,
@@ -272,11 +456,12 @@ fn distance_pass(
 crate::avx2_kernel!(
     /// Pivot calibration from tracked marker poses K_T_I with the tip resting in one divot,
     /// solved from the accumulated 6×6 normal equations ((1), (2) at `Normal`; Yaniv 2015's
-    /// algebraic one-step method). One pass over the poses forms the orientation spread, one
-    /// builds the rotation matrices, one over the matrices the normal equations (their sums'
-    /// finiteness is the input check), one more the distances with the worst pose and the kept RMS and
-    /// mean; a rejected pose is subtracted in O(1), the spread recomputed only then. Every
-    /// result is bit for bit that of the solver with separate passes (kept in the tests).
+    /// algebraic one-step method). One pass over the poses builds the rotation matrices in
+    /// blocks of four poses (a vector lane a pose) with the orientation spread, one over the
+    /// blocks the normal equations (their sums' finiteness is the input check), one more the
+    /// distances with the worst pose and the kept RMS and mean; a rejected pose is subtracted
+    /// in O(1), the spread recomputed only then. Every result is bit for bit that of the
+    /// solver with separate passes (kept in the tests).
     ///
     /// Outliers: fit all poses, then repeatedly drop the single worst pose while its distance
     /// exceeds max(floor, factor × median distance) and refit (one at a time, so one gross
@@ -284,16 +469,33 @@ crate::avx2_kernel!(
     /// about two axes → `Degenerate`; too many outliers, too little spread or too large an
     /// RMS → `Refused` with the reason.
     ///
-    /// The body ([`calibrate_pivot_with`]) runs compiled for AVX2 where the CPU has it.
-    pub fn calibrate_pivot = calibrate_pivot_with(
+    /// Where the CPU has AVX2 the body runs compiled for it, the blocks built by hand
+    /// (`block_avx2`).
+    pub fn calibrate_pivot = calibrate_pivot_portable or calibrate_pivot_avx2(
         k_t_i: &[Pose],
         settings: &PivotSettings,
     ) -> Result<PivotCalibration>
 );
 
-/// [`calibrate_pivot`]'s body, as built for the target or (inlined into its AVX2 copy) for AVX2.
+/// [`calibrate_pivot`] as built for the target.
+fn calibrate_pivot_portable(k_t_i: &[Pose], settings: &PivotSettings) -> Result<PivotCalibration> {
+    calibrate_pivot_with(k_t_i, settings, Block::new)
+}
+
+/// [`calibrate_pivot`] compiled for AVX2, its blocks built by [`block_avx2`].
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn calibrate_pivot_avx2(k_t_i: &[Pose], settings: &PivotSettings) -> Result<PivotCalibration> {
+    calibrate_pivot_with(k_t_i, settings, |poses, q0| block_avx2(poses, q0))
+}
+
+/// [`calibrate_pivot`]'s body, its blocks built by `block`.
 #[inline(always)]
-fn calibrate_pivot_with(k_t_i: &[Pose], settings: &PivotSettings) -> Result<PivotCalibration> {
+fn calibrate_pivot_with(
+    k_t_i: &[Pose],
+    settings: &PivotSettings,
+    block: impl Fn(&[Pose; 4], &Vector4<f64>) -> (Block, [f64; 4]),
+) -> Result<PivotCalibration> {
     let needed = settings.min_poses.max(2);
     let Some(first) = k_t_i.first().filter(|_| k_t_i.len() >= needed) else {
         return Err(CoreError::TooFew {
@@ -304,33 +506,40 @@ fn calibrate_pivot_with(k_t_i: &[Pose], settings: &PivotSettings) -> Result<Pivo
     };
     let q0 = first.iso.rotation.coords;
     let mut normal = Normal::new(first.translation());
-    // |q₀·qᵢ| for the spread of all poses, the minimum in four running lanes (min is
-    // exact, so the order does not matter), as in `orientation_spread`; four poses a step,
-    // in a loop of its own (beside the rotation matrices' construction it took 32
-    // instructions a pose, alone 9: callgrind, the bench's 1000 poses, AVX2 build).
+    // |q₀·qᵢ| for the spread of all poses but the first, the minimum in four running lanes
+    // (min is exact, so the order does not matter), as in `orientation_spread`.
     let mut lanes = [1.0f64; 4];
-    let mut take_dots = |poses: &[Pose]| {
-        for (lane, pose) in lanes.iter_mut().zip(poses) {
+    let count = k_t_i.len();
+    let mut blocks = Vec::with_capacity(count.div_ceil(4));
+    let (chunks, tail) = k_t_i.as_chunks::<4>();
+    // The last poses padded with copies of the last (whose dot is then counted again).
+    let padded = tail
+        .last()
+        .map(|last| [0, 1, 2, 3].map(|l| *tail.get(l).unwrap_or(last)));
+    for (b, chunk) in chunks.iter().chain(&padded).enumerate() {
+        let (block, mut dots) = block(chunk, &q0);
+        if b == 0 {
+            // The first pose is the reference (1 is the lanes' start: it changes no minimum).
+            dots[0] = 1.0;
+        }
+        for (lane, dot) in lanes.iter_mut().zip(dots) {
             // As f64::min, which keeps the lane on NaN (the sums below catch a NaN).
-            let dot = q0.dot(&pose.iso.rotation.coords).abs();
             if dot < *lane {
                 *lane = dot;
             }
         }
-    };
-    let (chunks, tail) = k_t_i[1..].as_chunks::<4>();
-    for chunk in chunks {
-        take_dots(chunk);
+        blocks.push(block);
     }
-    take_dots(tail);
-    let poses: Vec<_> = k_t_i
-        .iter()
-        .map(|pose| (pose.rotation_matrix(), pose.translation()))
-        .collect();
     // The sums in a loop of their own: beside the rotation's construction they were kept
-    // in memory (too few vector registers), a store-to-load chain per pose.
-    for (r, t) in &poses {
-        normal.add(r, t);
+    // in memory (too few vector registers), a store-to-load chain per pose. Each block's
+    // tᵢ − t0 and Rᵢᵀ(tᵢ − t0) a lane each, then the poses' terms added in input order.
+    for (b, block) in blocks.iter().enumerate() {
+        let (tt, rt) = block.normal_terms(&normal.t0);
+        for l in 0..(count - 4 * b).min(4) {
+            let (r, _) = block.pose(l);
+            let t = Vector3::new(tt[0][l], tt[1][l], tt[2][l]);
+            normal.add_terms(&r, &t, &Vector3::new(rt[0][l], rt[1][l], rt[2][l]));
+        }
     }
     // Every value of every pose enters a sum: finite sums mean finite poses (if not, the
     // check says which error, as it would have before the pass).
@@ -339,11 +548,11 @@ fn calibrate_pivot_with(k_t_i: &[Pose], settings: &PivotSettings) -> Result<Pivo
     }
     let max_rejected = (settings.max_outlier_fraction * k_t_i.len() as f64).floor() as usize;
     let (mut x, mut p) = normal.solve()?;
-    let mut d = Vec::with_capacity(poses.len());
+    let mut d = Vec::with_capacity(count);
     let mut rejected: Vec<usize> = Vec::new();
     let mut kept = Vec::new();
     let pass = loop {
-        let pass = distance_pass(&poses, &x, &p, &rejected, &mut d);
+        let pass = distance_pass(&blocks, count, &x, &p, &rejected, &mut d);
         // The threshold is never below the floor: below it no pose is an outlier, and
         // the median is not needed.
         let Some((i, dist)) = pass.worst.filter(|w| w.1 > settings.outlier_floor_mm) else {
@@ -378,8 +587,8 @@ fn calibrate_pivot_with(k_t_i: &[Pose], settings: &PivotSettings) -> Result<Pivo
                 got: keep,
             });
         }
-        let (r, t) = &poses[i];
-        normal.remove(r, t);
+        let (r, t) = blocks[i / 4].pose(i % 4);
+        normal.remove(&r, &t);
         (x, p) = normal.solve()?;
     };
     let n = (k_t_i.len() - rejected.len()) as f64;
@@ -634,10 +843,41 @@ mod tests {
     }
 
     #[test]
+    fn avx2_blocks_are_the_portable_blocks_bit_for_bit() {
+        use rand::{RngExt, SeedableRng};
+        assert!(
+            crate::simd::has_avx2(),
+            "this machine runs the baseline build only: the test compares nothing"
+        );
+        let mut rng = crate::seeded::SeededRng::seed_from_u64(8);
+        let bits = |(b, d): (Block, [f64; 4])| {
+            b.r.iter()
+                .chain(&b.t)
+                .chain([&d])
+                .flatten()
+                .map(|v| v.to_bits())
+                .collect::<Vec<_>>()
+        };
+        for _ in 0..20_000 {
+            let mut pose = || {
+                let axis =
+                    Vector3::new(rng.random(), rng.random(), rng.random()) - Vector3::repeat(0.5);
+                let t = Vector3::new(rng.random(), rng.random(), rng.random()) * 3000.0;
+                Pose::from(Isometry3::new(t, axis * 6.0))
+            };
+            let poses = [pose(), pose(), pose(), pose()];
+            let q0 = pose().iso.rotation.coords;
+            // SAFETY: the CPU has AVX2, asserted above.
+            let avx2 = unsafe { block_avx2(&poses, &q0) };
+            assert_eq!(bits(avx2), bits(Block::new(&poses, &q0)));
+        }
+    }
+
+    #[test]
     fn fused_passes_agree_bit_for_bit_with_the_reference() {
         use rand::{RngExt, SeedableRng};
-        // `calibrate_pivot` runs its AVX2 build here; it is compared with the reference and
-        // with the baseline build of its body.
+        // `calibrate_pivot` runs its AVX2 build here (the hand-written blocks); it is
+        // compared with the reference and with the baseline build.
         assert!(
             crate::simd::has_avx2(),
             "this machine runs the baseline build only: the test compares nothing"
@@ -700,8 +940,8 @@ mod tests {
                 let a = format!("{:?}", calibrate_pivot(poses, &settings));
                 let b = format!("{:?}", reference_calibrate_pivot(poses, &settings));
                 assert_eq!(a, b, "set {k}");
-                // The baseline build of the same body (inlined into this test).
-                let c = format!("{:?}", calibrate_pivot_with(poses, &settings));
+                // The baseline build.
+                let c = format!("{:?}", calibrate_pivot_portable(poses, &settings));
                 assert_eq!(a, c, "set {k}");
                 if a.starts_with("Ok") {
                     ok += 1;
