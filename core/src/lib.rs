@@ -7,6 +7,11 @@
 
 #![warn(missing_docs)]
 
+// First, so that its `avx2_kernel!` is in textual scope in the modules below (a path
+// `crate::avx2_kernel!` from them is an import of the crate root: a module circle to
+// scripts/module_cycles.py).
+#[macro_use]
+pub mod simd;
 pub mod affine;
 pub mod closed_loop;
 pub mod device;
@@ -26,7 +31,6 @@ pub mod pose;
 pub mod registration;
 pub mod sampling;
 pub mod seeded;
-pub mod simd;
 pub mod sincos;
 pub mod slicerigt_2021;
 pub mod spin;

@@ -453,7 +453,7 @@ fn distance_pass(
     pass
 }
 
-crate::avx2_kernel!(
+avx2_kernel!(
     /// Pivot calibration from tracked marker poses K_T_I with the tip resting in one divot,
     /// solved from the accumulated 6×6 normal equations ((1), (2) at `Normal`; Yaniv 2015's
     /// algebraic one-step method). One pass over the poses builds the rotation matrices in

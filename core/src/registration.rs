@@ -160,7 +160,7 @@ fn may_be_degenerate(h: &[f64; 9], tm: f64, tf: f64) -> bool {
     m2.partial_cmp(&(4e-9 * scale * scale)) != Some(std::cmp::Ordering::Greater)
 }
 
-crate::avx2_kernel!(
+avx2_kernel!(
     /// The moments pass: H = Σ m̃ f̃ᵀ (row-major) and the scatters' diagonals (Σm̃ₓ², Σm̃ᵧ²,
     /// Σm̃_z², Σf̃ₓ², Σf̃ᵧ², Σf̃_z²), each a sum of products in input order: with AVX2 by
     /// [`moment_sums_avx2`], else by [`moment_sums_sse2`]; the same bits either way.
@@ -520,7 +520,7 @@ fn residuals_into_with(
     sum_sq
 }
 
-crate::avx2_kernel!(
+avx2_kernel!(
     /// [`residuals_into_with`] compiled for AVX2 where the CPU has it: the four points'
     /// distances are then one vector each step (measured on `register`'s 36 points: 142–148
     /// → 90–96 ns a call).
