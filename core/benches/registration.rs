@@ -4,27 +4,17 @@
 #![allow(clippy::unwrap_used)]
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
-use nalgebra::{Isometry3, Point3, Rotation3, UnitQuaternion, Vector3};
-use navtwin_core::{PivotSettings, Pose, calibrate_pivot, predict};
+use nalgebra::Vector3;
+use navtwin_core::{PivotSettings, calibrate_pivot, predict};
 use std::hint::black_box;
 
-/// A deterministic spread of `n` points in the mock-up's 100×100×70 mm block.
-fn points(n: usize) -> Vec<Point3<f64>> {
-    (0..n)
-        .map(|i| {
-            let f = i as f64;
-            Point3::new((f * 37.3) % 100.0, (f * 61.7) % 100.0, (f * 23.9) % 70.0)
-        })
-        .collect()
-}
+mod inputs;
+use inputs::{pivot_poses, points, registration_transform};
 
 /// `registration/svd/N` is [`navtwin_core::register`] (fit, residuals and FRE: what the
 /// Python peers of docs/performance.md compute); the id is kept from when it was an SVD.
 fn bench_registration(c: &mut Criterion) {
-    let t = Isometry3::new(
-        Vector3::new(10.0, -20.0, 30.0),
-        Vector3::new(0.3, -0.2, 1.1),
-    );
+    let t = registration_transform();
     let mut group = c.benchmark_group("registration");
     for n in [4usize, 36, 1728] {
         let moving = points(n);
@@ -45,21 +35,7 @@ fn bench_registration(c: &mut Criterion) {
 }
 
 fn bench_pivot(c: &mut Criterion) {
-    let tip = Vector3::new(2.0, -3.0, 140.0);
-    let pivot = Vector3::new(100.0, 50.0, -1200.0);
-    let poses: Vec<Pose> = (0..1000)
-        .map(|i| {
-            let phi = i as f64 * 0.37;
-            let axis = Vector3::new(phi.cos(), phi.sin(), 0.0);
-            let rot = Rotation3::new(axis * (0.2 + 0.3 * ((i % 7) as f64 / 7.0)));
-            let t = pivot - rot * tip
-                + Vector3::new((i as f64).sin(), (i as f64 * 1.3).cos(), 0.0) * 0.05;
-            Pose::from(Isometry3::from_parts(
-                t.into(),
-                UnitQuaternion::from_rotation_matrix(&rot),
-            ))
-        })
-        .collect();
+    let poses = pivot_poses();
     let settings = PivotSettings::default();
     c.bench_function("pivot/1000_poses", |b| {
         b.iter(|| calibrate_pivot(black_box(&poses), &settings).unwrap())

@@ -7,39 +7,13 @@
 // An example: it prints its checksum and its usage.
 #![allow(clippy::print_stdout, clippy::print_stderr)]
 
-use nalgebra::{Isometry3, Point3, Rotation3, UnitQuaternion, Vector3};
-use navtwin_core::{PivotSettings, Pose, calibrate_pivot, register};
+use navtwin_core::{PivotSettings, calibrate_pivot, register};
 use std::hint::black_box;
 use std::process::ExitCode;
 
-/// The benches' deterministic spread of `n` points in the mock-up's 100×100×70 mm block.
-fn points(n: usize) -> Vec<Point3<f64>> {
-    (0..n)
-        .map(|i| {
-            let f = i as f64;
-            Point3::new((f * 37.3) % 100.0, (f * 61.7) % 100.0, (f * 23.9) % 70.0)
-        })
-        .collect()
-}
-
-/// The benches' 1000 rocking poses: tip (2, −3, 140), pivot 1.2 m away, 0.05 mm wobble.
-fn pivot_poses() -> Vec<Pose> {
-    let tip = Vector3::new(2.0, -3.0, 140.0);
-    let pivot = Vector3::new(100.0, 50.0, -1200.0);
-    (0..1000)
-        .map(|i| {
-            let phi = i as f64 * 0.37;
-            let axis = Vector3::new(phi.cos(), phi.sin(), 0.0);
-            let rot = Rotation3::new(axis * (0.2 + 0.3 * ((i % 7) as f64 / 7.0)));
-            let t = pivot - rot * tip
-                + Vector3::new((i as f64).sin(), (i as f64 * 1.3).cos(), 0.0) * 0.05;
-            Pose::from(Isometry3::from_parts(
-                t.into(),
-                UnitQuaternion::from_rotation_matrix(&rot),
-            ))
-        })
-        .collect()
-}
+#[path = "../benches/inputs/mod.rs"]
+mod inputs;
+use inputs::{pivot_poses, points, registration_transform};
 
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -47,10 +21,7 @@ fn main() -> ExitCode {
     let mut sum = 0.0;
     match args.first().map(String::as_str) {
         Some("register") => {
-            let t = Isometry3::new(
-                Vector3::new(10.0, -20.0, 30.0),
-                Vector3::new(0.3, -0.2, 1.1),
-            );
+            let t = registration_transform();
             let moving = points(36);
             let fixed: Vec<_> = moving.iter().map(|p| t * p).collect();
             for _ in 0..count {
